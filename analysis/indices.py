@@ -1,0 +1,331 @@
+"""The six performance indices of Section IV-A (Table III) over recorded signals: a pure library.
+
+Theory of operation (the full definitions, with a worked example, are in docs/indices.md):
+
+* Errors. Position e_x = x_m - x_s (reference x_m, actual x_s). Force e_F = F_m/H - F_s: the
+  master should reproduce the slave's force scaled by 1/H, so the reference is F_s and the actual
+  is F_m/H.
+* Integrals (ISE, IAE) use the trapezoidal rule on the recorded, possibly non-uniform, stamps.
+  The trapezoid integrates the piecewise-linear interpolant of the sampled integrand (e^2 or |e|);
+  a window boundary that falls between two samples cuts that interpolant, so a window is exact to
+  the same rule wherever it starts.
+* The trial window runs from ``t_s[0] + start_s`` to the last sample. With ``normalise_to_s`` set
+  (default 10 s) each integral is scaled by normalise_to_s / window length: "per 10 s of trial".
+* MMO is the largest amount by which the actual passes the reference in the reference's current
+  direction of travel (see `overshoot`). It is a peak, so it is never normalised.
+* Everything inside is SI; the reported numbers are in Table III's units: mm for position
+  (ISE_x in mm^2*s, IAE_x in mm*s, MMO_x in mm), N for force.
+
+`compute_indices` cuts arrays and calls ``np.trapezoid``; `sliding_indices` uses cumulative
+trapezoid sums instead. The two are independent implementations of one definition, and the tests
+hold them to each other.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from common.errors import ConfigError, InputFileError
+from common.schema import spec
+
+INDEX_NAMES = ("ise_x", "iae_x", "mmo_x", "ise_F", "iae_F", "mmo_F")
+
+# Report position indices in mm: ISE scales with the square of the unit, IAE and MMO linearly.
+_REPORT_SCALE = {"ise_x": 1e6, "iae_x": 1e3, "mmo_x": 1e3, "ise_F": 1.0, "iae_F": 1.0, "mmo_F": 1.0}
+
+# Index name -> Thresholds field, in INDEX_NAMES order.
+_THRESHOLD_FIELD = {
+    "ise_x": "ise_x_mm2s",
+    "iae_x": "iae_x_mms",
+    "mmo_x": "mmo_x_mm",
+    "ise_F": "ise_F_N2s",
+    "iae_F": "iae_F_Ns",
+    "mmo_F": "mmo_F_N",
+}
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """Table III, (lower, upper) per index, in report units (Table III prints them without *s)."""
+
+    ise_x_mm2s: tuple[float, float] = field(
+        default=(60.0, 80.0), metadata=spec(ge=0, doc="ISE_x thresholds, mm^2*s per window")
+    )
+    ise_F_N2s: tuple[float, float] = field(
+        default=(16000.0, 26000.0), metadata=spec(ge=0, doc="ISE_F thresholds, N^2*s per window")
+    )
+    iae_x_mms: tuple[float, float] = field(
+        default=(8.0, 10.0), metadata=spec(ge=0, doc="IAE_x thresholds, mm*s per window")
+    )
+    iae_F_Ns: tuple[float, float] = field(
+        default=(140.0, 180.0), metadata=spec(ge=0, doc="IAE_F thresholds, N*s per window")
+    )
+    mmo_x_mm: tuple[float, float] = field(
+        default=(1.0, 4.0), metadata=spec(ge=0, doc="MMO_x thresholds, mm")
+    )
+    mmo_F_N: tuple[float, float] = field(
+        default=(10.0, 100.0), metadata=spec(ge=0, doc="MMO_F thresholds, N")
+    )
+
+    def check(self, path: str) -> None:
+        for f in fields(self):
+            lower, upper = getattr(self, f.name)
+            if lower > upper:
+                key = f"{path}.{f.name}" if path else f.name
+                raise ConfigError(key, [lower, upper], "lower threshold must be <= upper")
+
+    def for_index(self, name: str) -> tuple[float, float]:
+        """(lower, upper) for one of INDEX_NAMES."""
+        return getattr(self, _THRESHOLD_FIELD[name])
+
+    def as_dict(self) -> dict[str, tuple[float, float]]:
+        return {name: self.for_index(name) for name in INDEX_NAMES}
+
+
+@dataclass(frozen=True)
+class IndexParams:
+    """How the indices are computed; the defaults are the lead's decisions (docs/indices.md)."""
+
+    start_s: float = field(
+        default=0.0, metadata=spec(ge=0, doc="skip this long after the first sample (transient)")
+    )
+    normalise_to_s: float | None = field(
+        default=10.0,
+        metadata=spec(gt=0, doc="scale integrals to this window length; null = raw integral"),
+    )
+    mmo_deadband_x_m_per_s: float = field(
+        default=1e-3, metadata=spec(ge=0, doc="|dx_m/dt| below this holds the direction")
+    )
+    mmo_deadband_F_N_per_s: float = field(
+        default=50.0, metadata=spec(ge=0, doc="|dF_s/dt| below this holds the direction")
+    )
+    thresholds: Thresholds = field(default_factory=Thresholds)
+
+
+@dataclass(frozen=True)
+class Indices:
+    """The six indices in report units (mm-based for position, N-based for force)."""
+
+    ise_x: float
+    iae_x: float
+    mmo_x: float
+    ise_F: float
+    iae_F: float
+    mmo_F: float
+
+    def as_dict(self) -> dict[str, float]:
+        return {name: getattr(self, name) for name in INDEX_NAMES}
+
+    def binding(self, thresholds: Thresholds) -> dict[str, list[str]]:
+        """Which indices exceed (strictly) their lower and their upper threshold."""
+        values = self.as_dict()
+        return {
+            "lower": [n for n in INDEX_NAMES if values[n] > thresholds.for_index(n)[0]],
+            "upper": [n for n in INDEX_NAMES if values[n] > thresholds.for_index(n)[1]],
+        }
+
+    def region(self, thresholds: Thresholds) -> str:
+        """acceptable (all <= lower), marginal (all <= upper), else unacceptable."""
+        bind = self.binding(thresholds)
+        if bind["upper"]:
+            return "unacceptable"
+        return "marginal" if bind["lower"] else "acceptable"
+
+
+def classify(indices: Indices, thresholds: Thresholds) -> str:
+    return indices.region(thresholds)
+
+
+def overshoot(t_s: ArrayLike, ref: ArrayLike, act: ArrayLike, deadband_per_s: float) -> Array:
+    """Per-sample amount by which ``act`` passes ``ref`` in the reference's direction of travel.
+
+    overshoot_i = max(0, -dir_i * (ref_i - act_i)). dir_i is the sign of the backward difference
+    (ref_i - ref_{i-1}) / (t_i - t_{i-1}) where its magnitude exceeds the deadband, held at its
+    last such value otherwise, and 0 until the reference first moves. A backward difference is
+    causal: the step's own sample already knows which way the reference went.
+    """
+    t_s, ref, act = (np.asarray(a, dtype=np.float64) for a in (t_s, ref, act))
+    rate = np.zeros_like(ref)
+    rate[1:] = np.diff(ref) / np.diff(t_s)
+    moving = np.abs(rate) > deadband_per_s
+    # Forward-fill the sign from the last moving sample; index 0 never moves (rate 0), so samples
+    # before the first move pick up sign 0.
+    last = np.maximum.accumulate(np.where(moving, np.arange(ref.size), 0))
+    direction = np.where(moving, np.sign(rate), 0.0)[last]
+    return np.maximum(0.0, -direction * (ref - act)) + 0.0  # + 0.0: no -0.0 in reports
+
+
+def compute_indices(
+    t_s: ArrayLike,
+    x_m: ArrayLike,
+    x_s: ArrayLike,
+    f_m: ArrayLike,
+    f_s: ArrayLike,
+    H: float,
+    params: IndexParams,
+) -> Indices:
+    """The six indices over the trial window [t_s[0] + start_s, t_s[-1]] (arrays in SI)."""
+    t, signals = _prepare(t_s, x_m, x_s, f_m, f_s, H, params)
+    a = t[0] + params.start_s
+    if a >= t[-1]:
+        raise InputFileError(
+            f"indices: start_s = {params.start_s:g} s leaves no window in a record of "
+            f"{t[-1] - t[0]:g} s"
+        )
+    scale = 1.0 if params.normalise_to_s is None else params.normalise_to_s / (t[-1] - a)
+    first = int(np.searchsorted(t, a, side="right"))  # first sample strictly inside the window
+    t_win = np.concatenate(([a], t[first:]))
+    values = {}
+    for name, g in signals.items():
+        # The window's first point: the trapezoid's own interpolant of g, cut at a.
+        g_win = np.concatenate(([np.interp(a, t, g)], g[first:]))
+        if name.startswith("mmo"):
+            raw = float(np.max(g_win))
+        else:
+            raw = float(np.trapezoid(g_win, t_win)) * scale
+        values[name] = float(raw * _REPORT_SCALE[name])
+    return Indices(**values)
+
+
+def sliding_indices(
+    t_s: ArrayLike,
+    x_m: ArrayLike,
+    x_s: ArrayLike,
+    f_m: ArrayLike,
+    f_s: ArrayLike,
+    H: float,
+    params: IndexParams,
+    window_s: float,
+    step_s: float,
+) -> tuple[Array, dict[str, Array]]:
+    """The indices over windows of ``window_s`` ending every ``step_s``.
+
+    Windows lie inside the trial window: the first ends at t_s[0] + start_s + window_s, the next
+    ones every step_s after it, the last no later than t_s[-1]. Integrals are normalised by
+    normalise_to_s / window_s. The direction of travel for MMO is carried over the whole record,
+    exactly as in `compute_indices`, so each entry equals `compute_indices` on the record cut at
+    that window's end (when the end is a sample) with start_s set to the window's start.
+
+    Returns (window end stamps, name -> array in report units).
+    """
+    if not (np.isfinite(window_s) and window_s > 0 and np.isfinite(step_s) and step_s > 0):
+        raise InputFileError(
+            f"indices: window_s and step_s must be positive, got {window_s!r} and {step_s!r}"
+        )
+    t, signals = _prepare(t_s, x_m, x_s, f_m, f_s, H, params)
+    lo = t[0] + params.start_s
+    first_end = lo + window_s
+    span = t[-1] - first_end
+    # A relative slack so that a record of exactly start_s + window_s still holds its window.
+    slack = 1e-9 * max(window_s, step_s)
+    if span < -slack:
+        raise InputFileError(
+            f"indices: a {window_s:g} s window does not fit in a record of {t[-1] - t[0]:g} s "
+            f"after start_s = {params.start_s:g} s"
+        )
+    n = int(np.floor(max(span, 0.0) / step_s + 1e-9)) + 1
+    ends = np.minimum(first_end + step_s * np.arange(n), t[-1])
+    starts = np.maximum(ends - window_s, lo)
+    scale = 1.0 if params.normalise_to_s is None else params.normalise_to_s / window_s
+    out = {}
+    for name, g in signals.items():
+        if name.startswith("mmo"):
+            raw = _window_max(t, g, starts, ends)
+        else:
+            cum = np.concatenate(([0.0], np.cumsum(np.diff(t) * (g[1:] + g[:-1]) / 2.0)))
+            raw = (_cumulative_at(t, g, cum, ends) - _cumulative_at(t, g, cum, starts)) * scale
+        out[name] = raw * _REPORT_SCALE[name]
+    return ends, out
+
+
+def _cumulative_at(t: Array, g: Array, cum: Array, tq: Array) -> Array:
+    """Trapezoid integral of g from t[0] to each tq, cutting the last interval where tq falls."""
+    j = np.clip(np.searchsorted(t, tq, side="right") - 1, 0, t.size - 2)
+    dt = tq - t[j]
+    g_q = g[j] + (g[j + 1] - g[j]) * dt / (t[j + 1] - t[j])
+    return cum[j] + dt * (g[j] + g_q) / 2.0
+
+
+def _window_max(t: Array, g: Array, starts: Array, ends: Array) -> Array:
+    """Max of g's piecewise-linear interpolant over each [start, end]: the two cut points and the
+    samples strictly between them, the latter by one ``reduceat`` rather than a Python loop."""
+    edge = np.maximum(np.interp(starts, t, g), np.interp(ends, t, g))
+    lo = np.searchsorted(t, starts, side="right")
+    hi = np.searchsorted(t, ends, side="left")
+    # reduceat over (lo, hi) pairs reduces g[lo:hi] at the even positions; a trailing sentinel
+    # keeps hi == len(t) a valid index. Empty ranges (lo >= hi) are masked out below.
+    padded = np.append(g, 0.0)
+    inner = np.maximum.reduceat(padded, np.column_stack((lo, hi)).ravel())[::2]
+    return np.where(lo < hi, np.maximum(edge, inner), edge)
+
+
+def _prepare(
+    t_s: ArrayLike,
+    x_m: ArrayLike,
+    x_s: ArrayLike,
+    f_m: ArrayLike,
+    f_s: ArrayLike,
+    H: float,
+    params: IndexParams,
+) -> tuple[Array, dict[str, Array]]:
+    """Validate the record and return (t, name -> per-sample integrand or overshoot, SI)."""
+    arrays = {"t_s": t_s, "x_m": x_m, "x_s": x_s, "f_m": f_m, "f_s": f_s}
+    arr = {}
+    for name, value in arrays.items():
+        a = np.asarray(value, dtype=np.float64)
+        if a.ndim != 1:
+            raise InputFileError(f"indices: {name} must be 1-D, got shape {a.shape}")
+        bad = np.flatnonzero(~np.isfinite(a))
+        if bad.size:
+            raise InputFileError(
+                f"indices: {name} has a non-finite value ({a[bad[0]]}) at sample {bad[0]}"
+            )
+        arr[name] = a
+    n = arr["t_s"].size
+    for name, a in arr.items():
+        if a.size != n:
+            raise InputFileError(f"indices: {name} has {a.size} samples, t_s has {n}")
+    if n < 2:
+        raise InputFileError(f"indices: need at least 2 samples, got {n}")
+    t = arr["t_s"]
+    back = np.flatnonzero(np.diff(t) <= 0)
+    if back.size:
+        i = back[0] + 1
+        raise InputFileError(
+            f"indices: t_s is not strictly increasing at sample {i} ({t[i]!r} after {t[i - 1]!r})"
+        )
+    try:
+        H = float(H)
+    except (TypeError, ValueError):
+        raise InputFileError(f"indices: H must be a positive finite scale, got {H!r}") from None
+    if not (np.isfinite(H) and H > 0):
+        raise InputFileError(f"indices: H must be a positive finite scale, got {H!r}")
+    f_act = arr["f_m"] / H
+    e_x = arr["x_m"] - arr["x_s"]
+    e_F = f_act - arr["f_s"]
+    signals = {
+        "ise_x": e_x * e_x,
+        "iae_x": np.abs(e_x),
+        "mmo_x": overshoot(t, arr["x_m"], arr["x_s"], params.mmo_deadband_x_m_per_s),
+        "ise_F": e_F * e_F,
+        "iae_F": np.abs(e_F),
+        "mmo_F": overshoot(t, arr["f_s"], f_act, params.mmo_deadband_F_N_per_s),
+    }
+    return t, signals
+
+
+__all__ = [
+    "INDEX_NAMES",
+    "Indices",
+    "IndexParams",
+    "Thresholds",
+    "classify",
+    "compute_indices",
+    "overshoot",
+    "sliding_indices",
+]

@@ -1,0 +1,38 @@
+"""The virtual-time closed loop: how much faster than real time a 10 s trial at 1 kHz runs."""
+
+from __future__ import annotations
+
+import os
+import time
+
+from bench.report import Row
+
+
+def _pin_one_core() -> None:
+    # "on one core": the loop is single-threaded anyway; pinning keeps numba/BLAS from spreading.
+    if hasattr(os, "sched_setaffinity"):
+        try:
+            os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+        except OSError:
+            pass
+
+
+def rows(repeats: int = 3) -> list[Row]:
+    from common.scenario import load_scenario
+    from teleop.twin import run_trial
+
+    _pin_one_core()
+    out = []
+    for name in ("S3", "bernoulli20"):
+        scn = load_scenario(name, ["duration_s=10"])
+        run_trial(scn, duration_s=0.2)  # compile / load the numba cache outside the timing
+        walls = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            run_trial(scn)
+            walls.append(time.perf_counter() - t0)
+        best = min(walls)
+        # Baseline: the real time the same trial represents (10 s); ratio = x faster than real time.
+        out.append(Row(f"twin 10 s trial, 1 kHz, {name} (wall, best of {repeats})", 10.0 / best, "x",
+                       "real time", 1.0, target=">= 100"))
+    return out

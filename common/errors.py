@@ -1,0 +1,36 @@
+"""One error tree for the whole project, converted to one line at the CLI boundary.
+
+Borrowed from h11's split: a *local* error is the user's (a scenario key, a CLI value, a file they
+handed us); a *remote* error is a peer that misbehaved (a datagram that does not decode). Neither is
+a bug, so neither may surface as a traceback. Anything else that escapes is a bug and should.
+"""
+
+from __future__ import annotations
+
+
+class TeleopError(Exception):
+    """Base class: every error the CLI turns into a one-line message and exit code 2."""
+
+    exit_code = 2
+
+
+class ConfigError(TeleopError):
+    """A scenario file, a `--set` override or a CLI option has a bad key or value.
+
+    The message always names the key path and the offending value, e.g.
+    ``plant.ks_N_per_m = 'abc': expected a number``.
+    """
+
+    def __init__(self, path: str, value: object, why: str) -> None:
+        self.path = path
+        self.value = value
+        self.why = why
+        super().__init__(f"{path} = {value!r}: {why}" if path else f"{value!r}: {why}")
+
+
+class InputFileError(TeleopError):
+    """A file the user gave us (trajectory, measurements, trace) cannot be read as asked."""
+
+
+class RemoteProtocolError(TeleopError):
+    """A peer sent something that does not decode; counted and dropped, never fatal."""

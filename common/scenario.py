@@ -1,0 +1,167 @@
+"""Scenarios: YAML files in ``scenarios/``, each extending another and overriding only what differs.
+
+    extends: defaults        # implicit for every file but defaults.yaml itself
+    name: S3
+    channel: {radio: {n: 2.3, pt_mW: 60, d_m: 120}}
+
+Loading = read the chain of files, deep-merge them, apply ``--set key.path=value`` overrides (values
+parsed as YAML, so ``--set channel.loss=0.2`` is a number), then build the frozen ``Scenario``,
+which checks every key and value (common.schema). Any mistake is a one-line ConfigError.
+"""
+
+from __future__ import annotations
+
+import copy
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from analysis.indices import IndexParams
+from common.control import ControlParams
+from common.errors import ConfigError, InputFileError
+from common.schema import build, spec
+from master.device import MasterParams
+from master.operator import OperatorParams
+from netem.config import ChannelConfig
+from slave.params import PlantParams
+
+SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+
+
+class _Loader(yaml.SafeLoader):
+    """SafeLoader that reads ``17.2e6`` as a number: YAML 1.2 floats (PyYAML is YAML 1.1)."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+                 |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+                 |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+                 |[-+]?\.(?:inf|Inf|INF)
+                 |\.(?:nan|NaN|NAN))$""", re.X),
+    list("-+0123456789."),
+)
+
+
+def parse_yaml(text: str):
+    return yaml.load(text, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
+
+
+@dataclass(frozen=True)
+class TrafficParams:
+    rate_hz: float = field(default=1000.0, metadata=spec(gt=0, le=20000, doc="packets/s each way = control rate"))
+    payload_B: int = field(default=50, metadata=spec(ge=1, doc="datagram size the channel sees (Table IV: 50)"))
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str = ""
+    description: str = ""
+    duration_s: float = field(default=20.0, metadata=spec(gt=0, doc="trial length"))
+    seed: int = field(default=1, metadata=spec(ge=0))
+    expected_region: str | None = field(default=None, metadata=spec(doc="Table VI label, for validation"))
+    traffic: TrafficParams = field(default_factory=TrafficParams)
+    plant: PlantParams = field(default_factory=PlantParams)
+    control: ControlParams = field(default_factory=ControlParams)
+    master: MasterParams = field(default_factory=MasterParams)
+    operator: OperatorParams = field(default_factory=OperatorParams)
+    channel: ChannelConfig = field(default_factory=ChannelConfig)
+    indices: IndexParams = field(default_factory=IndexParams)
+    source_file: str = ""
+
+    def check(self, path: str) -> None:
+        if self.expected_region not in (None, "acceptable", "marginal", "unacceptable"):
+            raise ConfigError("expected_region", self.expected_region, "expected acceptable, marginal or unacceptable")
+
+
+def scenario_names() -> list[str]:
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml"))
+
+
+def find_scenario(name: str) -> Path:
+    p = Path(name)
+    if p.suffix in (".yaml", ".yml") or p.exists():
+        if not p.is_file():
+            raise InputFileError(f"{name}: no such scenario file")
+        return p
+    for cand in SCENARIO_DIR.glob("*.yaml"):
+        if cand.stem.lower() == name.lower():
+            return cand
+    raise InputFileError(f"{name}: no such scenario (known: {', '.join(scenario_names())})")
+
+
+def _read_yaml(path: Path) -> dict[str, Any]:
+    try:
+        data = parse_yaml(path.read_text())
+    except OSError as e:
+        raise InputFileError(f"{path}: cannot read ({e.strerror})") from None
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" line {mark.line + 1}" if mark is not None else ""
+        raise InputFileError(f"{path}:{where} not valid YAML ({getattr(e, 'problem', e)})") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise InputFileError(f"{path}: a scenario must be a mapping of settings, not {type(data).__name__}")
+    return data
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = copy.deepcopy(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def _resolve(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
+    if path.resolve() in seen:
+        raise InputFileError(f"{path}: 'extends' loops back on itself")
+    data = _read_yaml(path)
+    parent = data.pop("extends", None if path.stem == "defaults" and path.parent == SCENARIO_DIR else "defaults")
+    if parent is None:
+        return data
+    if not isinstance(parent, str):
+        raise ConfigError("extends", parent, "expected a scenario name")
+    return _merge(_resolve(find_scenario(parent), (*seen, path.resolve())), data)
+
+
+def apply_override(data: dict[str, Any], assignment: str) -> None:
+    """Apply one ``key.path=value`` (value parsed as YAML) in place."""
+    key, sep, raw = assignment.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise ConfigError("--set", assignment, "expected key.path=value")
+    try:
+        value = parse_yaml(raw) if raw.strip() else None
+    except yaml.YAMLError:
+        value = raw
+    node = data
+    parts = key.split(".")
+    for i, part in enumerate(parts[:-1]):
+        nxt = node.setdefault(part, {})
+        if not isinstance(nxt, dict):
+            raise ConfigError(".".join(parts[: i + 1]), nxt, f"is a value, so {key} cannot be set")
+        node = nxt
+    node[parts[-1]] = value
+
+
+def load_scenario(name: str, overrides: list[str] | tuple[str, ...] = (), seed: int | None = None) -> Scenario:
+    path = find_scenario(name)
+    data = _resolve(path)
+    data.setdefault("name", path.stem)
+    for a in overrides:
+        apply_override(data, a)
+    if seed is not None:
+        data["seed"] = seed
+    data["source_file"] = str(path)
+    return build(Scenario, data)

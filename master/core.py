@@ -1,0 +1,77 @@
+"""The master's core: operator -> device -> x_m out; slave data in -> F_m (Eq. 16). Sans-I/O.
+
+Per tick at time t (the step order, Drake-style): advance the device to t under the force rendered
+since the last tick, read x_m(t), compute F_m(t) from the newest slave data received, emit x_m(t).
+Slave data are held between arrivals (zero-order hold through losses); an older packet than the
+newest seen is ignored, so reordering cannot move the master backwards in time.
+"""
+
+from __future__ import annotations
+
+from common.control import ControlParams
+from common.messages import MasterState, SlaveState
+from master.device import HandDevice, MasterParams
+from master.operator import OperatorSource
+
+MASTER_TRACE_COLUMNS = ("t_s", "xm_m", "vm_m_per_s", "fm_N", "xs_rx_m", "fs_rx_N", "s2m_rx")
+
+
+class MasterCore:
+    def __init__(
+        self, control: ControlParams, master: MasterParams, source: OperatorSource, period_s: float,
+        t0_s: float = 0.0, record: bool = True,
+    ) -> None:
+        self.c = control
+        self.m = master
+        self.source = source
+        self.period_s = period_s
+        self.t0_s = t0_s
+        self._k = 0  # tick count: deadlines are t0 + k*period, so they never drift
+        self.next_deadline_s = t0_s
+        self._seq = 0
+        self._rx_seq = -1
+        self._rx_new = 0
+        x_int, _ = source.intention(t0_s)
+        self.device = HandDevice(master.device, master.to_device(x_int)) if master.hand == "impedance" else None
+        self.x_m = x_int
+        self.v_m = 0.0
+        self.f_m = 0.0
+        self.xs_rx: float | None = None  # newest slave position received (None: nothing yet)
+        self.fs_rx = 0.0
+        self._t_last = t0_s
+        self.trace: list[tuple] | None = [] if record else None
+
+    def on_slave_state(self, msg: SlaveState, now_s: float) -> None:
+        if msg.seq <= self._rx_seq:
+            return  # stale or duplicate
+        self._rx_seq = msg.seq
+        self._rx_new += 1
+        self.xs_rx = msg.x_s
+        self.fs_rx = msg.f_s
+
+    def tick(self, now_s: float) -> MasterState:
+        x_int, v_int = self.source.intention(now_s)
+        dev = self.device
+        if dev is None:
+            self.x_m, self.v_m = x_int, v_int
+        else:
+            m = self.m
+            dev.step(now_s - self._t_last, m.to_device(x_int), v_int / m.scale, self.f_m)
+            self.x_m, self.v_m = m.to_slave(dev.x), dev.v * m.scale
+        self._t_last = now_s
+        c = self.c
+        if self.xs_rx is None:
+            f = 0.0
+        else:
+            f = c.H * self.fs_rx + c.G_N_per_m * (self.x_m - self.xs_rx)
+            f = c.f_max_N if f > c.f_max_N else (-c.f_max_N if f < -c.f_max_N else f)
+        self.f_m = f
+        if self.trace is not None:
+            self.trace.append((now_s, self.x_m, self.v_m, f, self.xs_rx if self.xs_rx is not None else float("nan"),
+                               self.fs_rx, self._rx_new))
+        self._rx_new = 0
+        msg = MasterState(self._seq, now_s, self.x_m, self.v_m)
+        self._seq += 1
+        self._k += 1
+        self.next_deadline_s = self.t0_s + self._k * self.period_s
+        return msg

@@ -1,0 +1,177 @@
+"""What moves the master: the operator's intended position, in the slave frame (m).
+
+Sources, chosen by name (``operator.source``):
+- ``script``: the task of Fig. 7 -- back and forth in free space and into the spring, each cycle's
+  duration drawn from U[cycle_min_s, cycle_max_s] with the seeded generator;
+- ``replay``: a recorded trajectory (CSV with ``t_s`` and ``xm_m`` columns), linearly interpolated.
+Both are pure functions of time (plus the generator given at construction). Whether the master
+device follows the intention rigidly or through the hand's impedance is the master's business
+(``master.hand``), not the source's.
+"""
+
+from __future__ import annotations
+
+import bisect
+import csv
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from common.errors import ConfigError, InputFileError
+from common.schema import spec
+
+
+@dataclass(frozen=True)
+class ScriptParams:
+    home_m: float = field(default=0.30, metadata=spec(ge=0, doc="where each cycle starts and ends"))
+    free_peak_m: float = field(default=0.34, metadata=spec(ge=0, doc="turning point of a free-space cycle"))
+    contact_force_N: float = field(default=2100.0, metadata=spec(ge=0, doc="spring force a contact cycle aims for"))
+    cycle_min_s: float = field(default=1.0, metadata=spec(gt=0))
+    cycle_max_s: float = field(default=4.0, metadata=spec(gt=0))
+    pattern: tuple[str, ...] = ("free", "contact")
+    start_hold_s: float = field(default=0.5, metadata=spec(ge=0, doc="hold at home before the first cycle"))
+
+    def check(self, path: str) -> None:
+        if self.cycle_max_s < self.cycle_min_s:
+            raise ConfigError(f"{path}.cycle_max_s", self.cycle_max_s, f"must be >= cycle_min_s={self.cycle_min_s}")
+        for i, kind in enumerate(self.pattern):
+            if kind not in ("free", "contact"):
+                raise ConfigError(f"{path}.pattern[{i}]", kind, "expected free or contact")
+        if not self.pattern:
+            raise ConfigError(f"{path}.pattern", [], "needs at least one cycle kind")
+
+
+@dataclass(frozen=True)
+class ReplayParams:
+    file: str | None = field(default=None, metadata=spec(doc="CSV with t_s and xm_m columns"))
+    loop: bool = False
+
+
+@dataclass(frozen=True)
+class OperatorParams:
+    source: str = field(default="script", metadata=spec(doc="script | replay"))
+    script: ScriptParams = field(default_factory=ScriptParams)
+    replay: ReplayParams = field(default_factory=ReplayParams)
+
+    def check(self, path: str) -> None:
+        if self.source not in SOURCES:
+            raise ConfigError(f"{path}.source", self.source, f"expected one of {', '.join(SOURCES)}")
+        if self.source == "replay" and not self.replay.file:
+            raise ConfigError(f"{path}.replay.file", None, "source 'replay' needs a trajectory file")
+
+
+class OperatorSource(Protocol):
+    def intention(self, t_s: float) -> tuple[float, float]:
+        """Intended (position m, velocity m/s) in the slave frame at time t_s."""
+        ...
+
+
+class ScriptedTask:
+    """Fig. 7: raised-cosine strokes home -> turning point -> home, cycle after cycle.
+
+    A contact cycle's turning point is ``contact_m + contact_force_N / ks``: the position at which
+    the spring would push back with the target force if the slave tracked perfectly.
+    """
+
+    def __init__(self, p: ScriptParams, contact_m: float, ks_N_per_m: float, rng: np.random.Generator) -> None:
+        self.p = p
+        self._rng = rng
+        depth = p.contact_force_N / ks_N_per_m if ks_N_per_m > 0 else 0.0
+        self._peaks = {"free": p.free_peak_m, "contact": contact_m + depth}
+        self._starts = [p.start_hold_s]  # start time of cycle i
+        self._durations: list[float] = []
+        self._kinds: list[str] = []
+
+    def _extend_to(self, t_s: float) -> None:
+        while self._starts[-1] <= t_s:
+            i = len(self._durations)
+            self._durations.append(float(self._rng.uniform(self.p.cycle_min_s, self.p.cycle_max_s)))
+            self._kinds.append(self.p.pattern[i % len(self.p.pattern)])
+            self._starts.append(self._starts[-1] + self._durations[-1])
+
+    def intention(self, t_s: float) -> tuple[float, float]:
+        if t_s < self.p.start_hold_s:
+            return self.p.home_m, 0.0
+        self._extend_to(t_s)
+        i = bisect.bisect_right(self._starts, t_s) - 1
+        T = self._durations[i]
+        amp = self._peaks[self._kinds[i]] - self.p.home_m
+        w = 2.0 * math.pi / T
+        ph = w * (t_s - self._starts[i])
+        return self.p.home_m + 0.5 * amp * (1.0 - math.cos(ph)), 0.5 * amp * w * math.sin(ph)
+
+    def cycles(self, until_s: float) -> list[tuple[float, float, str]]:
+        """(start, duration, kind) of every cycle that starts before ``until_s`` (for reports)."""
+        self._extend_to(until_s)
+        return [(s, d, k) for s, d, k in zip(self._starts, self._durations, self._kinds, strict=False) if s < until_s]
+
+
+class ReplayedTrajectory:
+    """A recorded x_m(t), linearly interpolated; held at the ends (or looped)."""
+
+    def __init__(self, t_s: np.ndarray, x_m: np.ndarray, loop: bool = False) -> None:
+        self.t = np.asarray(t_s, dtype=float)
+        self.x = np.asarray(x_m, dtype=float)
+        self.v = np.gradient(self.x, self.t) if len(self.t) > 1 else np.zeros_like(self.x)
+        self.loop = loop
+        self._tl = self.t.tolist()
+
+    @classmethod
+    def from_csv(cls, path: str | Path, loop: bool = False) -> ReplayedTrajectory:
+        t, x = read_trajectory_csv(path)
+        return cls(t, x, loop)
+
+    def intention(self, t_s: float) -> tuple[float, float]:
+        t0, t1 = self._tl[0], self._tl[-1]
+        if self.loop and t1 > t0:
+            t_s = t0 + (t_s - t0) % (t1 - t0)
+        if t_s <= t0:
+            return float(self.x[0]), 0.0
+        if t_s >= t1:
+            return float(self.x[-1]), 0.0
+        i = bisect.bisect_right(self._tl, t_s) - 1
+        a = (t_s - self._tl[i]) / (self._tl[i + 1] - self._tl[i])
+        x = self.x[i] + a * (self.x[i + 1] - self.x[i])
+        return float(x), float((self.x[i + 1] - self.x[i]) / (self._tl[i + 1] - self._tl[i]))
+
+
+def read_trajectory_csv(path: str | Path, t_col: str = "t_s", x_col: str = "xm_m") -> tuple[np.ndarray, np.ndarray]:
+    """Read (t, x) columns; every problem is a one-line InputFileError naming file, row and value."""
+    p = Path(path)
+    try:
+        with p.open(newline="") as fh:
+            reader = csv.DictReader(fh)
+            cols = reader.fieldnames or []
+            for c in (t_col, x_col):
+                if c not in cols:
+                    raise InputFileError(f"{p}: no column {c!r} (columns: {', '.join(cols) or 'none'})")
+            ts, xs = [], []
+            for row_no, row in enumerate(reader, start=2):
+                try:
+                    t, x = float(row[t_col]), float(row[x_col])
+                except (TypeError, ValueError):
+                    raise InputFileError(f"{p}:{row_no}: {t_col}={row[t_col]!r}, {x_col}={row[x_col]!r}: not numbers") from None
+                if not (math.isfinite(t) and math.isfinite(x)):
+                    raise InputFileError(f"{p}:{row_no}: non-finite value ({t_col}={t}, {x_col}={x})")
+                if ts and t <= ts[-1]:
+                    raise InputFileError(f"{p}:{row_no}: {t_col}={t} does not increase (previous {ts[-1]})")
+                ts.append(t)
+                xs.append(x)
+    except OSError as e:
+        raise InputFileError(f"{p}: cannot read ({e.strerror})") from None
+    if len(ts) < 2:
+        raise InputFileError(f"{p}: needs at least two rows of {t_col}, {x_col}")
+    return np.array(ts), np.array(xs)
+
+
+SOURCES = ("script", "replay")
+
+
+def make_source(p: OperatorParams, contact_m: float, ks_N_per_m: float, rng: np.random.Generator) -> OperatorSource:
+    if p.source == "script":
+        return ScriptedTask(p.script, contact_m, ks_N_per_m, rng)
+    assert p.replay.file is not None  # OperatorParams.check guarantees it
+    return ReplayedTrajectory.from_csv(p.replay.file, p.replay.loop)

@@ -1,0 +1,66 @@
+"""The slave's core: x_m* in -> u (Eq. 15) -> plant -> (x_s, F_s) out. Sans-I/O.
+
+Per tick at time t: read x_s(t) and F_s(t), compute u = sat(K (x_m* - x_s)) from the newest master
+position received (held through losses; older packets ignored), emit (x_s, F_s) stamped t, then
+integrate the plant from t to t + period with u held (the valve input is a zero-order hold).
+Before the first master packet the slave holds its initial position.
+"""
+
+from __future__ import annotations
+
+from common.control import ControlParams
+from common.messages import MasterState, SlaveState
+from common.errors import ConfigError
+from slave.plant import S_P1, S_P2, S_V, S_X, Plant, sensor_force_N, step
+
+SLAVE_TRACE_COLUMNS = ("t_s", "xs_m", "vs_m_per_s", "fs_N", "u_V", "xm_rx_m", "p1_Pa", "p2_Pa", "m2s_rx")
+
+
+class SlaveCore:
+    def __init__(self, control: ControlParams, plant: Plant, period_s: float, t0_s: float = 0.0,
+                 record: bool = True) -> None:
+        self.c = control
+        self.plant = plant
+        self.period_s = period_s
+        self.t0_s = t0_s
+        self._k = 0
+        self.next_deadline_s = t0_s
+        self.state = plant.new_state()
+        self.xm_rx = float(self.state[S_X])
+        self._rx_seq = -1
+        self._rx_new = 0
+        self._seq = 0
+        self.u = 0.0
+        self.trace: list[tuple] | None = [] if record else None
+        n_sub = round(period_s / plant.params.substep_s)
+        if n_sub < 1 or abs(n_sub * plant.params.substep_s - period_s) > 1e-9:
+            raise ConfigError("plant.substep_s", plant.params.substep_s,
+                              f"must divide the control period {period_s * 1e3:g} ms into whole substeps")
+        self._n_sub = n_sub
+        self._h = period_s / n_sub
+        self._p = plant.p
+
+    def on_master_state(self, msg: MasterState, now_s: float) -> None:
+        if msg.seq <= self._rx_seq:
+            return
+        self._rx_seq = msg.seq
+        self._rx_new += 1
+        self.xm_rx = msg.x_m
+
+    def tick(self, now_s: float) -> SlaveState:
+        s = self.state
+        x = float(s[S_X])
+        f = sensor_force_N(s, self._p)
+        c = self.c
+        u = c.K_V_per_m * (self.xm_rx - x)
+        u = c.u_max_V if u > c.u_max_V else (-c.u_max_V if u < -c.u_max_V else u)
+        self.u = u
+        if self.trace is not None:
+            self.trace.append((now_s, x, float(s[S_V]), f, u, self.xm_rx, float(s[S_P1]), float(s[S_P2]), self._rx_new))
+        self._rx_new = 0
+        msg = SlaveState(self._seq, now_s, x, f)
+        self._seq += 1
+        step(s, u, self._n_sub, self._h, self._p)
+        self._k += 1
+        self.next_deadline_s = self.t0_s + self._k * self.period_s
+        return msg

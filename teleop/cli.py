@@ -1,0 +1,101 @@
+"""``teleop``: one entry point, subcommands registered from their own modules.
+
+Every subcommand that takes a scenario takes ``--set key.path=value`` (repeatable) and ``--seed N``;
+every one that reports numbers takes ``--json``. User mistakes (``TeleopError``) become one line on
+stderr and exit code 2 -- never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from common.errors import TeleopError
+
+# Each module defines register(subparsers) -> None, adding a parser with set_defaults(func=...).
+COMMAND_MODULES = (
+    "teleop.cmd_sim",
+    "teleop.cmd_scenarios",
+    "teleop.cmd_sweep",
+)
+
+
+def add_scenario_args(p: argparse.ArgumentParser, *, scenario_default: str | None = None) -> None:
+    if scenario_default is None:
+        p.add_argument("scenario", help="scenario name (see `teleop scenarios`) or a YAML file")
+    else:
+        p.add_argument("scenario", nargs="?", default=scenario_default,
+                       help=f"scenario name or YAML file (default {scenario_default})")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a setting, e.g. --set plant.ks_N_per_m=30000 (repeatable)")
+    p.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
+    p.add_argument("--duration", type=positive_float, default=None, metavar="S",
+                   help="trial length in seconds (default: the scenario's)")
+
+
+def add_json_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--json", action="store_true", help="print the results as JSON")
+
+
+def positive_float(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(x) or x <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be a positive number")
+    return x
+
+
+def scenario_from_args(args: argparse.Namespace):  # -> Scenario (import kept lazy: CLI start-up)
+    from common.scenario import load_scenario
+
+    overrides = list(args.overrides)
+    if getattr(args, "duration", None) is not None:
+        overrides.append(f"duration_s={args.duration}")
+    return load_scenario(args.scenario, overrides, args.seed)
+
+
+def print_json(data: Any) -> None:
+    json.dump(data, sys.stdout, indent=2, default=_json_default)
+    sys.stdout.write("\n")
+
+
+def _json_default(o: Any) -> Any:
+    if hasattr(o, "tolist"):
+        return o.tolist()
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="teleop", description="Wireless bilateral teleoperation emulator")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    func: Callable[[argparse.Namespace], int] = args.func
+    try:
+        return int(func(args) or 0)
+    except TeleopError as e:
+        print(f"teleop {args.command}: error: {e}", file=sys.stderr)
+        return e.exit_code
+    except KeyboardInterrupt:
+        print(f"teleop {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

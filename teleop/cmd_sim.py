@@ -1,0 +1,93 @@
+"""``teleop sim SCENARIO``: one trial in virtual time; the six indices, the region, the losses."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from teleop.cli import add_json_arg, add_scenario_args, print_json, scenario_from_args
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("sim", help="run one trial in virtual time (faster than real time)")
+    add_scenario_args(p, scenario_default="S3")
+    add_json_arg(p)
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="also write trace.csv, plot.png and summary.json into DIR")
+    p.set_defaults(func=run)
+
+
+def trial_trace(res) -> dict:
+    """The combined per-tick trace (master time base) written as trace.csv."""
+    import numpy as np
+
+    m, s = res.master, res.slave
+    t = m["t_s"]
+    return {
+        "t_s": t,
+        "xm_m": m["xm_m"],
+        "xs_m": np.interp(t, s["t_s"], s["xs_m"]),
+        "fm_N": m["fm_N"],
+        "fs_N": np.interp(t, s["t_s"], s["fs_N"]),
+        "u_V": np.interp(t, s["t_s"], s["u_V"]),
+        "m2s_rx": np.interp(t, s["t_s"], s["m2s_rx"]),
+        "s2m_rx": m["s2m_rx"],
+    }
+
+
+def write_outputs(res, out: Path) -> None:
+    from analysis.plots import plot_trial
+    from analysis.trace_io import write_columns_csv
+
+    out.mkdir(parents=True, exist_ok=True)
+    tr = trial_trace(res)
+    write_columns_csv(out / "trace.csv", tr)
+    plot_trial(out / "plot.png", tr, res.scenario.control.H,
+               f"{res.scenario.name}: {res.scenario.channel.model}, seed {res.seed}, region {res.region}")
+    (out / "summary.json").write_text(json.dumps(res.summary(), indent=2) + "\n")
+
+
+def run(args: argparse.Namespace) -> int:
+    from teleop.twin import run_trial
+
+    scn = scenario_from_args(args)
+    res = run_trial(scn)
+    if args.out is not None:
+        write_outputs(res, args.out)
+    if args.json:
+        print_json(res.summary())
+        return 0
+    print_human(res, args.out)
+    return 0
+
+
+def print_human(res, out: Path | None) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    from analysis.indices import INDEX_NAMES
+
+    th = res.scenario.indices.thresholds
+    binding = res.indices.binding(th)
+    c = Console()
+    tab = Table(title=f"{res.scenario.name} — {res.duration_s:g} s, seed {res.seed}, "
+                      f"channel {res.scenario.channel.model}")
+    for col in ("index", "value", "lower", "upper", ""):
+        tab.add_column(col, justify="right" if col not in ("index", "") else "left")
+    units = {"ise_x": "mm²·s", "iae_x": "mm·s", "mmo_x": "mm", "ise_F": "N²·s", "iae_F": "N·s", "mmo_F": "N"}
+    th_map = {"ise_x": th.ise_x_mm2s, "iae_x": th.iae_x_mms, "mmo_x": th.mmo_x_mm,
+              "ise_F": th.ise_F_N2s, "iae_F": th.iae_F_Ns, "mmo_F": th.mmo_F_N}
+    vals = res.indices.as_dict()
+    for name in INDEX_NAMES:
+        lo, hi = th_map[name]
+        v = vals[name]
+        mark = "over upper" if v > hi else ("over lower" if v > lo else "ok")
+        tab.add_row(f"{name} ({units[name]})", f"{v:.4g}", f"{lo:g}", f"{hi:g}", mark)
+    c.print(tab)
+    loss = res.loss()
+    c.print(f"region: [bold]{res.region}[/bold]   loss m2s {loss['m2s'] * 100:.2f} %   "
+            f"s2m {loss['s2m'] * 100:.2f} %   ({res.duration_s / res.wall_s:.0f}x real time)")
+    del binding
+    if out is not None:
+        c.print(f"wrote {out}/trace.csv, plot.png, summary.json")

@@ -1,0 +1,144 @@
+"""The virtual-time twin: master, channel and slave cores wired together without sockets.
+
+Time jumps from one deadline to the next (trio's MockClock idea), so a trial runs as fast as the
+CPU allows; the cores are the very objects the real-time processes run. Order of work at one
+instant t (documented because it decides a tick of latency): due deliveries, then the master's
+tick, then the slave's tick; a zero-delay packet offered at t is delivered at t, so the slave's
+tick at t already sees the master's x_m(t), while the master sees the slave's reply at t + period.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from analysis.indices import Indices, compute_indices
+from common.clock import VirtualClock
+from common.rng import stream
+from common.scenario import Scenario
+from master.core import MASTER_TRACE_COLUMNS, MasterCore
+from master.operator import make_source
+from netem.link import ChannelModel, Delivery, Direction, DirectionStats, Frame
+from netem.models import REGISTRY
+from slave.core import SLAVE_TRACE_COLUMNS, SlaveCore
+from slave.plant import Plant
+
+
+@dataclass
+class Cores:
+    master: MasterCore
+    slave: SlaveCore
+    channel: ChannelModel
+
+
+@dataclass
+class TrialResult:
+    scenario: Scenario
+    seed: int
+    duration_s: float
+    master: dict[str, np.ndarray]
+    slave: dict[str, np.ndarray]
+    stats: dict[Direction, DirectionStats]
+    indices: Indices
+    region: str
+    wall_s: float
+    extra: dict = field(default_factory=dict)
+
+    def loss(self) -> dict[str, float]:
+        return {d.label: self.stats[d].loss_ratio for d in Direction}
+
+    def summary(self) -> dict:
+        th = self.scenario.indices.thresholds
+        return {
+            "scenario": self.scenario.name,
+            "seed": self.seed,
+            "duration_s": self.duration_s,
+            "channel": self.scenario.channel.model,
+            "indices": self.indices.as_dict(),
+            "region": self.region,
+            "binding": self.indices.binding(th),
+            "loss": self.loss(),
+            "packets": {d.label: {"offered": s.offered, "delivered": s.delivered, "lost": dict(s.lost)}
+                        for d, s in self.stats.items()},
+            "wall_s": self.wall_s,
+            "realtime_factor": self.duration_s / self.wall_s if self.wall_s > 0 else None,
+        }
+
+
+def build_cores(scn: Scenario, seed: int, record: bool = True) -> Cores:
+    period = scn.traffic.period_s
+    source = make_source(scn.operator, scn.plant.contact_m, scn.plant.ks_N_per_m, stream(seed, "operator"))
+    master = MasterCore(scn.control, scn.master, source, period, record=record)
+    slave = SlaveCore(scn.control, Plant(scn.plant), period, record=record)
+    rngs = {Direction.M2S: stream(seed, "channel_m2s"), Direction.S2M: stream(seed, "channel_s2m")}
+    channel = REGISTRY[scn.channel.model](scn.channel, rngs, scn.traffic.rate_hz)
+    return Cores(master, slave, channel)
+
+
+def run_cores(cores: Cores, t_end_s: float, payload_B: int, clock: VirtualClock | None = None) -> None:
+    """Step the three cores in virtual time until ``t_end_s`` (exclusive)."""
+    clock = clock or VirtualClock()
+    master, slave, channel = cores.master, cores.slave, cores.channel
+    m2s, s2m = Direction.M2S, Direction.S2M
+    inf = float("inf")
+
+    def deliver(dvs: list[Delivery]) -> None:
+        for dv in dvs:
+            f = dv.frame
+            if f.direction is m2s:
+                slave.on_master_state(f.payload, dv.t_s)  # type: ignore[arg-type]
+            else:
+                master.on_slave_state(f.payload, dv.t_s)  # type: ignore[arg-type]
+
+    def pump(t: float) -> None:
+        tc = channel.next_deadline_s()
+        if tc is not None and tc <= t:
+            deliver(channel.advance(t))
+
+    while True:
+        tm = master.next_deadline_s
+        ts = slave.next_deadline_s
+        tc = channel.next_deadline_s()
+        t = min(tm, ts, inf if tc is None else tc)
+        if t >= t_end_s:
+            break
+        clock.advance_to(t)
+        pump(t)
+        if tm <= t:
+            msg = master.tick(t)
+            channel.offer(Frame(m2s, msg.seq, t, payload_B, msg), t)
+            pump(t)
+        if ts <= t:
+            smsg = slave.tick(t)
+            channel.offer(Frame(s2m, smsg.seq, t, payload_B, smsg), t)
+            pump(t)
+
+
+def columns(rows: list[tuple], names: tuple[str, ...]) -> dict[str, np.ndarray]:
+    arr = np.asarray(rows, dtype=np.float64).reshape(-1, len(names))
+    return {n: arr[:, i] for i, n in enumerate(names)}
+
+
+def indices_from_traces(scn: Scenario, master: dict[str, np.ndarray], slave: dict[str, np.ndarray]) -> Indices:
+    """Indices on the master's time stamps, slave signals interpolated onto them (exact in the twin)."""
+    t = master["t_s"]
+    xs = np.interp(t, slave["t_s"], slave["xs_m"])
+    fs = np.interp(t, slave["t_s"], slave["fs_N"])
+    return compute_indices(t, master["xm_m"], xs, master["fm_N"], fs, scn.control.H, scn.indices)
+
+
+def run_trial(scn: Scenario, seed: int | None = None, duration_s: float | None = None) -> TrialResult:
+    seed = scn.seed if seed is None else seed
+    T = scn.duration_s if duration_s is None else duration_s
+    cores = build_cores(scn, seed)
+    w0 = time.perf_counter()
+    run_cores(cores, T, scn.traffic.payload_B)
+    wall = time.perf_counter() - w0
+    assert cores.master.trace is not None and cores.slave.trace is not None
+    m = columns(cores.master.trace, MASTER_TRACE_COLUMNS)
+    s = columns(cores.slave.trace, SLAVE_TRACE_COLUMNS)
+    idx = indices_from_traces(scn, m, s)
+    region = idx.region(scn.indices.thresholds)
+    return TrialResult(scn, seed, T, m, s, cores.channel.stats, idx, region, wall)
