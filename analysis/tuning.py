@@ -45,7 +45,8 @@ def main() -> int:
     k_crit = None
     for K in range(1000, 4001, 100):
         s = trial_stats([f"control.K_V_per_m={K}", "control.G_N_per_m=0"])
-        print(f"{K:9d} {s['ise_x']:6.2f} {s['iae_x']:6.2f} {s['mmo_x']:6.3f} {s['u_peak_V']:9.2f} {s['acceptable']:6.2f}")
+        print(f"{K:9d} {s['ise_x']:6.2f} {s['iae_x']:6.2f} {s['mmo_x']:6.3f} {s['u_peak_V']:9.2f}"
+              f" {s['acceptable']:6.2f}")
         if unstable(s, u_max):
             k_crit = K
             break

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 
@@ -11,10 +12,8 @@ from bench.report import Row
 def _pin_one_core() -> None:
     # "on one core": the loop is single-threaded anyway; pinning keeps numba/BLAS from spreading.
     if hasattr(os, "sched_setaffinity"):
-        try:
+        with contextlib.suppress(OSError):
             os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
-        except OSError:
-            pass
 
 
 def rows(repeats: int = 3) -> list[Row]:

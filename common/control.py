@@ -9,8 +9,8 @@ from common.schema import spec
 
 @dataclass(frozen=True)
 class ControlParams:
-    K_V_per_m: float = field(default=1600.0, metadata=spec(ge=0, doc="slave gain, Eq. 15 (valve volts per metre of error)"))
+    K_V_per_m: float = field(default=1600.0, metadata=spec(ge=0, doc="slave gain, Eq. 15 (valve V per m of error)"))
     u_max_V: float = field(default=10.0, metadata=spec(gt=0, doc="servovalve rated input (saturation)"))
     H: float = field(default=1e-3, metadata=spec(gt=0, doc="force scale, Eq. 16 (master N per slave N)"))
-    G_N_per_m: float = field(default=1.5, metadata=spec(ge=0, doc="position-error gain, Eq. 16 (master N per slave-frame m)"))
+    G_N_per_m: float = field(default=1.5, metadata=spec(ge=0, doc="position-error gain, Eq. 16 (N per slave-frame m)"))
     f_max_N: float = field(default=3.3, metadata=spec(gt=0, doc="clamp on |F_m|: the Omni's peak force"))

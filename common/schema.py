@@ -82,13 +82,13 @@ def _join(path: str, name: str) -> str:
 def _convert(tp: Any, value: Any, path: str, meta: Mapping[str, Any]) -> Any:
     origin = get_origin(tp)
     if origin in (Union, types.UnionType):
-        args = [a for a in get_args(tp) if a is not type(None)]
+        members = [a for a in get_args(tp) if a is not type(None)]
         if value is None:
             if type(None) in get_args(tp):
                 return None
             raise ConfigError(path, value, "a value is required")
         errors = []
-        for a in args:
+        for a in members:
             try:
                 return _convert(a, value, path, meta)
             except ConfigError as e:
@@ -103,6 +103,7 @@ def _convert(tp: Any, value: Any, path: str, meta: Mapping[str, Any]) -> Any:
         if not isinstance(value, list | tuple):
             raise ConfigError(path, value, "expected a list")
         args = get_args(tp)
+        items: list[Any]
         if origin is tuple and args and args[-1] is not Ellipsis:
             if len(value) != len(args):
                 raise ConfigError(path, value, f"expected a list of {len(args)} values")

@@ -148,12 +148,14 @@ def read_trajectory_csv(path: str | Path, t_col: str = "t_s", x_col: str = "xm_m
             for c in (t_col, x_col):
                 if c not in cols:
                     raise InputFileError(f"{p}: no column {c!r} (columns: {', '.join(cols) or 'none'})")
-            ts, xs = [], []
+            ts: list[float] = []
+            xs: list[float] = []
             for row_no, row in enumerate(reader, start=2):
                 try:
                     t, x = float(row[t_col]), float(row[x_col])
                 except (TypeError, ValueError):
-                    raise InputFileError(f"{p}:{row_no}: {t_col}={row[t_col]!r}, {x_col}={row[x_col]!r}: not numbers") from None
+                    bad = f"{t_col}={row[t_col]!r}, {x_col}={row[x_col]!r}"
+                    raise InputFileError(f"{p}:{row_no}: {bad}: not numbers") from None
                 if not (math.isfinite(t) and math.isfinite(x)):
                     raise InputFileError(f"{p}:{row_no}: non-finite value ({t_col}={t}, {x_col}={x})")
                 if ts and t <= ts[-1]:

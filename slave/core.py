@@ -9,8 +9,8 @@ Before the first master packet the slave holds its initial position.
 from __future__ import annotations
 
 from common.control import ControlParams
-from common.messages import MasterState, SlaveState
 from common.errors import ConfigError
+from common.messages import MasterState, SlaveState
 from slave.plant import S_P1, S_P2, S_V, S_X, Plant, sensor_force_N, step
 
 SLAVE_TRACE_COLUMNS = ("t_s", "xs_m", "vs_m_per_s", "fs_N", "u_V", "xm_rx_m", "p1_Pa", "p2_Pa", "m2s_rx")

@@ -22,7 +22,9 @@ class FrictionParams:
     model: str = field(default="karnopp", metadata=spec(doc="karnopp | viscous_only"))
     v_th_m_per_s: float = field(default=0.005, metadata=spec(gt=0, doc="stick band half-width"))
     static_pos_N: float = field(default=985.42, metadata=spec(ge=0, doc="breakaway, v >= 0"))
-    static_neg_N: float = field(default=726.97, metadata=spec(ge=0, doc="breakaway, v < 0 (magnitude)"))
+    static_neg_N: float = field(
+        default=726.97, metadata=spec(ge=0, doc="breakaway, v < 0 (magnitude)")
+    )
     # Stribeck / viscous branches of Eq. 13, as written in the paper (N and N*s/m).
     pos_fast: tuple[float, float] = (513.2, 1219.1)      # v > v_pos_knee: a + b*v
     pos_slow: tuple[float, float] = (1015.4, -5996.6)    # v_th <= v <= v_pos_knee
@@ -55,7 +57,9 @@ class PlantParams:
     v2_line_m3: float = field(default=8.87e-5, metadata=spec(gt=0, doc="line volume, chamber 2"))
     w_m2_per_m: float = field(default=0.0207, metadata=spec(gt=0, doc="orifice area gradient w"))
     kv_m_per_V: float = field(default=4.06e-5, metadata=spec(gt=0, doc="spool position gain"))
-    omega_v_Hz: float = field(default=175.0, metadata=spec(gt=0, doc="valve natural frequency (Hz; x 2*pi inside)"))
+    omega_v_Hz: float = field(
+        default=175.0, metadata=spec(gt=0, doc="valve natural frequency (Hz; x 2*pi inside)")
+    )
     zeta_v: float = field(default=0.5, metadata=spec(gt=0, doc="valve damping ratio"))
     beta_Pa: float = field(default=689e6, metadata=spec(gt=0, doc="bulk modulus"))
     cd: float = field(default=0.6, metadata=spec(gt=0, le=1, doc="discharge coefficient"))
@@ -71,7 +75,9 @@ class PlantParams:
 
     def check(self, path: str) -> None:
         if not 0 <= self.x0_m <= self.stroke_m:
-            raise ConfigError(f"{path}.x0_m", self.x0_m, f"must lie in [0, stroke_m={self.stroke_m}]")
+            raise ConfigError(
+                f"{path}.x0_m", self.x0_m, f"must lie in [0, stroke_m={self.stroke_m}]"
+            )
         if self.pr_Pa >= self.ps_Pa:
             raise ConfigError(f"{path}.pr_Pa", self.pr_Pa, "must be below ps_Pa")
         if self.friction.stick_tau_s < self.substep_s:

@@ -22,6 +22,7 @@ COMMAND_MODULES = (
     "teleop.cmd_sim",
     "teleop.cmd_scenarios",
     "teleop.cmd_sweep",
+    "netem.cli",
 )
 
 

@@ -16,12 +16,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from common.scenario import load_scenario, scenario_names
 
-    rows = []
+    rows: list[dict] = []
     for name in scenario_names():
         s = load_scenario(name)
-        r = s.channel.radio
+        radio = s.channel.radio
         rows.append({"name": name, "description": s.description, "channel": s.channel.model,
-                     "n": r.n, "pt_mW": r.pt_mW, "d_m": r.d_m, "rate_hz": s.traffic.rate_hz,
+                     "n": radio.n, "pt_mW": radio.pt_mW, "d_m": radio.d_m, "rate_hz": s.traffic.rate_hz,
                      "expected_region": s.expected_region})
     if args.json:
         print_json(rows)

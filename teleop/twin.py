@@ -5,6 +5,8 @@ CPU allows; the cores are the very objects the real-time processes run. Order of
 instant t (documented because it decides a tick of latency): due deliveries, then the master's
 tick, then the slave's tick; a zero-delay packet offered at t is delivered at t, so the slave's
 tick at t already sees the master's x_m(t), while the master sees the slave's reply at t + period.
+Instants closer than ``SIMULTANEOUS_S`` count as one: t0 + 5 ms of delay and the tick k*1 ms that
+it lands on differ only by float rounding, and must not slip a whole tick apart.
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ from netem.link import ChannelModel, Delivery, Direction, DirectionStats, Frame
 from netem.models import REGISTRY
 from slave.core import SLAVE_TRACE_COLUMNS, SlaveCore
 from slave.plant import Plant
+
+SIMULTANEOUS_S = 1e-12
 
 
 @dataclass
@@ -94,8 +98,8 @@ def run_cores(cores: Cores, t_end_s: float, payload_B: int, clock: VirtualClock 
 
     def pump(t: float) -> None:
         tc = channel.next_deadline_s()
-        if tc is not None and tc <= t:
-            deliver(channel.advance(t))
+        if tc is not None and tc <= t + SIMULTANEOUS_S:
+            deliver(channel.advance(t + SIMULTANEOUS_S))
 
     while True:
         tm = master.next_deadline_s
@@ -106,11 +110,11 @@ def run_cores(cores: Cores, t_end_s: float, payload_B: int, clock: VirtualClock 
             break
         clock.advance_to(t)
         pump(t)
-        if tm <= t:
+        if tm <= t + SIMULTANEOUS_S:
             msg = master.tick(t)
             channel.offer(Frame(m2s, msg.seq, t, payload_B, msg), t)
             pump(t)
-        if ts <= t:
+        if ts <= t + SIMULTANEOUS_S:
             smsg = slave.tick(t)
             channel.offer(Frame(s2m, smsg.seq, t, payload_B, smsg), t)
             pump(t)

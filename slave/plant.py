@@ -1,0 +1,318 @@
+"""The slave: a valve-controlled double-rod hydraulic actuator against a spring (Eqs. 6-14).
+
+Theory of operation
+-------------------
+The model is const and the state lives outside it (Drake's rule). The state is a float64 array
+of ``N_STATE`` entries, indexed by the ``S_*`` constants; the parameters are the float64 array of
+``PlantParams.to_array()``, indexed by the ``P_*`` constants. Every kernel is a numba free
+function on those two arrays:
+
+    derivatives(state, u_V, p, out)   # the right-hand side the integrator sees
+    step(state, u_V, n_sub, h_s, p)   # n_sub RK4 substeps of h_s, u_V held, in place
+    sensor_force_N(state, p)          # F_s, Eq. 12, what the force sensor reads
+
+``Plant`` is the thin Python face of the kernels for the slave process, and ``warm_up()`` compiles
+(or loads from the cache) every kernel before a real-time loop starts.
+
+Sign convention: u > 0 moves the spool to x_v > 0, which connects chamber 1 (cap end, volume
+A*x + V1bar) to supply and chamber 2 to tank, so the piston extends (x increases). F_s >= 0
+pushes back against extension.
+
+Where this differs from the paper's equations, and why, is in docs/plant.md. In short: a
+regularised, sign-preserving orifice; Eq. 13 read as Karnopp with a stick band that really
+sticks; the spring placed at ``contact_m``; chamber pressures confined to [Pr, Ps]; inelastic
+end-stops at 0 and L.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from slave.params import PlantParams
+
+# State indices.
+S_X = 0  # piston position from the cap end, m (0..L)
+S_V = 1  # piston velocity, m/s
+S_P1 = 2  # chamber 1 (cap side) pressure, Pa
+S_P2 = 3  # chamber 2 pressure, Pa
+S_XV = 4  # spool position, m
+S_VV = 5  # spool velocity, m/s
+N_STATE = 6
+
+# Parameter indices: the order of PlantParams.to_array().
+P_PS = 0  # supply pressure, Pa
+P_PR = 1  # tank pressure, Pa
+P_MS = 2  # moving mass, kg
+P_D = 3  # viscous damping D, N*s/m
+P_L = 4  # stroke L, m
+P_A = 5  # piston area A, m^2
+P_V1 = 6  # line volume of chamber 1, m^3
+P_V2 = 7  # line volume of chamber 2, m^3
+P_W = 8  # orifice area gradient w, m^2/m
+P_KV = 9  # spool position gain, m/V
+P_WV = 10  # valve natural frequency, rad/s
+P_ZV = 11  # valve damping ratio
+P_BETA = 12  # bulk modulus, Pa
+P_CD = 13  # discharge coefficient
+P_RHO = 14  # fluid density, kg/m^3
+P_KS = 15  # environment stiffness, N/m
+P_CONTACT = 16  # spring contact position, m
+P_PCR = 17  # orifice regularisation pressure, Pa
+P_KARNOPP = 18  # 1.0: Karnopp dry friction (Eq. 13); 0.0: viscous only
+P_VTH = 19  # stick band half-width, m/s
+P_FS_POS = 20  # breakaway force towards +x, N
+P_FS_NEG = 21  # breakaway force towards -x (magnitude), N
+P_PF_A = 22  # v > v_pos_knee: F_f = a + b*v
+P_PF_B = 23
+P_PSL_A = 24  # v_th <= v <= v_pos_knee
+P_PSL_B = 25
+P_NSL_A = 26  # -v_neg_knee <= v <= -v_th
+P_NSL_B = 27
+P_NF_A = 28  # v < -v_neg_knee
+P_NF_B = 29
+P_VKNEE_POS = 30  # m/s
+P_VKNEE_NEG = 31  # m/s (magnitude)
+P_STICK_TAU = 32  # stick band velocity relaxation, s
+N_PARAMS = 33
+
+# A substep that crosses an edge of the stick band is redone as this many shorter ones.
+N_FINE = 10
+
+
+@numba.njit(cache=True)
+def _orifice(dp, p_cr):
+    """sqrt(|dp|)*sign(dp), regularised to a straight line for |dp| << p_cr (finite slope)."""
+    return dp / math.sqrt(math.sqrt(dp * dp + p_cr * p_cr))
+
+
+@numba.njit(cache=True)
+def _friction_N(v, f_u, p):
+    """Eq. 13 as Karnopp: the force of the walls on the piston, positive against +x motion."""
+    v_th = p[P_VTH]
+    if v >= v_th:
+        if v > p[P_VKNEE_POS]:
+            return p[P_PF_A] + p[P_PF_B] * v
+        return p[P_PSL_A] + p[P_PSL_B] * v
+    if v <= -v_th:
+        if v < -p[P_VKNEE_NEG]:
+            return p[P_NF_A] + p[P_NF_B] * v
+        return p[P_NSL_A] + p[P_NSL_B] * v
+    # Stick band, whatever the sign of v: the walls supply whatever force keeps the piston still,
+    # up to breakaway. "Still" includes cancelling D*v and the residual velocity itself (with
+    # time constant stick_tau), otherwise a stuck piston creeps at up to v_th for m/D = 0.25 s.
+    f_hold = f_u - p[P_D] * v + p[P_MS] * v / p[P_STICK_TAU]
+    return min(max(f_hold, -p[P_FS_NEG]), p[P_FS_POS])
+
+
+@numba.njit(cache=True)
+def _rhs(x, v, p1, p2, xv, vv, u, p):
+    """Time derivatives of the six states, with the end-stop and pressure-bound constraints."""
+    ps = p[P_PS]
+    pr = p[P_PR]
+    area = p[P_A]
+    stroke = p[P_L]
+    # End-stops: a piston at a stop and pressed into it is at rest there (inelastic impact).
+    at_lo = x <= 0.0
+    at_hi = x >= stroke
+    if (at_lo and v < 0.0) or (at_hi and v > 0.0):
+        v = 0.0
+
+    # Servovalve, Eq. 14.
+    wv = p[P_WV]
+    dvv = wv * wv * (p[P_KV] * u - xv) - 2.0 * p[P_ZV] * wv * vv
+
+    # Orifices, Eqs. 6-7 (paper's constant cd/sqrt(rho), no factor 2), regularised.
+    kq = p[P_CD] / math.sqrt(p[P_RHO]) * p[P_W] * xv
+    p_cr = p[P_PCR]
+    if xv >= 0.0:  # 1 <- supply, 2 -> tank
+        q1 = kq * _orifice(ps - p1, p_cr)
+        q2 = kq * _orifice(p2 - pr, p_cr)
+    else:  # 1 -> tank, 2 <- supply (kq < 0)
+        q1 = kq * _orifice(p1 - pr, p_cr)
+        q2 = kq * _orifice(ps - p2, p_cr)
+
+    # Continuity, Eqs. 9-10; a pressure at a bound cannot move past it.
+    beta = p[P_BETA]
+    dp1 = beta / (area * x + p[P_V1]) * (q1 - area * v)
+    dp2 = beta / (area * (stroke - x) + p[P_V2]) * (-q2 + area * v)
+    if (p1 <= pr and dp1 < 0.0) or (p1 >= ps and dp1 > 0.0):
+        dp1 = 0.0
+    if (p2 <= pr and dp2 < 0.0) or (p2 >= ps and dp2 > 0.0):
+        dp2 = 0.0
+
+    # Piston, Eq. 11, with the spring of Eq. 12 and the friction of Eq. 13.
+    contact = p[P_CONTACT]
+    f_s = p[P_KS] * (x - contact) if x > contact else 0.0
+    f_u = area * (p1 - p2) - f_s
+    f_f = _friction_N(v, f_u, p) if p[P_KARNOPP] != 0.0 else 0.0
+    acc = (f_u - p[P_D] * v - f_f) / p[P_MS]
+    if (at_lo and v <= 0.0 and acc < 0.0) or (at_hi and v >= 0.0 and acc > 0.0):
+        acc = 0.0
+    return v, acc, dp1, dp2, vv, dvv
+
+
+@numba.njit(cache=True)
+def derivatives(state, u_V, p, out):
+    """Write d(state)/dt into ``out``: the right-hand side ``step`` integrates."""
+    d = _rhs(state[S_X], state[S_V], state[S_P1], state[S_P2], state[S_XV], state[S_VV], u_V, p)
+    for i in range(N_STATE):
+        out[i] = d[i]
+
+
+@numba.njit(cache=True)
+def _rk4(x, v, p1, p2, xv, vv, u, h, p):
+    """One classical RK4 step of ``_rhs``, without projection."""
+    h2 = 0.5 * h
+    a0, a1, a2, a3, a4, a5 = _rhs(x, v, p1, p2, xv, vv, u, p)
+    b0, b1, b2, b3, b4, b5 = _rhs(
+        x + h2 * a0, v + h2 * a1, p1 + h2 * a2, p2 + h2 * a3, xv + h2 * a4, vv + h2 * a5, u, p
+    )
+    c0, c1, c2, c3, c4, c5 = _rhs(
+        x + h2 * b0, v + h2 * b1, p1 + h2 * b2, p2 + h2 * b3, xv + h2 * b4, vv + h2 * b5, u, p
+    )
+    d0, d1, d2, d3, d4, d5 = _rhs(
+        x + h * c0, v + h * c1, p1 + h * c2, p2 + h * c3, xv + h * c4, vv + h * c5, u, p
+    )
+    h6 = h / 6.0
+    return (
+        x + h6 * (a0 + 2.0 * (b0 + c0) + d0),
+        v + h6 * (a1 + 2.0 * (b1 + c1) + d1),
+        p1 + h6 * (a2 + 2.0 * (b2 + c2) + d2),
+        p2 + h6 * (a3 + 2.0 * (b3 + c3) + d3),
+        xv + h6 * (a4 + 2.0 * (b4 + c4) + d4),
+        vv + h6 * (a5 + 2.0 * (b5 + c5) + d5),
+    )
+
+
+@numba.njit(cache=True)
+def _project(x, v, p1, p2, p):
+    """Back onto the admissible set: x in [0, L] (no velocity into a stop), P in [Pr, Ps]."""
+    if x <= 0.0:
+        x = 0.0
+        v = max(v, 0.0)
+    elif x >= p[P_L]:
+        x = p[P_L]
+        v = min(v, 0.0)
+    pr = p[P_PR]
+    ps = p[P_PS]
+    return x, v, min(max(p1, pr), ps), min(max(p2, pr), ps)
+
+
+@numba.njit(cache=True)
+def _band(v, p):
+    """Which branch of Eq. 13 the velocity is on: -1, 0 (stick band) or +1."""
+    if v >= p[P_VTH]:
+        return 1
+    if v <= -p[P_VTH]:
+        return -1
+    return 0
+
+
+@numba.njit(cache=True)
+def step(state, u_V, n_sub, h_s, p):
+    """Advance ``state`` in place by ``n_sub`` RK4 substeps of ``h_s``, holding ``u_V``.
+
+    Scalars only (no array is allocated). After each substep the state is projected back onto
+    its admissible set. A substep across an edge of the stick band (where Karnopp friction
+    jumps) is redone as ``N_FINE`` shorter ones: a fixed step is only first-order accurate across
+    a jump, and the piston crosses the whole band in ~25 us when it reverses under full force.
+    """
+    x = state[S_X]
+    v = state[S_V]
+    p1 = state[S_P1]
+    p2 = state[S_P2]
+    xv = state[S_XV]
+    vv = state[S_VV]
+    karnopp = p[P_KARNOPP] != 0.0
+    h_fine = h_s / N_FINE
+    for _ in range(n_sub):
+        nx, nv, np1, np2, nxv, nvv = _rk4(x, v, p1, p2, xv, vv, u_V, h_s, p)
+        if karnopp and _band(nv, p) != _band(v, p):
+            nx, nv, np1, np2, nxv, nvv = x, v, p1, p2, xv, vv
+            for _j in range(N_FINE):
+                nx, nv, np1, np2, nxv, nvv = _rk4(nx, nv, np1, np2, nxv, nvv, u_V, h_fine, p)
+                nx, nv, np1, np2 = _project(nx, nv, np1, np2, p)
+        x, v, p1, p2 = _project(nx, nv, np1, np2, p)
+        xv = nxv
+        vv = nvv
+    state[S_X] = x
+    state[S_V] = v
+    state[S_P1] = p1
+    state[S_P2] = p2
+    state[S_XV] = xv
+    state[S_VV] = vv
+
+
+@numba.njit(cache=True)
+def sensor_force_N(state, p):
+    """F_s (Eq. 12): the spring's push-back, ks*(x - contact) beyond contact, else 0."""
+    x = state[S_X]
+    contact = p[P_CONTACT]
+    return p[P_KS] * (x - contact) if x > contact else 0.0
+
+
+def initial_state(params: PlantParams) -> np.ndarray:
+    """At rest at x0, both chambers at (Ps + Pr)/2, spool at null."""
+    state = np.zeros(N_STATE, dtype=np.float64)
+    state[S_X] = params.x0_m
+    state[S_P1] = state[S_P2] = 0.5 * (params.ps_Pa + params.pr_Pa)
+    return state
+
+
+class Plant:
+    """The kernels bound to one const parameter set; states are arrays the caller owns.
+
+    ``p`` is read-only: the model never changes during a run. ``step`` advances by a whole
+    number of RK4 substeps of ``params.substep_s`` (the last used ratio is cached).
+    """
+
+    def __init__(self, params: PlantParams) -> None:
+        params.check("plant")
+        self.params = params
+        self.p = params.to_array()
+        self.p.setflags(write=False)
+        self._dt_s = math.nan
+        self._n_sub = 0
+        self._h_s = 0.0
+
+    def new_state(self) -> np.ndarray:
+        return initial_state(self.params)
+
+    def step(self, state: np.ndarray, u_V: float, dt_s: float) -> None:
+        """Advance ``state`` in place by ``dt_s`` with the valve input held at ``u_V``."""
+        if dt_s != self._dt_s:
+            self._n_sub, self._h_s = self._split(dt_s)
+            self._dt_s = dt_s
+        step(state, float(u_V), self._n_sub, self._h_s, self.p)
+
+    def force_N(self, state: np.ndarray) -> float:
+        return float(sensor_force_N(state, self.p))
+
+    def _split(self, dt_s: float) -> tuple[int, float]:
+        ratio = dt_s / self.params.substep_s
+        n_sub = round(ratio)
+        if n_sub < 1 or abs(ratio - n_sub) > 1e-6 * n_sub:
+            raise ValueError(
+                f"dt_s={dt_s!r} is not a whole number of substeps of {self.params.substep_s!r} s"
+            )
+        return n_sub, dt_s / n_sub
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel, for both writable and read-only ``p``.
+
+    Call it before a real-time loop: a first call that compiles takes seconds.
+    """
+    params = PlantParams()
+    p = params.to_array()
+    p_ro = params.to_array()
+    p_ro.setflags(write=False)
+    out = np.empty(N_STATE, dtype=np.float64)
+    for arr in (p, p_ro):
+        state = initial_state(params)
+        derivatives(state, 0.0, arr, out)
+        step(state, 0.0, 1, params.substep_s, arr)
+        sensor_force_N(state, arr)

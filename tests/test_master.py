@@ -1,0 +1,144 @@
+"""Master side: the scripted task, replay, the hand model (Eq. 2) and the master force (Eq. 16)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from common.control import ControlParams
+from common.errors import InputFileError
+from common.messages import SlaveState
+from master.core import MasterCore
+from master.device import DeviceParams, HandDevice, MasterParams
+from master.operator import ReplayedTrajectory, ScriptedTask, ScriptParams, read_trajectory_csv
+
+
+def task(seed: int = 1, **kw) -> ScriptedTask:
+    return ScriptedTask(ScriptParams(**kw), contact_m=0.35, ks_N_per_m=45e3, rng=np.random.default_rng(seed))
+
+
+def test_script_cycles_durations_and_turning_points():
+    t = task()
+    cycles = t.cycles(60.0)
+    durations = [d for _, d, _ in cycles]
+    assert all(1.0 <= d <= 4.0 for d in durations)
+    assert [k for _, _, k in cycles[:4]] == ["free", "contact", "free", "contact"]
+    # Turning points: half-way through each cycle; a contact cycle aims at 2100 N on 45 kN/m.
+    s, d, _ = cycles[1]
+    x_peak, v_peak = t.intention(s + d / 2)
+    assert x_peak == pytest.approx(0.35 + 2100 / 45e3, abs=1e-12)
+    assert v_peak == pytest.approx(0.0, abs=1e-9)
+    s, d, _ = cycles[0]
+    assert t.intention(s + d / 2)[0] == pytest.approx(0.34)
+    assert t.intention(0.1) == (0.30, 0.0)  # holding at home before the first cycle
+    assert t.intention(s + d)[0] == pytest.approx(0.30)
+
+
+def test_script_velocity_is_the_derivative_of_position():
+    t = task(seed=5)
+    for tq in np.linspace(0.6, 20.0, 57):
+        h = 1e-6
+        num = (t.intention(tq + h)[0] - t.intention(tq - h)[0]) / (2 * h)
+        assert t.intention(tq)[1] == pytest.approx(num, abs=1e-5)
+
+
+def test_script_is_deterministic_per_seed_and_differs_across_seeds():
+    a, b, c = task(3), task(3), task(4)
+    ts = np.linspace(0, 30, 301)
+    xa = [a.intention(x)[0] for x in ts]
+    assert xa == [b.intention(x)[0] for x in ts]
+    assert xa != [c.intention(x)[0] for x in ts]
+
+
+def test_replay_interpolates_holds_and_loops(tmp_path):
+    f = tmp_path / "traj.csv"
+    f.write_text("t_s,xm_m\n0,0.30\n1,0.32\n2,0.30\n")
+    r = ReplayedTrajectory.from_csv(f)
+    assert r.intention(0.5) == pytest.approx((0.31, 0.02))
+    assert r.intention(1.5) == pytest.approx((0.31, -0.02))
+    assert r.intention(5.0) == (0.30, 0.0)
+    looped = ReplayedTrajectory.from_csv(f, loop=True)
+    assert looped.intention(2.5)[0] == pytest.approx(0.31)
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        ("t,x\n0,1\n", "no column 't_s'"),
+        ("t_s,xm_m\n0,0.3\n0,0.31\n", ":3: t_s=0.0 does not increase"),
+        ("t_s,xm_m\n0,0.3\n1,abc\n", ":3: t_s='1', xm_m='abc': not numbers"),
+        ("t_s,xm_m\n0,0.3\n1,nan\n", "non-finite"),
+        ("t_s,xm_m\n0,0.3\n", "at least two rows"),
+    ],
+)
+def test_replay_file_errors_are_one_line(tmp_path, text, needle):
+    f = tmp_path / "bad.csv"
+    f.write_text(text)
+    with pytest.raises(InputFileError) as ei:
+        read_trajectory_csv(f)
+    assert needle in str(ei.value) and "\n" not in str(ei.value)
+
+
+class Hold:
+    """An operator who holds still at x."""
+
+    def __init__(self, x: float) -> None:
+        self.x = x
+
+    def intention(self, t_s: float) -> tuple[float, float]:
+        return self.x, 0.0
+
+
+def test_master_force_is_eq16_with_clamp_and_zero_before_data():
+    c = ControlParams(H=1e-3, G_N_per_m=1.5, f_max_N=3.3)
+    m = MasterCore(c, MasterParams(), Hold(0.36), 1e-3)
+    m.tick(0.0)
+    assert m.f_m == 0.0  # nothing heard from the slave yet
+    m.on_slave_state(SlaveState(0, 0.0, x_s=0.355, f_s=450.0), 0.0)
+    m.tick(1e-3)
+    assert m.f_m == pytest.approx(1e-3 * 450.0 + 1.5 * (0.36 - 0.355))
+    m.on_slave_state(SlaveState(1, 1e-3, x_s=0.40, f_s=9000.0), 1e-3)
+    m.tick(2e-3)
+    assert m.f_m == 3.3  # clamped to what an Omni renders
+    # An older packet arriving late (reordered) must not move the held slave data backwards.
+    m.on_slave_state(SlaveState(0, 0.0, x_s=0.355, f_s=450.0), 2e-3)
+    assert m.fs_rx == 9000.0
+
+
+def test_master_ticks_on_an_absolute_schedule_and_numbers_its_messages():
+    m = MasterCore(ControlParams(), MasterParams(), Hold(0.3), 1e-3)
+    msgs = [m.tick(m.next_deadline_s) for _ in range(1000)]
+    assert [x.seq for x in msgs] == list(range(1000))
+    assert msgs[-1].t_s == 999 * 1e-3  # t0 + k * period, no accumulated drift
+    assert m.next_deadline_s == 1.0
+
+
+def test_hand_settles_on_intention_and_yields_to_force_by_f_over_kh():
+    p = DeviceParams(m_kg=0.3, c_Ns_per_m=6.0, kh_N_per_m=300.0, fb_N=0.0)
+    d = HandDevice(p, 0.0)
+    for _ in range(5000):
+        d.step(1e-3, 0.01, 0.0, 0.0)
+    assert d.x == pytest.approx(0.01, abs=1e-9)
+    for _ in range(5000):
+        d.step(1e-3, 0.01, 0.0, 2.0)  # a steady 2 N rendered against the operator
+    assert d.x == pytest.approx(0.01 - 2.0 / 300.0, abs=1e-9)
+
+
+def test_backdrive_friction_opposes_motion_up_to_its_magnitude():
+    p = DeviceParams(m_kg=0.3, c_Ns_per_m=0.0, kh_N_per_m=0.0, fb_N=0.26, fb_v_m_per_s=1e-3)
+    d = HandDevice(p, 0.0)
+    d.v = 0.1
+    d.step(1e-4, 0.0, 0.0, 0.0)
+    assert (d.v - 0.1) / 1e-4 == pytest.approx(-0.26 * math.tanh(100) / 0.3, rel=1e-9)
+
+
+def test_impedance_master_maps_device_and_slave_frames():
+    mp = MasterParams(hand="impedance", scale=2.0, offset_m=0.30)
+    assert mp.to_slave(0.025) == pytest.approx(0.35)
+    assert mp.to_device(mp.to_slave(0.0123)) == pytest.approx(0.0123)
+    m = MasterCore(ControlParams(), mp, Hold(0.34), 1e-3)
+    for _ in range(5000):
+        m.tick(m.next_deadline_s)
+    assert m.x_m == pytest.approx(0.34, abs=1e-6)  # slave frame, settled on the intention
