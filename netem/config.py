@@ -2,47 +2,132 @@
 
 ``model`` picks a channel model by name from ``netem.models.REGISTRY``. The radio block records the
 paper's propagation parameters (Eqs. 3-5, Table IV, Table VI's n, Pt, d) even for models that do not
-use them, so a scenario always says where it is.
+use them, so a scenario always says where it is. ``schedule`` makes any numeric setting a function
+of time (netem/schedule.py); ``burst`` is the Gilbert-Elliott model's block. docs/channel.md has the
+table of which model reads which setting.
+
+Linear vs dB, once and for all: ``pt_mW`` and ``L`` are linear; ``pt_dBm``, ``*_dBi``, ``*_dBm``,
+``sigma_dB`` are logarithmic; ``n`` multiplies 10*log10(d/d0) (Eq. 4). NS2 takes antenna gains and
+powers linear (2 dBi -> Gt_ = 1.585); netem.propagation converts.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 from common.schema import spec
 from netem.mac_params import MacParams
+from netem.schedule import Schedule, check_model_settings
 
 
 @dataclass(frozen=True)
 class RadioParams:
     """Propagation (Eqs. 3-5). Linear vs dB is in each name: mW and dBm are powers, dBi gains."""
 
-    pt_mW: float = field(default=60.0, metadata=spec(gt=0, doc="transmit power (mW)"))
-    gt_dBi: float = field(default=2.0, metadata=spec(doc="transmit antenna gain (dBi; NS2 takes it linear)"))
+    pt_mW: float = field(default=60.0, metadata=spec(gt=0, doc="transmit power (mW, linear)"))
+    pt_dBm: float | None = field(
+        default=None,
+        metadata=spec(
+            doc="transmit power in dBm; when set it wins over pt_mW (which is then derived from it)"
+        ),
+    )
+    gt_dBi: float = field(
+        default=2.0, metadata=spec(doc="transmit antenna gain (dBi; NS2 takes it linear)")
+    )
     gr_dBi: float = field(default=2.0, metadata=spec(doc="receive antenna gain (dBi)"))
-    freq_Hz: float = field(default=2.4e9, metadata=spec(gt=0, doc="carrier frequency (paper: unstated)"))
+    freq_Hz: float = field(
+        default=2.4e9, metadata=spec(gt=0, doc="carrier frequency (paper: unstated)")
+    )
     L: float = field(default=1.0, metadata=spec(ge=1, doc="system loss factor, linear (NS2 L_)"))
     d0_m: float = field(default=1.0, metadata=spec(gt=0, doc="reference distance"))
     n: float = field(default=2.3, metadata=spec(gt=0, doc="path loss exponent"))
     sigma_dB: float = field(default=4.0, metadata=spec(ge=0, doc="shadowing deviation"))
-    pmin_dBm: float = field(default=-83.0, metadata=spec(doc="receive threshold Pmin (Table IV)"))
-    cs_dBm: float = field(default=-83.0, metadata=spec(doc="carrier-sense threshold (Table IV)"))
+    pmin_dBm: float = field(
+        default=-83.0, metadata=spec(doc="receive threshold Pmin (Table IV), NS2 RXThresh_")
+    )
+    cs_dBm: float = field(
+        default=-83.0, metadata=spec(doc="carrier-sense threshold (Table IV), NS2 CSThresh_")
+    )
     d_m: float = field(default=120.0, metadata=spec(gt=0, doc="master-slave distance"))
+
+    def __post_init__(self) -> None:
+        if self.pt_dBm is not None:  # one source of truth: everything downstream reads pt_mW
+            object.__setattr__(self, "pt_mW", 10.0 ** (self.pt_dBm / 10.0))
+
+    def check(self, path: str) -> None:
+        from common.errors import ConfigError
+
+        if self.cs_dBm > self.pmin_dBm:
+            raise ConfigError(
+                f"{path}.cs_dBm",
+                self.cs_dBm,
+                f"carrier sense threshold above the receive threshold ({self.pmin_dBm:g} dBm)",
+            )
+
+
+@dataclass(frozen=True)
+class BurstParams:
+    """Gilbert-Elliott burst loss (model ``burst``): a two-state Markov chain stepped per packet."""
+
+    p_gb: float = field(default=0.05, metadata=spec(ge=0, le=1, doc="P(good -> bad) per packet"))
+    p_bg: float = field(default=0.25, metadata=spec(ge=0, le=1, doc="P(bad -> good) per packet"))
+    loss_good: float = field(
+        default=0.0, metadata=spec(ge=0, le=1, doc="loss probability in the good state (1-k)")
+    )
+    loss_bad: float = field(
+        default=1.0, metadata=spec(ge=0, le=1, doc="loss probability in the bad state (1-h)")
+    )
+
+    def check(self, path: str) -> None:
+        from common.errors import ConfigError
+
+        if self.p_gb + self.p_bg <= 0:
+            raise ConfigError(
+                f"{path}.p_bg", self.p_bg, "p_gb and p_bg cannot both be 0 (no stationary state)"
+            )
 
 
 @dataclass(frozen=True)
 class ChannelConfig:
-    model: str = field(default="ideal", metadata=spec(doc="channel model name (netem.models.REGISTRY)"))
+    model: str = field(
+        default="ideal", metadata=spec(doc="channel model name (netem.models.REGISTRY)")
+    )
     delay_s: float = field(default=0.0, metadata=spec(ge=0, doc="constant one-way delay"))
-    loss: float = field(default=0.0, metadata=spec(ge=0, le=1, doc="Bernoulli loss per packet, each direction"))
-    loss_m2s: float | None = field(default=None, metadata=spec(ge=0, le=1, doc="override for master->slave"))
-    loss_s2m: float | None = field(default=None, metadata=spec(ge=0, le=1, doc="override for slave->master"))
+    jitter_s: float = field(
+        default=0.0,
+        metadata=spec(
+            ge=0,
+            doc="extra delay on top of delay_s: U[0, jitter_s] or exponential with that mean; "
+            "never reorders",
+        ),
+    )
+    jitter_dist: Literal["uniform", "exponential"] = field(
+        default="uniform", metadata=spec(doc="jitter distribution")
+    )
+    loss: float = field(
+        default=0.0, metadata=spec(ge=0, le=1, doc="Bernoulli loss per packet, each direction")
+    )
+    loss_m2s: float | None = field(
+        default=None, metadata=spec(ge=0, le=1, doc="override for master->slave")
+    )
+    loss_s2m: float | None = field(
+        default=None, metadata=spec(ge=0, le=1, doc="override for slave->master")
+    )
     radio: RadioParams = field(default_factory=RadioParams)
     mac: MacParams = field(default_factory=MacParams)
+    burst: BurstParams = field(default_factory=BurstParams)
+    schedule: Schedule = field(
+        default_factory=Schedule,
+        metadata=spec(doc="setting name -> piecewise-linear points in time (docs/channel.md)"),
+    )
 
     def check(self, path: str) -> None:
         from common.errors import ConfigError
         from netem.models import REGISTRY
 
         if self.model not in REGISTRY:
-            raise ConfigError(f"{path}.model", self.model, f"unknown channel model (known: {', '.join(REGISTRY)})")
+            raise ConfigError(
+                f"{path}.model", self.model, f"unknown channel model (known: {', '.join(REGISTRY)})"
+            )
+        check_model_settings(self.schedule, self.model, f"{path}.schedule" if path else "schedule")

@@ -2,6 +2,11 @@
 
 Models append to a ``FateLog`` as fates become known; the log is columnar so a 10-minute run at
 5 kHz stays small. Outcomes are the same strings used as loss causes in ``DirectionStats.lost``.
+netem/trace.py writes the columns to disk (.npz) and reads them back.
+
+Per attempt the log keeps the DATA frame's received power at the receiver (``rx_dBm``) and, for
+models with ACKs, the ACK's received power back at the sender (``ack_dBm``, NaN when no ACK was
+sent because the DATA frame was not decoded). Models without a radio record no powers at all.
 """
 
 from __future__ import annotations
@@ -16,11 +21,13 @@ DROP_RETRIES = "retries"  # retry limit reached, last failure a shadowing/thresh
 DROP_COLLISION = "collision"  # retry limit reached, last failure a collision
 DROP_PHY = "phy"  # dropped by a per-packet loss model (Eq. 5 draw, Bernoulli, schedule, GE)
 OUTCOMES = (DELIVERED, DROP_QUEUE, DROP_RETRIES, DROP_COLLISION, DROP_PHY)
+_OUTCOME_INDEX = {name: i for i, name in enumerate(OUTCOMES)}
+NAN = float("nan")
 
 
 @dataclass
 class FateLog:
-    """Columns of fates; ``rx_dBm`` holds every attempt's received power, indexed by offsets."""
+    """Columns of fates; ``rx_dBm``/``ack_dBm`` hold every attempt's powers, indexed by offsets."""
 
     direction: list[int] = field(default_factory=list)
     seq: list[int] = field(default_factory=list)
@@ -30,6 +37,10 @@ class FateLog:
     t_deliver_s: list[float] = field(default_factory=list)  # NaN when not delivered
     rx_dBm: list[float] = field(default_factory=list)
     rx_offset: list[int] = field(default_factory=list)  # start of this record's attempts in rx_dBm
+    ack_dBm: list[float] = field(default_factory=list)  # parallel to rx_dBm
+    t_mac_s: list[float] = field(
+        default_factory=list
+    )  # MAC took the frame off the queue (NaN: never/no MAC)
 
     def record(
         self,
@@ -37,18 +48,25 @@ class FateLog:
         seq: int,
         t_enqueue_s: float,
         outcome: str,
-        t_deliver_s: float = float("nan"),
+        t_deliver_s: float = NAN,
         rx_dBm: tuple[float, ...] | list[float] = (),
         attempts: int | None = None,
+        ack_dBm: tuple[float, ...] | list[float] = (),
+        t_mac_s: float = NAN,
     ) -> None:
         self.direction.append(int(direction))
         self.seq.append(seq)
         self.t_enqueue_s.append(t_enqueue_s)
         self.attempts.append(len(rx_dBm) if attempts is None else attempts)
-        self.outcome.append(OUTCOMES.index(outcome))
+        self.outcome.append(_OUTCOME_INDEX[outcome])
         self.t_deliver_s.append(t_deliver_s)
         self.rx_offset.append(len(self.rx_dBm))
         self.rx_dBm.extend(rx_dBm)
+        if len(ack_dBm) == len(rx_dBm):
+            self.ack_dBm.extend(ack_dBm)
+        else:
+            self.ack_dBm.extend([NAN] * len(rx_dBm))
+        self.t_mac_s.append(t_mac_s)
 
     def __len__(self) -> int:
         return len(self.seq)
@@ -63,4 +81,6 @@ class FateLog:
             "t_deliver_s": np.asarray(self.t_deliver_s, dtype=np.float64),
             "rx_dBm": np.asarray(self.rx_dBm, dtype=np.float32),
             "rx_offset": np.asarray(self.rx_offset, dtype=np.int64),
+            "ack_dBm": np.asarray(self.ack_dBm, dtype=np.float32),
+            "t_mac_s": np.asarray(self.t_mac_s, dtype=np.float64),
         }

@@ -10,10 +10,18 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from netem.models.burst import make_burst
+from netem.models.dcf import make_dcf
+from netem.models.phy import make_phy
+from netem.models.retry import make_retry
 from netem.models.simple import make_bernoulli, make_delay, make_ideal
 
 REGISTRY: dict[str, Callable] = {
     "ideal": make_ideal,
     "delay": make_delay,
     "bernoulli": make_bernoulli,
+    "phy": make_phy,
+    "retry": make_retry,
+    "burst": make_burst,
+    "dcf": make_dcf,
 }

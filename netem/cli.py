@@ -1,0 +1,172 @@
+"""``teleop channel SCENARIO``: the scenario's channel alone, with its traffic, in virtual time.
+
+Prints per direction: packets offered, delivered, lost by cause, mean loss, delay percentiles and,
+where the model has a radio, Eq. 5's analytic per-frame loss for comparison. ``--trace`` writes
+every packet's fate (.npz, netem/trace.py), ``--pcap`` the delivered packets at their emulated
+times. A saturation warning goes to stderr before the run. JSON keys: docs/channel.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from teleop.cli import (
+    add_json_arg,
+    add_scenario_args,
+    positive_float,
+    print_json,
+    scenario_from_args,
+)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "channel", help="run only the channel with the scenario's traffic (virtual time)"
+    )
+    add_scenario_args(p)
+    p.add_argument(
+        "--rate-hz",
+        type=positive_float,
+        default=None,
+        metavar="R",
+        help="packets/s each way (default: the scenario's traffic.rate_hz)",
+    )
+    add_json_arg(p)
+    p.add_argument(
+        "--trace",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="write every packet's fate to FILE (.npz; read with netem.trace.read_trace)",
+    )
+    p.add_argument(
+        "--pcap",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="write the delivered packets, stamped with their emulated times, to FILE",
+    )
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from common.errors import ConfigError
+    from common.schema import to_plain
+    from netem.channel_sim import run_channel, saturation_warning, summarise
+
+    if args.rate_hz is not None:
+        args.overrides = [*args.overrides, f"traffic.rate_hz={args.rate_hz!r}"]
+    scn = scenario_from_args(args)
+    rate = scn.traffic.rate_hz
+    warning = saturation_warning(scn.channel, rate)
+    if warning:
+        print(f"teleop channel: warning: {warning}", file=sys.stderr)
+    res = run_channel(scn)
+    fates = res.fates
+    if (args.trace or args.pcap) and fates is None:
+        raise ConfigError(
+            "channel.model", scn.channel.model, "this model keeps no fate log (no --trace/--pcap)"
+        )
+    summary = summarise(res, warning)
+    if args.trace is not None and fates is not None:
+        from netem.trace import write_trace
+
+        write_trace(
+            args.trace,
+            fates,
+            {
+                "scenario": scn.name,
+                "model": scn.channel.model,
+                "seed": res.seed,
+                "duration_s": res.duration_s,
+                "rate_hz": rate,
+                "payload_B": res.payload_B,
+                "channel": to_plain(scn.channel),
+            },
+        )
+        summary["trace"] = str(args.trace)
+    if args.pcap is not None and fates is not None:
+        from netem.trace import write_pcap
+
+        summary["pcap_packets"] = write_pcap(args.pcap, fates, res.payload_B)
+        summary["pcap"] = str(args.pcap)
+    if args.json:
+        print_json(summary)
+    else:
+        print_human(summary)
+    return 0
+
+
+def _ms(x: float | None) -> str:
+    return "-" if x is None else f"{x:.3f}"
+
+
+def print_human(s: dict) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    c = Console()
+    tab = Table(
+        title=f"{s['scenario']}: channel {s['model']}, {s['duration_s']:g} s at {s['rate_hz']:g} "
+        f"packets/s each way, seed {s['seed']}"
+    )
+    tab.add_column("")
+    dirs = s["directions"]
+    for name in dirs:
+        tab.add_column(name, justify="right")
+    causes = sorted({k for d in dirs.values() for k in d["lost"]})
+    rows: list[tuple[str, list[str]]] = [
+        ("offered", [str(d["offered"]) for d in dirs.values()]),
+        ("delivered", [str(d["delivered"]) for d in dirs.values()]),
+        *((f"lost: {k}", [str(d["lost"].get(k, 0)) for d in dirs.values()]) for k in causes),
+        ("in flight at end", [str(d["in_flight"]) for d in dirs.values()]),
+        ("mean loss", [f"{d['loss'] * 100:.3f} %" for d in dirs.values()]),
+        *(
+            (f"delay {q} (ms)", [_ms(d["delay_ms"][q]) for d in dirs.values()])
+            for q in ("p50", "p90", "p99")
+        ),
+    ]
+    if any("queue_peak" in d for d in dirs.values()):
+        rows.append(("queue peak (frames)", [str(d.get("queue_peak", "-")) for d in dirs.values()]))
+    if any(d.get("attempts_mean") is not None for d in dirs.values()):
+        rows.append(
+            (
+                "attempts / packet",
+                [
+                    f"{d['attempts_mean']:.3f}" if d.get("attempts_mean") is not None else "-"
+                    for d in dirs.values()
+                ],
+            )
+        )
+    labels = {
+        "eq5_frame_loss": "Eq. 5 per-frame loss",
+        "eq5_after_retries": "Eq. 5 ^ retry limit",
+        "ge_stationary_loss": "GE stationary loss",
+        "ge_mean_burst": "GE mean burst (pkts)",
+        "configured_loss": "configured loss (mean)",
+    }
+    keys = [k for k in labels if any(k in d["analytic"] for d in dirs.values())]
+    for k in keys:
+        fmt = (lambda v: f"{v:.3f}") if k == "ge_mean_burst" else (lambda v: f"{v * 100:.3f} %")
+        rows.append(
+            (
+                labels[k],
+                [fmt(d["analytic"][k]) if k in d["analytic"] else "-" for d in dirs.values()],
+            )
+        )
+    for label, vals in rows:
+        tab.add_row(label, *vals)
+    c.print(tab)
+    pps = s.get("packets_per_wall_s")
+    load = s["load"]
+    c.print(
+        f"medium: one exchange {load['service_us']:.0f} us, "
+        f"{load['per_station'] * 100:.0f} % per direction, "
+        f"{load['shared'] * 100:.0f} % shared   ({s['wall_s']:.2f} s wall"
+        + (f", {pps:,.0f} packets/s)" if pps else ")")
+    )
+    for key in ("trace", "pcap"):
+        if key in s:
+            c.print(f"wrote {s[key]}")

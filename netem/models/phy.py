@@ -1,0 +1,93 @@
+"""``phy``: one independent shadowing draw per packet (Eqs. 4-5), no MAC: what the charts assume.
+
+Each offered frame gets a fresh ``X ~ N(0, sigma)``; it is received when ``Pr = mean(d) + X`` is at
+least the receive threshold (NS2's ``Pr >= RXThresh_``), so the loss rate is exactly Eq. 5's
+``Phi((Pmin - mean) / sigma)``. No airtime, no retries, no queue: delivery is after ``delay_s``
+(+ jitter). `RadioTimeline` is shared with the ``retry`` model: it evaluates the radio settings at
+a given time, following any ``radio.*`` schedule, and costs one tuple return when nothing is
+scheduled.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from netem.config import ChannelConfig, RadioParams
+from netem.fates import DELIVERED, DROP_PHY, FateLog
+from netem.link import Delivery, Direction, DirectionStats, Frame
+from netem.models.simple import DelayLine, Draws
+from netem.propagation import C_M_PER_S, drop_probability, mean_rx_dbm
+from netem.schedule import Schedule
+
+
+class RadioTimeline:
+    """Radio settings over time: ``at(t) -> (mean_dBm, sigma_dB, rx_dBm, cs_dBm, d_m)``."""
+
+    def __init__(self, radio: RadioParams, schedule: Schedule | None = None) -> None:
+        self.radio = radio
+        self._ramps = (schedule or Schedule()).section("radio")
+        self.static = not self._ramps
+        self._const = self._eval(0.0)
+
+    def at(self, t_s: float) -> tuple[float, float, float, float, float]:
+        return self._const if self.static else self._eval(t_s)
+
+    def _eval(self, t_s: float) -> tuple[float, float, float, float, float]:
+        r, ramps = self.radio, self._ramps
+
+        def v(name: str) -> float:
+            ramp = ramps.get(name)
+            return getattr(r, name) if ramp is None else ramp.at(t_s)
+
+        pt_mW = 10.0 ** (ramps["pt_dBm"].at(t_s) / 10.0) if "pt_dBm" in ramps else v("pt_mW")
+        d = v("d_m")
+        mean = mean_rx_dbm(
+            pt_mW, v("gt_dBi"), v("gr_dBi"), v("freq_Hz"), v("L"), v("d0_m"), v("n"), d
+        )
+        return mean, v("sigma_dB"), v("pmin_dBm"), v("cs_dBm"), d
+
+    def frame_loss(self, t_s: float | np.ndarray) -> float | np.ndarray:
+        """Eq. 5 per-frame drop probability at time(s) ``t_s``."""
+        if np.ndim(t_s) == 0:
+            mean, sigma, rx, _cs, _d = self.at(float(t_s))
+            return float(drop_probability(mean, rx, sigma))
+        return np.array([self.frame_loss(float(t)) for t in np.asarray(t_s)])
+
+    def propagation_s(self, t_s: float) -> float:
+        return self.at(t_s)[4] / C_M_PER_S
+
+
+class PhyChannel:
+    """Independent Eq. 5 loss per frame, per direction; fates record the drawn power."""
+
+    def __init__(self, cfg: ChannelConfig, rngs: dict[Direction, np.random.Generator]) -> None:
+        self.radio = RadioTimeline(cfg.radio, cfg.schedule)
+        self._draws = {d: Draws(rngs[d]) for d in Direction}
+        self.line = DelayLine(cfg, rngs)
+        self.stats = {d: DirectionStats() for d in Direction}
+        self.fates = FateLog()
+
+    def offer(self, frame: Frame, now_s: float) -> None:
+        d = frame.direction
+        st = self.stats[d]
+        st.offered += 1
+        mean, sigma, rx, _cs, _dist = self.radio.at(now_s)
+        pr = mean + sigma * self._draws[d].normal()
+        if pr < rx:  # NS2 wireless-phy.cc: below RXThresh_ the frame is not received
+            st.count_loss(DROP_PHY)
+            self.fates.record(d, frame.seq, now_s, DROP_PHY, rx_dBm=(pr,))
+            return
+        t = self.line.push(frame, now_s)
+        self.fates.record(d, frame.seq, now_s, DELIVERED, t, (pr,))
+
+    def advance(self, now_s: float) -> list[Delivery]:
+        return self.line.pop_due(now_s, self.stats)
+
+    def next_deadline_s(self) -> float | None:
+        return self.line.next_deadline_s()
+
+
+def make_phy(
+    cfg: ChannelConfig, rngs: dict[Direction, np.random.Generator], rate_hz: float
+) -> PhyChannel:
+    return PhyChannel(cfg, rngs)
