@@ -22,6 +22,7 @@ import yaml
 from analysis.indices import IndexParams
 from common.control import ControlParams
 from common.errors import ConfigError, InputFileError
+from common.rtparams import RealtimeParams
 from common.schema import build, spec
 from master.device import MasterParams
 from master.operator import OperatorParams
@@ -74,6 +75,7 @@ class Scenario:
     operator: OperatorParams = field(default_factory=OperatorParams)
     channel: ChannelConfig = field(default_factory=ChannelConfig)
     indices: IndexParams = field(default_factory=IndexParams)
+    realtime: RealtimeParams = field(default_factory=RealtimeParams)
     source_file: str = ""
 
     def check(self, path: str) -> None:

@@ -22,6 +22,8 @@ COMMAND_MODULES = (
     "teleop.cmd_sim",
     "teleop.cmd_scenarios",
     "teleop.cmd_sweep",
+    "teleop.cmd_nodes",
+    "teleop.cmd_run",
     "netem.cli",
 )
 

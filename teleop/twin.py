@@ -22,8 +22,8 @@ from common.rng import stream
 from common.scenario import Scenario
 from master.core import MASTER_TRACE_COLUMNS, MasterCore
 from master.operator import make_source
+from netem.channel_sim import build_model
 from netem.link import ChannelModel, Delivery, Direction, DirectionStats, Frame
-from netem.models import REGISTRY
 from slave.core import SLAVE_TRACE_COLUMNS, SlaveCore
 from slave.plant import Plant
 
@@ -76,9 +76,7 @@ def build_cores(scn: Scenario, seed: int, record: bool = True) -> Cores:
     source = make_source(scn.operator, scn.plant.contact_m, scn.plant.ks_N_per_m, stream(seed, "operator"))
     master = MasterCore(scn.control, scn.master, source, period, record=record)
     slave = SlaveCore(scn.control, Plant(scn.plant), period, record=record)
-    rngs = {Direction.M2S: stream(seed, "channel_m2s"), Direction.S2M: stream(seed, "channel_s2m")}
-    channel = REGISTRY[scn.channel.model](scn.channel, rngs, scn.traffic.rate_hz)
-    return Cores(master, slave, channel)
+    return Cores(master, slave, build_model(scn.channel, seed, scn.traffic.rate_hz))
 
 
 def run_cores(cores: Cores, t_end_s: float, payload_B: int, clock: VirtualClock | None = None) -> None:

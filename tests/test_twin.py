@@ -58,7 +58,7 @@ def test_constant_delay_shifts_the_received_master_position():
 
 
 def test_zero_delay_order_slave_sees_this_ticks_master_position():
-    cores = build_cores(load_scenario("S3", ["duration_s=1"]), seed=1)
+    cores = build_cores(load_scenario("S3", ["duration_s=1", "channel.model=ideal"]), seed=1)
     run_cores(cores, 1.0, 50)
     m = columns(cores.master.trace, ("t", "x", "v", "f", "xs", "fs", "rx"))
     s = cores.slave.trace

@@ -1,0 +1,255 @@
+"""The shell every real-time process shares: start-up handshake, run clock, periodic flush and
+status, clean stop on SIGINT/SIGTERM or at the end of the run. Roles subclass it (master/node.py,
+slave/node.py, netem/node.py) and stay thin: receive -> core -> send -> sleep until the deadline.
+
+Handshake with ``teleop run`` (over the child's stdin/stdout, one line each):
+    child  -> "READY"               sockets bound, numba warm
+    parent -> "START <t0_ns>"       the common epoch on CLOCK_MONOTONIC (a little in the future)
+    child  -> "STAT {json}"         every realtime.status_s, for the dashboard
+    child  -> "DONE {json}"         outputs written and closed
+A process started on its own (no ``--orchestrated``) takes ``now + start_delay_s`` as its epoch.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from common.recorder import CsvRecorder
+from common.rtloop import PreciseTimer, RunClock, new_event_loop, open_udp, udp_socket_drops
+from common.scenario import Scenario
+from common.wire import WireError, decode
+
+
+class _Endpoint(asyncio.DatagramProtocol):
+    def __init__(self, node: Node, handler) -> None:
+        self.node = node
+        self.handler = handler
+
+    def datagram_received(self, data: bytes, addr: tuple) -> None:
+        self.handler(data, addr)
+
+    def error_received(self, exc: Exception) -> None:
+        # ICMP port unreachable when the peer is not up yet (or restarting): counted, not fatal.
+        self.node.count("send_errors")
+
+
+class Node:
+    role = "node"
+
+    def __init__(self, scn: Scenario, seed: int, run_dir: Path, orchestrated: bool = False,
+                 duration_s: float | None = None) -> None:
+        self.scn = scn
+        self.rt = scn.realtime
+        self.seed = seed
+        self.run_dir = run_dir
+        self.orchestrated = orchestrated
+        self.duration_s = scn.duration_s if duration_s is None else duration_s
+        self.counters: dict[str, int] = {}
+        self.ports: list[int] = []
+        self.loop = new_event_loop()
+        self.clock = RunClock(time.monotonic_ns())
+        self.timer = PreciseTimer(self.loop, self.clock, self.rt.spin_us * 1e-6)
+        self._stop = asyncio.Event()
+        self._cpu0 = 0.0
+        self._wall0 = 0.0
+
+    # --- for subclasses -------------------------------------------------------------------------
+    async def setup(self) -> None:
+        """Bind sockets, warm numba, open recorders (before READY)."""
+
+    def start(self) -> None:
+        """Schedule the first deadline; the run clock is set."""
+
+    def status(self) -> dict[str, Any]:
+        return {}
+
+    def flush(self) -> None:
+        """Write buffered trace rows."""
+
+    def finish(self) -> dict[str, Any]:
+        """Close recorders; return the process's final statistics (written to <role>.json)."""
+        return {}
+
+    def end_s(self) -> float:
+        return self.duration_s
+
+    # --- shared machinery -----------------------------------------------------------------------
+    def count(self, key: str, n: int = 1) -> None:
+        self.counters[key] = self.counters.get(key, 0) + n
+
+    async def udp(self, port: int, handler) -> asyncio.DatagramTransport:
+        sock = open_udp(self.rt.host, port, self.rt.rcvbuf_B)
+        self.ports.append(sock.getsockname()[1])
+        transport, _ = await self.loop.create_datagram_endpoint(lambda: _Endpoint(self, handler), sock=sock)
+        return transport
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def run(self) -> int:
+        try:
+            return self.loop.run_until_complete(self._main())
+        finally:
+            self.loop.close()
+
+    async def _main(self) -> int:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self.loop.add_signal_handler(sig, self.stop)
+        await self.setup()
+        drops0 = udp_socket_drops(self.ports)
+        t0_ns = await self._handshake()
+        self.clock = RunClock(t0_ns)
+        self.timer.clock = self.clock
+        self._wall0, self._cpu0 = time.monotonic(), time.process_time()
+        self.start()
+        self.loop.create_task(self._periodic())
+        end = self.loop.call_at(self.clock.loop_time(self.end_s()), self.stop)
+        await self._stop.wait()
+        end.cancel()
+        self.flush()
+        drops = udp_socket_drops(self.ports)
+        wall = time.monotonic() - self._wall0
+        stats = {
+            "role": self.role, "ran_s": self.clock.now_s(), "counters": dict(self.counters),
+            "cpu_fraction": (time.process_time() - self._cpu0) / wall if wall > 0 else None,
+            "socket_drops": sum(drops.values()) - sum(drops0.values()),
+            **self.finish(),
+        }
+        (self.run_dir / f"{self.role}.json").write_text(json.dumps(stats, indent=2, default=_nan_none) + "\n")
+        self._say("DONE", {"role": self.role})
+        return 0
+
+    async def _handshake(self) -> int:
+        if not self.orchestrated:
+            return time.monotonic_ns() + int(self.rt.start_delay_s * 1e9)
+        self._say("READY", {"role": self.role, "ports": self.ports})
+        line = await self.loop.run_in_executor(None, sys.stdin.readline)
+        word, _, arg = line.strip().partition(" ")
+        if word != "START":
+            raise SystemExit(f"{self.role}: expected START from the orchestrator, got {line.strip()!r}")
+        return int(arg)
+
+    async def _periodic(self) -> None:
+        next_flush = next_status = time.monotonic()
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now >= next_flush:
+                self.flush()
+                next_flush = now + self.rt.flush_s
+            if now >= next_status:
+                self._say("STAT", {"role": self.role, "t_s": self.clock.now_s(), **self.status()})
+                next_status = now + self.rt.status_s
+            await asyncio.sleep(min(self.rt.flush_s, self.rt.status_s) / 2)
+
+    def _say(self, word: str, data: dict[str, Any]) -> None:
+        sys.stdout.write(f"{word} {json.dumps(data, default=_nan_none)}\n")
+        sys.stdout.flush()
+
+
+def _nan_none(o: Any) -> Any:
+    if hasattr(o, "tolist"):
+        return o.tolist()
+    return None
+
+
+def percentiles_us(xs: list[float]) -> dict[str, float | None]:
+    if not xs:
+        return {"p50": None, "p90": None, "p99": None, "max": None, "n": 0}
+    import numpy as np
+
+    a = np.asarray(xs) * 1e6
+    p50, p90, p99 = np.percentile(a, [50, 90, 99])
+    return {"p50": float(p50), "p90": float(p90), "p99": float(p99), "max": float(a.max()), "n": len(xs)}
+
+
+TIMING_COLUMNS = ("seq", "intended_s", "actual_s")
+RX_COLUMNS = ("seq", "sent_s", "received_s")
+
+
+class PeriodicNode(Node):
+    """A master or a slave: one core ticking on absolute deadlines, one peer (the netem).
+
+    The core is handed the *intended* instant of each tick, so it samples and integrates exactly as
+    in the twin; the actual send time is recorded beside it. A tick that finds itself a whole
+    period late (a host stall) runs at once and the next ones catch up: the schedule never drifts,
+    it slips and recovers (``late_ticks`` counts it).
+    Subclasses set ``core``, ``peer_addr``, ``own_port``, ``expect_type``, ``encode``, ``deliver``.
+    """
+
+    core: Any
+    peer_addr: tuple[str, int]
+    own_port: int
+    expect_type: int
+    trace_columns: tuple[str, ...]
+
+    def encode(self, msg: Any, t_ns: int) -> bytes:
+        raise NotImplementedError
+
+    def deliver(self, msg: Any, now_s: float) -> None:
+        raise NotImplementedError
+
+    async def setup(self) -> None:
+        self._late_ticks = 0
+        self._send_err: list[float] = []
+        self.tx = await self.udp(self.own_port, self.on_datagram)
+        d = self.run_dir
+        self.trace = CsvRecorder(d / f"{self.role}.csv", self.trace_columns)
+        self.timing = CsvRecorder(d / f"{self.role}_timing.csv", TIMING_COLUMNS)
+        self.rx = CsvRecorder(d / f"{self.role}_rx.csv", RX_COLUMNS)
+
+    def start(self) -> None:
+        self.timer.call_at(self.core.next_deadline_s, self.tick)
+
+    def on_datagram(self, data: bytes, addr: tuple) -> None:
+        now = self.clock.now_s()
+        if addr[:2] != self.peer_addr:
+            self.count("foreign")
+            return
+        try:
+            mtype, msg, _ = decode(data, self.clock.of_ns)
+        except WireError as e:
+            self.count(f"bad_{e.kind}")
+            return
+        if mtype != self.expect_type:
+            self.count("bad_type")
+            return
+        self.count("received")
+        self.deliver(msg, now)
+        self.rx.append((msg.seq, msg.t_s, now))
+
+    def tick(self) -> None:
+        t = self.core.next_deadline_s
+        msg = self.core.tick(t)
+        t_ns = time.monotonic_ns()
+        self.tx.sendto(self.encode(msg, t_ns), self.peer_addr)
+        actual = self.clock.of_ns(t_ns)
+        self.count("sent")
+        self.timing.append((msg.seq, t, actual))
+        self._send_err.append(actual - t)
+        nxt = self.core.next_deadline_s
+        if nxt >= self.end_s():
+            return
+        if self.clock.now_s() >= nxt:
+            self._late_ticks += 1
+            self.loop.call_soon(self.tick)
+        else:
+            self.timer.call_at(nxt, self.tick)
+
+    def flush(self) -> None:
+        if self.core.trace:
+            self.trace.extend(self.core.trace)
+            self.core.trace.clear()
+        for r in (self.trace, self.timing, self.rx):
+            r.flush()
+
+    def finish(self) -> dict[str, Any]:
+        for r in (self.trace, self.timing, self.rx):
+            r.close()
+        return {"late_ticks": self._late_ticks, "send_error_us": percentiles_us(self._send_err),
+                "intended_rate_hz": self.scn.traffic.rate_hz}

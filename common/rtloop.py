@@ -1,0 +1,121 @@
+"""What the real-time shells share: the event loop, a precise timer, the run clock, UDP sockets.
+
+Why a ``SelectSelector`` loop: asyncio's default epoll selector rounds every wait up to whole
+milliseconds (``EpollSelector.select`` does ``ceil(timeout * 1e3)``), so a 200 us period is
+impossible on it; ``select(2)`` takes a microsecond ``timeval``, so the same loop on
+``SelectSelector`` wakes within tens of microseconds (measured: docs/realtime.md). With a handful
+of sockets, select's O(n) scan costs nothing. uvloop keeps a millisecond clock, so it cannot
+serve sub-millisecond deadlines at all. Timer slack is set to 1 ns so the kernel does not defer
+wake-ups by its default 50 us. The last ``spin_s`` before a deadline is busy-waited.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import ctypes
+import selectors
+import socket
+import time
+from collections.abc import Callable
+
+PR_SET_TIMERSLACK = 29
+
+
+def set_timer_slack_ns(ns: int = 1) -> bool:
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(PR_SET_TIMERSLACK, ns, 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def new_event_loop() -> asyncio.AbstractEventLoop:
+    set_timer_slack_ns(1)
+    return asyncio.SelectorEventLoop(selectors.SelectSelector())
+
+
+class RunClock:
+    """Run time in seconds since a shared epoch ``t0_ns`` on CLOCK_MONOTONIC (one host, one clock).
+
+    asyncio's ``loop.time()`` is ``time.monotonic()``, so run time maps onto loop time exactly.
+    """
+
+    def __init__(self, t0_ns: int) -> None:
+        self.t0_ns = t0_ns
+        self._t0_s = t0_ns * 1e-9
+
+    def now_s(self) -> float:
+        return (time.monotonic_ns() - self.t0_ns) * 1e-9
+
+    def of_ns(self, t_ns: int) -> float:
+        return (t_ns - self.t0_ns) * 1e-9
+
+    def loop_time(self, t_s: float) -> float:
+        return self._t0_s + t_s
+
+
+class PreciseTimer:
+    """``call_at(t_s, fn)`` on run time: the loop's timer wakes ``spin_s`` early, then we spin."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop, clock: RunClock, spin_s: float) -> None:
+        self.loop = loop
+        self.clock = clock
+        self.spin_s = spin_s
+
+    def call_at(self, t_s: float, fn: Callable[[], None]) -> asyncio.TimerHandle:
+        target_ns = self.clock.t0_ns + int(t_s * 1e9)
+
+        def fire() -> None:
+            while time.monotonic_ns() < target_ns:
+                pass
+            fn()
+
+        return self.loop.call_at(self.clock.loop_time(t_s) - self.spin_s, fire)
+
+
+def open_udp(host: str, port: int, rcvbuf_B: int) -> socket.socket:
+    """A bound, non-blocking UDP socket with a deliberately sized receive buffer.
+
+    The default (~208 KiB) overflowed during host stalls in a 5 kHz prototype; as root,
+    SO_RCVBUFFORCE lifts the net.core.rmem_max cap, otherwise we take what SO_RCVBUF grants.
+    """
+    sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_DGRAM)
+    force = getattr(socket, "SO_RCVBUFFORCE", 33)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, force, rcvbuf_B)
+    except OSError:
+        with contextlib.suppress(OSError):
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf_B)
+    sock.bind((host, port))
+    sock.setblocking(False)
+    return sock
+
+
+def udp_socket_drops(ports: list[int]) -> dict[int, int]:
+    """Per-socket kernel drops (receive-buffer overflows) from /proc/net/udp, by local port."""
+    out: dict[int, int] = {}
+    for path in ("/proc/net/udp", "/proc/net/udp6"):
+        try:
+            lines = open(path).read().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            cols = line.split()
+            if len(cols) < 13:
+                continue
+            port = int(cols[1].rsplit(":", 1)[1], 16)
+            if port in ports:
+                out[port] = out.get(port, 0) + int(cols[-1])
+    return out
+
+
+def rcvbuf_errors() -> int | None:
+    """The host-wide UDP RcvbufErrors counter (/proc/net/snmp), or None where it is not readable."""
+    try:
+        lines = [ln.split() for ln in open("/proc/net/snmp") if ln.startswith("Udp:")]
+    except OSError:
+        return None
+    if len(lines) < 2 or "RcvbufErrors" not in lines[0]:
+        return None
+    return int(lines[1][lines[0].index("RcvbufErrors")])

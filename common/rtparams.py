@@ -1,0 +1,33 @@
+"""Real-time settings of a scenario (the ``realtime`` block): addresses, ports, timing knobs."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from common.errors import ConfigError
+from common.schema import spec
+
+
+@dataclass(frozen=True)
+class RealtimeParams:
+    host: str = field(default="127.0.0.1", metadata=spec(doc="address every process binds and sends to"))
+    master_port: int = field(default=47101, metadata=spec(ge=0, le=65535, doc="master's own port"))
+    netem_master_port: int = field(default=47102, metadata=spec(ge=0, le=65535, doc="netem port facing the master"))
+    netem_slave_port: int = field(default=47103, metadata=spec(ge=0, le=65535, doc="netem port facing the slave"))
+    slave_port: int = field(default=47104, metadata=spec(ge=0, le=65535, doc="slave's own port"))
+    spin_us: float = field(default=40.0, metadata=spec(ge=0, le=1000, doc="busy-wait before each deadline"))
+    rcvbuf_B: int = field(default=4 << 20, metadata=spec(ge=65536, doc="SO_RCVBUF of every socket"))
+    start_delay_s: float = field(default=0.3, metadata=spec(ge=0, doc="from all-ready to the common start"))
+    flush_s: float = field(default=0.5, metadata=spec(gt=0, doc="how often traces are flushed to disk"))
+    status_s: float = field(default=0.25, metadata=spec(gt=0, doc="how often processes report to the dashboard"))
+
+    def check(self, path: str) -> None:
+        ports = {"master_port": self.master_port, "netem_master_port": self.netem_master_port,
+                 "netem_slave_port": self.netem_slave_port, "slave_port": self.slave_port}
+        seen: dict[int, str] = {}
+        for name, port in ports.items():
+            if port and port in seen:
+                raise ConfigError(f"{path}.{name}", port, f"same port as {seen[port]}")
+            seen[port] = name
+        if not self.host.startswith("127.") and self.host not in ("localhost", "::1"):
+            raise ConfigError(f"{path}.host", self.host, "the testbed runs on one machine: use a loopback address")

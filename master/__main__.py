@@ -1,0 +1,5 @@
+import sys
+
+from master.node import main
+
+sys.exit(main())

@@ -1,0 +1,5 @@
+import sys
+
+from netem.node import main
+
+sys.exit(main())

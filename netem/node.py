@@ -1,0 +1,126 @@
+"""The netem process: two UDP ports, one facing each side, and a channel model between them.
+
+A datagram from the configured master address on the master-facing port is offered to the model
+as a master->slave frame (and vice versa); anything from another address is counted and dropped,
+so the relay never forwards strangers. Delivered frames go out at their emulated delivery times
+on a precise timer; each release records intended (emulated) vs actual time. The model decides
+fates exactly as in the twin: per-direction generators drawn in sequence order (docs/realtime.md
+says when the two can differ).
+"""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+from typing import Any
+
+from common.node import Node, percentiles_us
+from common.recorder import CsvRecorder
+from common.scenario import Scenario
+from common.wire import MSG_MASTER_STATE, MSG_SLAVE_STATE, WireError, peek_header
+from netem.channel_sim import build_model
+from netem.link import Direction, Frame
+from netem.trace import write_trace
+
+RELEASE_COLUMNS = ("direction", "seq", "offered_s", "emulated_s", "actual_s")
+DRAIN_S = 0.25  # keep releasing this long after the traffic stops
+
+
+class NetemNode(Node):
+    role = "netem"
+
+    def __init__(self, scn: Scenario, seed: int, run_dir: Path, **kw: Any) -> None:
+        super().__init__(scn, seed, run_dir, **kw)
+        self.model = build_model(scn.channel, seed, scn.traffic.rate_hz)
+        rt = self.rt
+        self.addr = {Direction.M2S: (rt.host, rt.master_port), Direction.S2M: (rt.host, rt.slave_port)}
+        self._handle: asyncio.TimerHandle | None = None
+        self._handle_t = float("inf")
+        self._release_err: list[float] = []
+        self._residence: list[float] = []
+
+    def end_s(self) -> float:
+        return self.duration_s + DRAIN_S
+
+    async def setup(self) -> None:
+        self.out = {
+            Direction.S2M: await self.udp(self.rt.netem_master_port, self._rx(Direction.M2S, MSG_MASTER_STATE)),
+            Direction.M2S: await self.udp(self.rt.netem_slave_port, self._rx(Direction.S2M, MSG_SLAVE_STATE)),
+        }  # out[d]: the socket a frame travelling in direction d leaves by
+        self.releases = CsvRecorder(self.run_dir / "netem_releases.csv", RELEASE_COLUMNS)
+
+    def _rx(self, direction: Direction, expect: int):
+        src = self.addr[direction]
+        label = direction.label
+        payload_B = self.scn.traffic.payload_B
+
+        def handler(data: bytes, addr: tuple) -> None:
+            now = self.clock.now_s()
+            if addr[:2] != src:
+                self.count(f"foreign_{label}")
+                return
+            try:
+                mtype, seq, _ = peek_header(data)
+            except WireError as e:
+                self.count(f"bad_{e.kind}_{label}")
+                return
+            if mtype != expect:
+                self.count(f"bad_type_{label}")
+                return
+            self.count(f"received_{label}")
+            self.model.offer(Frame(direction, seq, now, payload_B, data), now)
+            self.pump()
+
+        return handler
+
+    def pump(self) -> None:
+        now = self.clock.now_s()
+        for dv in self.model.advance(now):
+            f = dv.frame
+            d = f.direction
+            self.out[d].sendto(f.payload, self.addr[Direction(1 - d)])  # type: ignore[arg-type]
+            actual = self.clock.now_s()
+            self.releases.append((int(d), f.seq, f.t_offer_s, dv.t_s, actual))
+            self._release_err.append(actual - dv.t_s)
+            if dv.t_s <= f.t_offer_s:
+                self._residence.append(actual - f.t_offer_s)  # zero-delay: receive -> send
+        nd = self.model.next_deadline_s()
+        if nd is not None and nd < self._handle_t:
+            if self._handle is not None:
+                self._handle.cancel()
+            self._handle_t = nd
+            self._handle = self.timer.call_at(nd, self._on_timer)
+
+    def _on_timer(self) -> None:
+        self._handle = None
+        self._handle_t = float("inf")
+        self.pump()
+
+    def status(self) -> dict[str, Any]:
+        out = {}
+        for d, st in self.model.stats.items():
+            out[d.label] = {"offered": st.offered, "delivered": st.delivered, "lost": st.lost_total}
+        return out
+
+    def flush(self) -> None:
+        self.releases.flush()
+
+    def finish(self) -> dict[str, Any]:
+        self.releases.close()
+        fates = getattr(self.model, "fates", None)
+        if fates is not None:
+            write_trace(self.run_dir / "fates.npz", fates,
+                        {"scenario": self.scn.name, "seed": self.seed, "model": self.scn.channel.model,
+                         "clock": "wall"})
+        dirs = {}
+        for d, st in self.model.stats.items():
+            dirs[d.label] = {"offered": st.offered, "delivered": st.delivered, "lost": dict(st.lost),
+                             "loss": st.loss_ratio, "delay_us": percentiles_us(st.delay_s)}
+        return {"directions": dirs, "release_error_us": percentiles_us(self._release_err),
+                "residence_us": percentiles_us(self._residence)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    from teleop.cmd_nodes import node_main
+
+    return node_main("netem", argv)

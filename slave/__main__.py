@@ -1,0 +1,5 @@
+import sys
+
+from slave.node import main
+
+sys.exit(main())

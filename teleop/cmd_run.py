@@ -1,0 +1,224 @@
+"""``teleop run SCENARIO``: the real-time testbed -- master, netem and slave as three processes.
+
+Starts the three (``teleop <role> ... --orchestrated``), waits until each says READY (sockets
+bound, numba warm), hands them one common epoch a little in the future, shows a live dashboard
+from their STAT lines, and when they are DONE (or on SIGINT/SIGTERM, forwarded to them) writes
+``summary.json`` into the run directory from the traces they flushed as they went.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import queue
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from common.errors import TeleopError
+from teleop.cli import add_json_arg, add_scenario_args, print_json
+
+ROLES = ("netem", "slave", "master")  # start order: the receivers first
+READY_TIMEOUT_S = 60.0
+STOP_GRACE_S = 2.0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="run the real-time testbed: three UDP processes in wall-clock time")
+    add_scenario_args(p, scenario_default="S3")
+    add_json_arg(p)
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="run directory (default runs/<scenario>-<time>)")
+    p.add_argument("--quiet", action="store_true", help="no dashboard or log, only the result")
+    p.set_defaults(func=run)
+
+
+class _Child:
+    def __init__(self, role: str, argv: list[str], lines: queue.Queue) -> None:
+        self.role = role
+        self.proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                     text=True, bufsize=1)
+        self.stderr: list[str] = []
+        self.ready = self.done = False
+        self.ports: list[int] = []
+        threading.Thread(target=self._read, args=(lines,), daemon=True).start()
+        threading.Thread(target=self._read_err, daemon=True).start()
+
+    def _read(self, lines: queue.Queue) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            lines.put((self.role, line.rstrip("\n")))
+        lines.put((self.role, None))
+
+    def _read_err(self) -> None:
+        assert self.proc.stderr is not None
+        for line in self.proc.stderr:
+            self.stderr.append(line.rstrip("\n"))
+
+    def send(self, text: str) -> None:
+        assert self.proc.stdin is not None
+        try:
+            self.proc.stdin.write(text + "\n")
+            self.proc.stdin.flush()
+        except (BrokenPipeError, OSError):
+            pass
+
+    def last_error(self) -> str:
+        tail = [ln for ln in self.stderr if ln.strip()]
+        return tail[-1] if tail else f"exited with code {self.proc.poll()}"
+
+
+def run_realtime(scenario: str, overrides: list[str] | tuple[str, ...] = (), seed: int | None = None,
+                 duration_s: float | None = None, out_dir: Path | None = None, quiet: bool = True,
+                 show=None) -> dict[str, Any]:
+    """Run the testbed once and return its summary (also written to ``<run dir>/summary.json``)."""
+    from common.rtloop import rcvbuf_errors
+    from common.scenario import load_scenario
+    from common.schema import to_plain
+    from netem.channel_sim import saturation_warning
+
+    overrides = list(overrides)
+    if duration_s is not None:
+        overrides.append(f"duration_s={duration_s}")
+    scn = load_scenario(scenario, overrides, seed)  # validate here: one-line errors, no children
+    run_dir = out_dir or Path("runs") / f"{scn.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "scenario.json").write_text(json.dumps(to_plain(scn), indent=2) + "\n")
+    warning = saturation_warning(scn.channel, scn.traffic.rate_hz)
+    log = (lambda msg: None) if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    if warning:
+        log(f"warning: {warning}")
+
+    base = [sys.executable, "-m", "teleop"]
+    common = [scenario, *sum((["--set", o] for o in overrides), []), "--seed", str(scn.seed),
+              "--run-dir", str(run_dir), "--orchestrated"]
+    lines: queue.Queue = queue.Queue()
+    t_launch = time.monotonic()
+    children = {r: _Child(r, [*base, r, *common], lines) for r in ROLES}
+    stats: dict[str, dict] = {}
+    interrupted = {"flag": False}
+
+    def on_signal(signum, frame):  # forward, then let the children finish their files
+        interrupted["flag"] = True
+        for c in children.values():
+            if c.proc.poll() is None:
+                c.proc.send_signal(signal.SIGTERM)
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    rcv0 = rcvbuf_errors()
+    try:
+        _wait_ready(children, lines)
+        ready_s = time.monotonic() - t_launch
+        log(f"ready after {ready_s:.2f} s: {', '.join(f'{r} {c.ports}' for r, c in children.items())}")
+        t0_ns = time.monotonic_ns() + int(scn.realtime.start_delay_s * 1e9)
+        for c in children.values():
+            c.send(f"START {t0_ns}")
+        _follow(children, lines, stats, scn.duration_s, show, log, interrupted)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        _reap(children)
+    rcv1 = rcvbuf_errors()
+    from teleop.run_summary import summarise_run
+
+    summary = summarise_run(run_dir, scn)
+    summary["ready_s"] = ready_s
+    summary["interrupted"] = interrupted["flag"]
+    summary["host_rcvbuf_errors"] = None if rcv0 is None or rcv1 is None else rcv1 - rcv0
+    summary["warning"] = warning
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    return summary
+
+
+def _wait_ready(children: dict[str, _Child], lines: queue.Queue) -> None:
+    deadline = time.monotonic() + READY_TIMEOUT_S
+    while not all(c.ready for c in children.values()):
+        try:
+            role, line = lines.get(timeout=max(0.0, deadline - time.monotonic()))
+        except queue.Empty:
+            raise TeleopError(f"processes not ready after {READY_TIMEOUT_S:g} s") from None
+        c = children[role]
+        if line is None:
+            c.proc.wait()
+            raise TeleopError(f"{role} failed to start: {c.last_error()}")
+        word, _, rest = line.partition(" ")
+        if word == "READY":
+            c.ready = True
+            c.ports = json.loads(rest).get("ports", [])
+
+
+def _follow(children, lines, stats, duration_s, show, log, interrupted) -> None:
+    last_log = 0.0
+    deadline = time.monotonic() + duration_s + 30.0
+    while not all(c.done for c in children.values()):
+        try:
+            role, line = lines.get(timeout=0.5)
+        except queue.Empty:
+            if time.monotonic() > deadline:
+                raise TeleopError("processes did not finish in time") from None
+            continue
+        c = children[role]
+        if line is None:
+            if not c.done:
+                c.proc.wait()
+                if not interrupted["flag"]:
+                    raise TeleopError(f"{role} stopped unexpectedly: {c.last_error()}")
+                c.done = True
+            continue
+        word, _, rest = line.partition(" ")
+        if word == "STAT":
+            stats[role] = json.loads(rest)
+            if show is not None:
+                show(stats)
+            elif time.monotonic() - last_log > 1.0 and len(stats) == 3:
+                last_log = time.monotonic()
+                log(_plain_status(stats, duration_s))
+        elif word == "DONE":
+            c.done = True
+
+
+def _plain_status(stats: dict[str, dict], duration_s: float) -> str:
+    m, s, n = stats["master"], stats["slave"], stats["netem"]
+    t = m.get("t_s", 0.0)
+    return (f"t {t:6.2f}/{duration_s:g} s  m2s {n['m2s']['delivered']}/{n['m2s']['offered']}  "
+            f"s2m {n['s2m']['delivered']}/{n['s2m']['offered']}  x_m {m['x_m'] * 1e3:7.2f} mm  "
+            f"x_s {s['x_s'] * 1e3:7.2f} mm  F_m {m['f_m']:5.2f} N")
+
+
+def _reap(children: dict[str, _Child]) -> None:
+    end = time.monotonic() + STOP_GRACE_S
+    for c in children.values():
+        try:
+            c.proc.wait(timeout=max(0.05, end - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            c.proc.kill()
+            c.proc.wait()
+
+
+def run(args: argparse.Namespace) -> int:
+    show = None
+    dash = None
+    if not args.quiet and not args.json and sys.stderr.isatty():
+        from teleop.dashboard import Dashboard
+
+        dash = Dashboard()
+        show = dash.update
+    try:
+        if dash is not None:
+            dash.start()
+        summary = run_realtime(args.scenario, args.overrides, args.seed, args.duration, args.out,
+                               quiet=args.quiet or args.json, show=show)
+    finally:
+        if dash is not None:
+            dash.stop()
+    if args.json:
+        print_json(summary)
+    else:
+        from teleop.run_summary import print_summary
+
+        print_summary(summary)
+    return 130 if summary.get("interrupted") else 0

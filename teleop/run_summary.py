@@ -1,0 +1,106 @@
+"""A real-time run directory turned into ``summary.json``: indices, losses, delays, timing."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from analysis.trace_io import read_columns_csv
+from common.scenario import Scenario
+
+ROLES = ("master", "netem", "slave")
+
+
+def _pct_us(x: np.ndarray) -> dict[str, float | None]:
+    if x.size == 0:
+        return {"p50": None, "p90": None, "p99": None, "max": None, "n": 0}
+    p50, p90, p99 = np.percentile(x * 1e6, [50, 90, 99])
+    return {"p50": float(p50), "p90": float(p90), "p99": float(p99), "max": float(x.max() * 1e6), "n": int(x.size)}
+
+
+def summarise_run(run_dir: Path, scn: Scenario) -> dict[str, Any]:
+    from teleop.twin import indices_from_traces
+
+    proc = {r: json.loads((run_dir / f"{r}.json").read_text()) for r in ROLES if (run_dir / f"{r}.json").exists()}
+    out: dict[str, Any] = {"scenario": scn.name, "seed": scn.seed, "duration_s": scn.duration_s,
+                           "channel": scn.channel.model, "rate_hz": scn.traffic.rate_hz, "run_dir": str(run_dir),
+                           "complete": sorted(proc) == sorted(ROLES)}
+    m = read_columns_csv(run_dir / "master.csv")
+    s = read_columns_csv(run_dir / "slave.csv")
+    if len(m["t_s"]) > 2 and len(s["t_s"]) > 2:
+        idx = indices_from_traces(scn, m, s)
+        out["indices"] = idx.as_dict()
+        out["region"] = idx.region(scn.indices.thresholds)
+        out["binding"] = idx.binding(scn.indices.thresholds)
+    net = proc.get("netem", {})
+    counters = net.get("counters", {})
+    sent = {"m2s": proc.get("master", {}).get("counters", {}).get("sent", 0),
+            "s2m": proc.get("slave", {}).get("counters", {}).get("sent", 0)}
+    received = {"m2s": proc.get("slave", {}).get("counters", {}).get("received", 0),
+                "s2m": proc.get("master", {}).get("counters", {}).get("received", 0)}
+    drops = {r: proc.get(r, {}).get("socket_drops", 0) or 0 for r in ROLES}
+    loss: dict[str, Any] = {}
+    for d in ("m2s", "s2m"):
+        ch = net.get("directions", {}).get(d, {})
+        at_netem = counters.get(f"received_{d}", 0)
+        far = "slave" if d == "m2s" else "master"
+        lost_channel = sum(ch.get("lost", {}).values())
+        lost_outside = (sent[d] - at_netem) + (ch.get("delivered", 0) - received[d])
+        loss[d] = {
+            "sent": sent[d], "received": received[d],
+            "modelled": ch.get("loss"), "measured": 1 - received[d] / sent[d] if sent[d] else None,
+            "lost_in_channel": lost_channel, "lost_by_cause": ch.get("lost", {}),
+            "lost_outside_channel": lost_outside,
+            "socket_drops": drops["netem"] + drops[far],
+            "unexplained": max(0, lost_outside - drops["netem"] - drops[far]),
+            "channel_delay_us": ch.get("delay_us"),
+        }
+    out["loss"] = {d: v["measured"] for d, v in loss.items()}
+    out["packets"] = loss
+    e2e = {}
+    for d, role in (("m2s", "slave"), ("s2m", "master")):
+        rx = read_columns_csv(run_dir / f"{role}_rx.csv")
+        e2e[d] = _pct_us(rx["received_s"] - rx["sent_s"]) if len(rx.get("seq", [])) else _pct_us(np.zeros(0))
+    out["latency_us"] = e2e
+    timing: dict[str, Any] = {}
+    for role in ("master", "slave"):
+        p = proc.get(role, {})
+        t = read_columns_csv(run_dir / f"{role}_timing.csv")
+        n = len(t.get("seq", []))
+        timing[role] = {"sent": n, "achieved_rate_fraction": n / (scn.duration_s * scn.traffic.rate_hz),
+                        "send_error_us": p.get("send_error_us"), "late_ticks": p.get("late_ticks"),
+                        "cpu_fraction": p.get("cpu_fraction")}
+    timing["netem"] = {"release_error_us": net.get("release_error_us"), "residence_us": net.get("residence_us"),
+                       "cpu_fraction": net.get("cpu_fraction")}
+    cpu = [proc.get(r, {}).get("cpu_fraction") for r in ROLES]
+    timing["cpu_total_cores"] = sum(c for c in cpu if c is not None)
+    out["timing"] = timing
+    out["socket_drops"] = drops
+    return out
+
+
+def print_summary(s: dict[str, Any]) -> None:
+    from rich.console import Console
+
+    c = Console()
+    c.print(f"[bold]{s['scenario']}[/bold] real time, {s['duration_s']:g} s at {s['rate_hz']:g} Hz, "
+            f"channel {s['channel']}, seed {s['seed']} -> {s['run_dir']}")
+    if "indices" in s:
+        c.print("indices: " + "  ".join(f"{k} {v:.4g}" for k, v in s["indices"].items())
+                + f"   region [bold]{s['region']}[/bold]")
+    for d, p in s["packets"].items():
+        mod = "-" if p["modelled"] is None else f"{p['modelled'] * 100:.2f} %"
+        meas = "-" if p["measured"] is None else f"{p['measured'] * 100:.2f} %"
+        lat = s["latency_us"][d]
+        c.print(f"{d}: sent {p['sent']}  received {p['received']}  loss modelled {mod}  measured {meas}  "
+                f"unexplained {p['unexplained']}  latency p50 {lat['p50'] or 0:.0f} us p99 {lat['p99'] or 0:.0f} us")
+    t = s["timing"]
+    n = t["netem"]
+    rel = n.get("release_error_us") or {}
+    c.print(f"timing: master rate {t['master']['achieved_rate_fraction'] * 100:.2f} %  "
+            f"slave rate {t['slave']['achieved_rate_fraction'] * 100:.2f} %  "
+            f"netem release error p50 {rel.get('p50') or 0:.0f} us p99 {rel.get('p99') or 0:.0f} us  "
+            f"cpu {t['cpu_total_cores'] * 100:.0f} % of a core")
