@@ -1,19 +1,19 @@
 """Sweeps: one scenario, one setting stepped over values, N seeds each, trials in parallel.
 
 A trial is (scenario name, overrides, seed) -> summary dict; trials are independent, so they run
-on a process pool (one per core by default). Results are aggregated per value as mean and
+on a process pool (one per core by default) or any executor of
+analysis.executors (a Dask cluster). Results are aggregated per value as mean and
 standard deviation of each index plus the count of trials in each region.
 """
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
+from analysis.executors import Executor, LocalExecutor
 from analysis.indices import INDEX_NAMES
 
 
@@ -32,22 +32,17 @@ def run_spec(spec: TrialSpec) -> dict:
 
 
 def run_specs(specs: Sequence[TrialSpec], jobs: int | None = None,
-              progress: Callable[[int, int], None] | None = None) -> list[dict]:
-    jobs = jobs or os.cpu_count() or 1
-    if jobs == 1 or len(specs) == 1:
-        out = []
-        for i, s in enumerate(specs):
-            out.append(run_spec(s))
-            if progress:
-                progress(i + 1, len(specs))
-        return out
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        out = []
-        for i, r in enumerate(pool.map(run_spec, specs, chunksize=1)):
-            out.append(r)
-            if progress:
-                progress(i + 1, len(specs))
-        return out
+              progress: Callable[[int, int], None] | None = None,
+              executor: Executor | None = None,
+              fn: Callable[[TrialSpec], dict] | None = None) -> list[dict]:
+    """Run every spec, results in spec order.
+
+    By default on local processes (``jobs``, default one per core; one spec or ``jobs=1`` runs
+    here). ``executor`` (analysis.executors: serial, local, Dask) overrides ``jobs``; ``fn``
+    replaces `run_spec` (e.g. ``analysis.executors.run_spec_wall`` for the real-time testbed).
+    """
+    ex = executor if executor is not None else LocalExecutor(jobs)
+    return ex.map(fn or run_spec, list(specs), progress)
 
 
 def sweep_specs(scenario: str, base_overrides: Sequence[str], key: str, values: Sequence[object],

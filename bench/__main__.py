@@ -6,7 +6,7 @@ import importlib
 
 from bench.report import print_table
 
-BENCHES = ("bench.bench_twin",)
+BENCHES = ("bench.bench_twin", "bench.bench_realtime")
 
 
 def main() -> int:

@@ -32,6 +32,6 @@ def rows(repeats: int = 3) -> list[Row]:
             walls.append(time.perf_counter() - t0)
         best = min(walls)
         # Baseline: the real time the same trial represents (10 s); ratio = x faster than real time.
-        out.append(Row(f"twin 10 s trial, 1 kHz, {name} (wall, best of {repeats})", 10.0 / best, "x",
+        out.append(Row(f"twin 10 s trial, 1 kHz, {name}: x real time (best of {repeats})", 10.0 / best, "x",
                        "real time", 1.0, target=">= 100"))
     return out

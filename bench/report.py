@@ -1,8 +1,8 @@
 """One table for every benchmark: each measurement next to the baseline measured in the same run.
 
 These machines are shared and noisy, so no benchmark asserts a time; each row says what was
-measured, what it is compared with (measured moments earlier, same process), the ratio, and
-the project's target for that ratio.
+measured, what it is compared with (a baseline measured moments earlier in the same run), the
+ratio measured / baseline, and whether the measurement meets the project's target.
 """
 
 from __future__ import annotations
@@ -17,17 +17,17 @@ class Row:
     unit: str
     baseline_name: str
     baseline: float
-    target: str = ""  # e.g. ">= 100"
+    target: str = ""  # on the measured value, in its unit: ">= 100", "<= 50"
     ratio: float | None = None  # measured / baseline unless given
     ok: bool | None = None
 
     def __post_init__(self) -> None:
         if self.ratio is None and self.baseline:
             self.ratio = self.measured / self.baseline
-        if self.ok is None and self.target and self.ratio is not None:
+        if self.ok is None and self.target:
             op, _, num = self.target.partition(" ")
             x = float(num)
-            self.ok = {">=": self.ratio >= x, "<=": self.ratio <= x}.get(op)
+            self.ok = {">=": self.measured >= x, "<=": self.measured <= x}.get(op)
 
 
 def print_table(rows: list[Row]) -> None:

@@ -195,6 +195,7 @@ class PeriodicNode(Node):
         raise NotImplementedError
 
     async def setup(self) -> None:
+        self.timer.spin_s = self.rt.tick_spin_us * 1e-6  # the schedule only has to keep its rate
         self._late_ticks = 0
         self._send_err: list[float] = []
         self.tx = await self.udp(self.own_port, self.on_datagram)

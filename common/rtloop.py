@@ -97,7 +97,8 @@ def udp_socket_drops(ports: list[int]) -> dict[int, int]:
     out: dict[int, int] = {}
     for path in ("/proc/net/udp", "/proc/net/udp6"):
         try:
-            lines = open(path).read().splitlines()[1:]
+            with open(path) as fh:
+                lines = fh.read().splitlines()[1:]
         except OSError:
             continue
         for line in lines:
@@ -113,7 +114,8 @@ def udp_socket_drops(ports: list[int]) -> dict[int, int]:
 def rcvbuf_errors() -> int | None:
     """The host-wide UDP RcvbufErrors counter (/proc/net/snmp), or None where it is not readable."""
     try:
-        lines = [ln.split() for ln in open("/proc/net/snmp") if ln.startswith("Udp:")]
+        with open("/proc/net/snmp") as fh:
+            lines = [ln.split() for ln in fh if ln.startswith("Udp:")]
     except OSError:
         return None
     if len(lines) < 2 or "RcvbufErrors" not in lines[0]:

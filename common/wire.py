@@ -78,5 +78,6 @@ def decode(data: bytes, t_s_of_ns=None) -> tuple[int, MasterState | SlaveState, 
     if not (math.isfinite(a) and math.isfinite(b)):
         raise WireError("nonfinite", f"payload ({a}, {b})")
     t_s = t_s_of_ns(t_ns) if t_s_of_ns is not None else t_ns * 1e-9
-    msg: MasterState | SlaveState = MasterState(seq, t_s, a, b) if mtype == MSG_MASTER_STATE else SlaveState(seq, t_s, a, b)
+    msg: MasterState | SlaveState
+    msg = MasterState(seq, t_s, a, b) if mtype == MSG_MASTER_STATE else SlaveState(seq, t_s, a, b)
     return mtype, msg, t_ns

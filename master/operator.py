@@ -84,6 +84,7 @@ class ScriptedTask:
         self._starts = [p.start_hold_s]  # start time of cycle i
         self._durations: list[float] = []
         self._kinds: list[str] = []
+        self._cycle = (0.0, 0.0, 1.0, 0.0)  # (start, end, omega, amplitude) of the last query's cycle
 
     def _extend_to(self, t_s: float) -> None:
         while self._starts[-1] <= t_s:
@@ -95,12 +96,15 @@ class ScriptedTask:
     def intention(self, t_s: float) -> tuple[float, float]:
         if t_s < self.p.start_hold_s:
             return self.p.home_m, 0.0
-        self._extend_to(t_s)
-        i = bisect.bisect_right(self._starts, t_s) - 1
-        T = self._durations[i]
-        amp = self._peaks[self._kinds[i]] - self.p.home_m
-        w = 2.0 * math.pi / T
-        ph = w * (t_s - self._starts[i])
+        start, end, w, amp = self._cycle
+        if not start <= t_s < end:
+            self._extend_to(t_s)
+            i = bisect.bisect_right(self._starts, t_s) - 1
+            start, T = self._starts[i], self._durations[i]
+            w = 2.0 * math.pi / T
+            amp = self._peaks[self._kinds[i]] - self.p.home_m
+            self._cycle = (start, start + T, w, amp)
+        ph = w * (t_s - start)
         return self.p.home_m + 0.5 * amp * (1.0 - math.cos(ph)), 0.5 * amp * w * math.sin(ph)
 
     def cycles(self, until_s: float) -> list[tuple[float, float, str]]:

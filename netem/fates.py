@@ -54,19 +54,19 @@ class FateLog:
         ack_dBm: tuple[float, ...] | list[float] = (),
         t_mac_s: float = NAN,
     ) -> None:
-        self.direction.append(int(direction))
+        # One call per packet in every model: kept to plain appends (it is the twin's hot path).
+        n = len(rx_dBm)
+        self.direction.append(direction)  # an IntEnum is an int: to_arrays converts
         self.seq.append(seq)
         self.t_enqueue_s.append(t_enqueue_s)
-        self.attempts.append(len(rx_dBm) if attempts is None else attempts)
+        self.attempts.append(n if attempts is None else attempts)
         self.outcome.append(_OUTCOME_INDEX[outcome])
         self.t_deliver_s.append(t_deliver_s)
         self.rx_offset.append(len(self.rx_dBm))
-        self.rx_dBm.extend(rx_dBm)
-        if len(ack_dBm) == len(rx_dBm):
-            self.ack_dBm.extend(ack_dBm)
-        else:
-            self.ack_dBm.extend([NAN] * len(rx_dBm))
         self.t_mac_s.append(t_mac_s)
+        if n:
+            self.rx_dBm.extend(rx_dBm)
+            self.ack_dBm.extend(ack_dBm if len(ack_dBm) == n else [NAN] * n)
 
     def __len__(self) -> int:
         return len(self.seq)
@@ -84,3 +84,14 @@ class FateLog:
             "ack_dBm": np.asarray(self.ack_dBm, dtype=np.float32),
             "t_mac_s": np.asarray(self.t_mac_s, dtype=np.float64),
         }
+
+
+class NullFateLog(FateLog):
+    """A sink for runs that keep no per-packet evidence (the twin's sweeps): ``record`` is a no-op.
+
+    Every model records each packet; at ~1 us a record that is the largest single cost of a
+    virtual-time trial, so a caller that will not write a trace swaps this in.
+    """
+
+    def record(self, *args: object, **kwargs: object) -> None:
+        return None

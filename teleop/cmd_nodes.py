@@ -31,13 +31,18 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def make_node(role: str, scn, seed: int, run_dir: Path, orchestrated: bool, duration_s: float | None):
+    # Imported on demand: each process loads only its own role (the slave's numba kernels, ...).
     if role == "master":
-        from master.node import MasterNode as cls
-    elif role == "slave":
-        from slave.node import SlaveNode as cls  # type: ignore[assignment]
-    else:
-        from netem.node import NetemNode as cls  # type: ignore[assignment]
-    return cls(scn, seed, run_dir, orchestrated=orchestrated, duration_s=duration_s)
+        from master.node import MasterNode
+
+        return MasterNode(scn, seed, run_dir, orchestrated=orchestrated, duration_s=duration_s)
+    if role == "slave":
+        from slave.node import SlaveNode
+
+        return SlaveNode(scn, seed, run_dir, orchestrated=orchestrated, duration_s=duration_s)
+    from netem.node import NetemNode
+
+    return NetemNode(scn, seed, run_dir, orchestrated=orchestrated, duration_s=duration_s)
 
 
 def run_node(role: str, args: argparse.Namespace) -> int:

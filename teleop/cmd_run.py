@@ -9,6 +9,7 @@ from their STAT lines, and when they are DONE (or on SIGINT/SIGTERM, forwarded t
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import queue
 import signal
@@ -197,6 +198,11 @@ def _reap(children: dict[str, _Child]) -> None:
         except subprocess.TimeoutExpired:
             c.proc.kill()
             c.proc.wait()
+    for c in children.values():
+        for fh in (c.proc.stdin, c.proc.stdout, c.proc.stderr):
+            if fh is not None:
+                with contextlib.suppress(OSError):
+                    fh.close()
 
 
 def run(args: argparse.Namespace) -> int:

@@ -23,6 +23,7 @@ from common.scenario import Scenario
 from master.core import MASTER_TRACE_COLUMNS, MasterCore
 from master.operator import make_source
 from netem.channel_sim import build_model
+from netem.fates import FateLog, NullFateLog
 from netem.link import ChannelModel, Delivery, Direction, DirectionStats, Frame
 from slave.core import SLAVE_TRACE_COLUMNS, SlaveCore
 from slave.plant import Plant
@@ -71,12 +72,15 @@ class TrialResult:
         }
 
 
-def build_cores(scn: Scenario, seed: int, record: bool = True) -> Cores:
+def build_cores(scn: Scenario, seed: int, record: bool = True, record_fates: bool = False) -> Cores:
     period = scn.traffic.period_s
     source = make_source(scn.operator, scn.plant.contact_m, scn.plant.ks_N_per_m, stream(seed, "operator"))
     master = MasterCore(scn.control, scn.master, source, period, record=record)
     slave = SlaveCore(scn.control, Plant(scn.plant), period, record=record)
-    return Cores(master, slave, build_model(scn.channel, seed, scn.traffic.rate_hz))
+    channel = build_model(scn.channel, seed, scn.traffic.rate_hz)
+    if not record_fates and isinstance(vars(channel).get("fates"), FateLog):
+        channel.fates = NullFateLog()  # type: ignore[attr-defined]
+    return Cores(master, slave, channel)
 
 
 def run_cores(cores: Cores, t_end_s: float, payload_B: int, clock: VirtualClock | None = None) -> None:
@@ -99,23 +103,26 @@ def run_cores(cores: Cores, t_end_s: float, payload_B: int, clock: VirtualClock 
         if tc is not None and tc <= t + SIMULTANEOUS_S:
             deliver(channel.advance(t + SIMULTANEOUS_S))
 
+    eps = SIMULTANEOUS_S
+    next_deadline, advance, offer = channel.next_deadline_s, channel.advance, channel.offer
     while True:
         tm = master.next_deadline_s
         ts = slave.next_deadline_s
-        tc = channel.next_deadline_s()
+        tc = next_deadline()
         t = min(tm, ts, inf if tc is None else tc)
         if t >= t_end_s:
             break
         clock.advance_to(t)
-        pump(t)
-        if tm <= t + SIMULTANEOUS_S:
+        if tc is not None and tc <= t + eps:
+            deliver(advance(t + eps))
+        if tm <= t + eps:
             msg = master.tick(t)
-            channel.offer(Frame(m2s, msg.seq, t, payload_B, msg), t)
-            pump(t)
-        if ts <= t + SIMULTANEOUS_S:
+            offer(Frame(m2s, msg.seq, t, payload_B, msg), t)
+            pump(t)  # a zero-delay frame reaches the slave before its tick at this instant
+        if ts <= t + eps:
             smsg = slave.tick(t)
-            channel.offer(Frame(s2m, smsg.seq, t, payload_B, smsg), t)
-            pump(t)
+            offer(Frame(s2m, smsg.seq, t, payload_B, smsg), t)
+            # a zero-delay reply is delivered at the top of the next pass, still at instant t
 
 
 def columns(rows: list[tuple], names: tuple[str, ...]) -> dict[str, np.ndarray]:

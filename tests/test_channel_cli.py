@@ -139,7 +139,7 @@ def test_human_output_lists_offered_lost_and_delays(capsys):
             "channel.schedule.radio.foo = [[0, 1]]: not a schedulable setting",
         ),
         (["S3", "--set", "channel.model=nope"], "channel.model = 'nope': unknown channel model"),
-        (["S3", "--set", "channel.schedule.loss=[[0, 0.2]]"], "model ideal ignores"),
+        (["S3", "--set", "channel.model=ideal", "--set", "channel.schedule.loss=[[0, 0.2]]"], "model ideal ignores"),
         (["nosuch"], "no such scenario"),
     ],
 )

@@ -23,6 +23,7 @@ from netem.link import Delivery, Direction, DirectionStats, Frame
 from netem.schedule import Schedule
 
 _BLOCK = 2048
+_DIRECTIONS = (Direction.M2S, Direction.S2M)
 
 
 class Draws:
@@ -73,7 +74,9 @@ class DelayLine:
         uses_jitter = self.jitter_s > 0 or self._jitter_ramp is not None
         self._jitter = {d: Draws(rngs[d].spawn(1)[0]) for d in Direction} if uses_jitter else None
         self._last = {d: -math.inf for d in Direction}
-        self._pending: dict[Direction, deque[Delivery]] = {d: deque() for d in Direction}
+        # Indexed by int(direction): this is the hot path of every model (a dict keyed by an
+        # IntEnum and `for d in Direction` cost more than the work itself).
+        self._pending: tuple[deque[Delivery], deque[Delivery]] = (deque(), deque())
 
     def push(self, frame: Frame, t_ready_s: float) -> float:
         """Queue ``frame`` for delivery; return its delivery time."""
@@ -93,8 +96,7 @@ class DelayLine:
 
     def pop_due(self, now_s: float, stats: dict[Direction, DirectionStats]) -> list[Delivery]:
         out: list[Delivery] = []
-        for d in Direction:
-            q = self._pending[d]
+        for d, q in zip(_DIRECTIONS, self._pending, strict=True):
             if not q or q[0].t_s > now_s:
                 continue
             st = stats[d]
@@ -108,8 +110,11 @@ class DelayLine:
         return out
 
     def next_deadline_s(self) -> float | None:
-        heads = [q[0].t_s for q in self._pending.values() if q]
-        return min(heads) if heads else None
+        a, b = self._pending
+        if a:
+            t = a[0].t_s
+            return b[0].t_s if b and b[0].t_s < t else t
+        return b[0].t_s if b else None
 
     def in_flight(self, d: Direction) -> int:
         return len(self._pending[d])

@@ -1,0 +1,133 @@
+"""The real-time testbed against its timing targets, next to the machine's own noise.
+
+Baselines measured in the same run: the host's scheduling noise (a thread that only spins on the
+clock, and how often it loses more than 1 ms), the wake-up lateness of a bare precise timer on
+the same event loop, and the one-way latency of a bare UDP hop between two processes.
+"""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from bench.report import Row
+
+SPIN_S = 2.0
+
+
+def spin_gap_baseline() -> dict[str, float]:
+    """Fraction of time lost to host stalls and gaps > 1 ms per second, spinning on the clock."""
+    t_end = time.perf_counter_ns() + int(SPIN_S * 1e9)
+    last = time.perf_counter_ns()
+    lost = 0
+    gaps = 0
+    while last < t_end:
+        now = time.perf_counter_ns()
+        if now - last > 50_000:
+            lost += now - last
+            if now - last > 1_000_000:
+                gaps += 1
+        last = now
+    return {"lost_fraction": lost / (SPIN_S * 1e9), "gaps_over_1ms_per_s": gaps / SPIN_S}
+
+
+def timer_baseline(period_s: float = 200e-6, n: int = 5000) -> float:
+    """p50 lateness (us) of the precise timer alone: what any release can do at best here."""
+    from common.rtloop import PreciseTimer, RunClock, new_event_loop
+
+    loop = new_event_loop()
+    clock = RunClock(time.monotonic_ns() + 10_000_000)
+    timer = PreciseTimer(loop, clock, 40e-6)
+    late: list[float] = []
+    done = loop.create_future()
+
+    def fire(k: int) -> None:
+        late.append(clock.now_s() - k * period_s)
+        if k + 1 < n:
+            timer.call_at((k + 1) * period_s, lambda: fire(k + 1))
+        else:
+            done.set_result(None)
+
+    timer.call_at(0.0, lambda: fire(0))
+    loop.run_until_complete(done)
+    loop.close()
+    return float(np.percentile(np.array(late) * 1e6, 50))
+
+
+_ECHO = r"""
+import socket, sys
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.bind(("127.0.0.1", 0))
+print(s.getsockname()[1], flush=True)
+while True:
+    data, addr = s.recvfrom(64)
+    if data == b"stop": break
+    s.sendto(data, addr)
+"""
+
+
+def udp_hop_baseline(n: int = 3000) -> float:
+    """p50 one-way latency (us) of a bare loopback UDP hop: half a blocking ping-pong round trip."""
+    p = subprocess.Popen([sys.executable, "-c", _ECHO], stdout=subprocess.PIPE, text=True)
+    assert p.stdout is not None
+    port = int(p.stdout.readline())
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rtts = []
+    for _ in range(n):
+        t0 = time.perf_counter_ns()
+        s.sendto(b"x" * 32, ("127.0.0.1", port))
+        s.recvfrom(64)
+        rtts.append(time.perf_counter_ns() - t0)
+    s.sendto(b"stop", ("127.0.0.1", port))
+    p.wait(timeout=5)
+    p.stdout.close()
+    s.close()
+    return float(np.percentile(rtts, 50)) / 2e3
+
+
+def testbed(rate_hz: float, duration_s: float) -> dict:
+    from teleop.cmd_run import run_realtime
+
+    with tempfile.TemporaryDirectory() as d:
+        return run_realtime("S3", ["channel.model=ideal", f"traffic.rate_hz={rate_hz}",
+                                   "realtime.master_port=47301", "realtime.netem_master_port=47302",
+                                   "realtime.netem_slave_port=47303", "realtime.slave_port=47304"],
+                            duration_s=duration_s, out_dir=Path(d))
+
+
+def rows(duration_s: float = 30.0) -> list[Row]:
+    noise = spin_gap_baseline()
+    timer_p50 = timer_baseline()
+    hop_p50 = udp_hop_baseline()
+    out = [Row("host noise: time lost by a spinning thread", noise["lost_fraction"] * 100, "%", "none", 0.0),
+           Row("host noise: stalls > 1 ms", noise["gaps_over_1ms_per_s"], "/s", "none", 0.0)]
+    for rate in (1000.0, 5000.0):
+        s = testbed(rate, duration_s)
+        t = s["timing"]
+        tag = f"{rate / 1000:g} kHz"
+        rate_frac = min(t["master"]["achieved_rate_fraction"], t["slave"]["achieved_rate_fraction"])
+        out.append(Row(f"{tag}: achieved send rate (worse side)", rate_frac * 100, "%", "target rate", 100.0,
+                       target=">= 99.8"))
+        unexplained = sum(p["unexplained"] for p in s["packets"].values())
+        out.append(Row(f"{tag}: unexplained losses", unexplained, "pkts", "packets sent",
+                       sum(p["sent"] for p in s["packets"].values()), target="<= 0"))
+        rel = t["netem"]["release_error_us"]
+        out.append(Row(f"{tag}: netem release error p50", rel["p50"], "us", "bare timer p50", timer_p50,
+                       target="<= 50"))
+        out.append(Row(f"{tag}: netem release error p99", rel["p99"], "us", "bare timer p50", timer_p50,
+                       target="<= 1000"))
+        res = t["netem"]["residence_us"]
+        out.append(Row(f"{tag}: relay residence p99", res["p99"], "us", "bare UDP hop p50", hop_p50,
+                       target="<= 100"))
+        lat = s["latency_us"]["m2s"]
+        out.append(Row(f"{tag}: master->slave latency p50", lat["p50"], "us", "bare UDP hop p50", hop_p50,
+                       target="<= 100"))
+        out.append(Row(f"{tag}: CPU of the three processes", t["cpu_total_cores"], "cores", "one core", 1.0,
+                       target="<= 1"))
+        out.append(Row(f"{tag}: ready after launch", s["ready_s"], "s", "2 s target", 2.0, target="<= 2"))
+    return out

@@ -1,0 +1,186 @@
+"""``teleop thresholds SCENARIO``: the maximum allowable mean packet losses F_M and F_U.
+
+Both methods by default: (a) the paper's ramp (one long trial per seed, loss rising linearly,
+indices over a sliding window against the window's mean loss) and (b) a stepped sweep of constant
+losses. docs/charts.md describes the method and every JSON key.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from teleop.cli import add_json_arg, positive_float, print_json
+
+METHODS = {"ramp": ("ramp",), "stepped": ("stepped",), "both": ("ramp", "stepped")}
+
+
+def add_executor_args(p: argparse.ArgumentParser, *, clock: bool = True) -> None:
+    """--jobs, --scheduler (Dask) and --clock, shared by every command that runs many trials."""
+    p.add_argument("--jobs", type=int, default=None, metavar="J",
+                   help="local worker processes (default: one per core)")
+    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="run the trials on this Dask distributed scheduler instead (needs dask[distributed])")
+    if clock:
+        p.add_argument("--clock", choices=("virtual", "wall"), default="virtual",
+                       help="virtual time (default, fast) or the real-time testbed, one trial at a time")
+
+
+def executor_from_args(args: argparse.Namespace):
+    from analysis.executors import SerialExecutor, make_executor
+
+    if getattr(args, "clock", "virtual") == "wall":
+        return SerialExecutor()
+    return make_executor(args.scheduler, args.jobs)
+
+
+def add_threshold_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--threshold", dest="index_thresholds", action="append", default=[], metavar="INDEX=LO,HI",
+                   help="override one index's (lower, upper) thresholds, e.g. mmo_F=10,100 (Table III by default)")
+
+
+def threshold_overrides(items: list[str]) -> list[str]:
+    """``mmo_F=10,100`` -> ``indices.thresholds.mmo_F_N=[10.0, 100.0]`` (checked by the scenario)."""
+    from analysis.indices import _THRESHOLD_FIELD
+    from common.errors import ConfigError
+
+    out = []
+    for item in items:
+        name, sep, rest = item.partition("=")
+        name = name.strip()
+        if not sep or name not in _THRESHOLD_FIELD:
+            raise ConfigError("--threshold", item, f"expected INDEX=LO,HI with INDEX one of {', '.join(_THRESHOLD_FIELD)}")
+        try:
+            lo, hi = (float(v) for v in rest.split(","))
+        except ValueError:
+            raise ConfigError("--threshold", item, "expected two numbers LO,HI") from None
+        out.append(f"indices.thresholds.{_THRESHOLD_FIELD[name]}=[{lo!r}, {hi!r}]")
+    return out
+
+
+def progress_bar(enabled: bool):
+    """A context manager yielding progress(label, done, total), a rich bar on stderr if enabled."""
+    import contextlib
+
+    @contextlib.contextmanager
+    def bar():
+        if not enabled:
+            yield lambda label, i, n: None
+            return
+        from rich.console import Console
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        tasks: dict[str, int] = {}
+        cols = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
+        with Progress(*cols, console=Console(stderr=True), transient=True) as prog:
+            def update(label: str, i: int, n: int) -> None:
+                if label not in tasks:
+                    tasks[label] = prog.add_task(f"{label} trials", total=n)
+                prog.update(tasks[label], completed=i)
+            yield update
+
+    return bar()
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("thresholds", help="find F_M and F_U (max mean loss for acceptable / marginal tracking)")
+    p.add_argument("scenario", nargs="?", default="S3", help="the system: a scenario name or YAML file (default S3)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a setting of the system (repeatable)")
+    add_threshold_arg(p)
+    p.add_argument("--method", choices=tuple(METHODS), default="both", help="ramp, stepped or both (default)")
+    p.add_argument("--trials", type=int, default=10, metavar="N", help="trials (seeds) per method / level (10)")
+    p.add_argument("--seed", type=int, default=1, help="first seed (trials use seed, seed+1, ...)")
+    p.add_argument("--loss-model", choices=("bernoulli", "burst", "phy"), default="bernoulli",
+                   help="how the loss is applied, both directions (default bernoulli: independent per packet)")
+    p.add_argument("--burst-len", type=positive_float, default=4.0, metavar="PKTS",
+                   help="mean burst length for --loss-model burst (4)")
+    p.add_argument("--levels", default="0:0.95:0.05", metavar="A:B:STEP|A,B,..",
+                   help="stepped method: constant loss levels (default 0:0.95:0.05)")
+    p.add_argument("--trial-s", type=positive_float, default=10.0, metavar="S",
+                   help="stepped method: trial length, = the indices' 10 s window (10)")
+    p.add_argument("--ramp-max", type=float, default=1.0, metavar="LOSS", help="ramp method: final loss (1.0)")
+    p.add_argument("--ramp-s", type=positive_float, default=200.0, metavar="S",
+                   help="ramp method: ramp (= trial) length (200 s: 0.5 %%/s, 5 %% of loss per 10 s window)")
+    p.add_argument("--window", type=positive_float, default=10.0, metavar="S", help="ramp method: sliding window (10)")
+    p.add_argument("--step", type=positive_float, default=0.5, metavar="S", help="ramp method: window step (0.5)")
+    p.add_argument("--confidence", type=float, default=0.95, metavar="C", help="confidence level of the intervals")
+    add_executor_args(p)
+    add_json_arg(p)
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="write thresholds.json and the index-vs-loss plots (PNG, SVG) into DIR")
+    p.set_defaults(func=run)
+
+
+def plan_from_args(args: argparse.Namespace):
+    from analysis.thresholds import LossApplication, Plan, stepped_levels
+    from common.errors import ConfigError
+    from common.scenario import load_scenario
+
+    if not 0.5 <= args.confidence < 1.0:
+        raise ConfigError("--confidence", args.confidence, "expected a level in [0.5, 1)")
+    overrides = [*args.overrides, *threshold_overrides(args.index_thresholds)]
+    scn = load_scenario(args.scenario, overrides)  # one-line errors here, before any worker starts
+    loss = LossApplication(args.loss_model, args.burst_len, scn.channel.radio)
+    plan = Plan(args.scenario, tuple(overrides), METHODS[args.method], args.trials, args.seed, loss,
+                tuple(stepped_levels(args.levels)), args.trial_s, args.ramp_max, args.ramp_s, args.window,
+                args.step, args.confidence, args.clock)
+    for lv in plan.levels:
+        loss.level_overrides(lv)  # range check of every level for this loss model
+    return plan, scn
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+
+    from analysis.thresholds import find_thresholds, plot_curves
+
+    plan, scn = plan_from_args(args)
+    ex = executor_from_args(args)
+    with progress_bar(not args.json) as prog:
+        result = find_thresholds(plan, scn.indices.thresholds, ex, prog)
+    result["executor"] = ex.name
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        files = []
+        for m, r in result["methods"].items():
+            files += [str(p) for p in plot_curves({**r, "thresholds": result["thresholds"]}, args.out / f"indices-{m}")]
+        result["files"] = files + [str(args.out / "thresholds.json")]
+        (args.out / "thresholds.json").write_text(json.dumps(result, indent=1) + "\n")
+    if args.json:
+        print_json(result)
+        return 0
+    print_human(result)
+    return 0
+
+
+def _fmt(f: dict) -> str:
+    if f["mean"] is None:
+        return "not reached"
+    ci = f["ci"]
+    s = f"{f['mean'] * 100:5.1f} %"
+    if ci[0] is not None:
+        s += f"  [{ci[0] * 100:.1f}, {ci[1] * 100:.1f}]"
+    if f["censored"]:
+        s += f"  (>=; {f['censored']} trial(s) never crossed)"
+    return s
+
+
+def print_human(result: dict) -> None:
+    print(f"system: {result['scenario']}   loss: {result['loss_model']['description']}   "
+          f"clock: {result['clock']}   executor: {result.get('executor', '')}")
+    for m, r in result["methods"].items():
+        st = r["settings"]
+        how = (f"ramp 0 -> {st['ramp_max'] * 100:g} % over {st['ramp_s']:g} s, {st['window_s']:g} s window "
+               f"every {st['step_s']:g} s" if m == "ramp" else
+               f"{len(st['levels'])} levels {st['levels'][0] * 100:g}-{st['levels'][-1] * 100:g} %, "
+               f"{st['trial_s']:g} s trials")
+        print(f"\n{m} method ({r['trials']} trials; {how})")
+        for key in ("F_M", "F_U"):
+            f = r[key]
+            conf = int(round(f["confidence"] * 100))
+            print(f"  {key} = {_fmt(f)}  ({conf} % CI over trials)   binds: {f['binding']} "
+                  f"{f['binding_counts']}   mean-curve crossing: "
+                  f"{'n/a' if f['mean_curve']['F'] is None else format(f['mean_curve']['F'] * 100, '.1f') + ' %'}")
+    for p in result.get("files", []):
+        print(f"wrote {p}")

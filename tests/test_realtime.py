@@ -1,0 +1,75 @@
+"""Integration: the three real processes on 127.0.0.1 for a few seconds (bounded), and their records."""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from analysis.trace_io import read_columns_csv
+from common.scenario import load_scenario
+from netem.channel_sim import run_channel
+from netem.trace import read_trace
+from teleop.cmd_run import run_realtime
+
+RUN_FILES = ("master.csv", "slave.csv", "master_timing.csv", "slave_timing.csv", "master_rx.csv", "slave_rx.csv",
+             "netem_releases.csv", "fates.npz", "master.json", "slave.json", "netem.json", "summary.json",
+             "scenario.json")
+
+
+def test_three_processes_run_a_lossy_trial_and_leave_a_complete_run_dir(tmp_path, port_overrides):
+    overrides = [*port_overrides, "channel.model=bernoulli", "channel.loss=0.2"]
+    s = run_realtime("S3", overrides, seed=3, duration_s=2.0, out_dir=tmp_path)
+    for f in RUN_FILES:
+        assert (tmp_path / f).exists(), f
+    assert s["complete"] and not s["interrupted"]
+    for d in ("m2s", "s2m"):
+        p = s["packets"][d]
+        assert p["sent"] == 2000  # every tick of the 1 kHz schedule went out
+        # Loss seen end to end vs the model's 20 %: binomial 5-sigma band on 2000 packets is +-4.5 %.
+        assert abs(p["measured"] - 0.2) < 0.045
+        assert p["unexplained"] == 0
+        assert p["lost_in_channel"] + p["received"] + p["lost_outside_channel"] == p["sent"]
+    assert set(s["indices"]) == {"ise_x", "iae_x", "mmo_x", "ise_F", "iae_F", "mmo_F"}
+    assert s["region"] in ("acceptable", "marginal", "unacceptable")
+    # The traces are parseable and cover the run.
+    m = read_columns_csv(tmp_path / "master.csv")
+    assert len(m["t_s"]) == 2000 and m["t_s"][-1] == pytest.approx(1.999)
+
+
+def test_wall_clock_run_draws_the_twins_packet_fates(tmp_path, port_overrides):
+    overrides = [*port_overrides, "duration_s=1.5"]  # S3: the phy model, ~16 % loss
+    run_realtime("S3", overrides, seed=11, out_dir=tmp_path)
+    wall = read_trace(tmp_path / "fates.npz")
+    twin = run_channel(load_scenario("S3", overrides), seed=11).fates.to_arrays()
+    for d in (0, 1):
+        w = dict(zip(wall.seq[wall.direction == d].tolist(), wall.outcome[wall.direction == d].tolist(), strict=True))
+        t = dict(zip(twin["seq"][twin["direction"] == d].tolist(), twin["outcome"][twin["direction"] == d].tolist(),
+                     strict=True))
+        assert len(w) >= 1490
+        assert all(w[k] == t[k] for k in w), "the real-time netem decided a fate the twin did not"
+
+
+def test_sigint_stops_everything_within_two_seconds_with_complete_records(tmp_path, port_overrides):
+    cmd = [sys.executable, "-m", "teleop", "run", "S3", "--duration", "30", "--out", str(tmp_path), "--quiet",
+           *sum((["--set", o] for o in port_overrides), [])]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 30
+    while not (tmp_path / "master.csv").exists() or (tmp_path / "master.csv").stat().st_size < 20000:
+        assert time.monotonic() < deadline and p.poll() is None, p.communicate()[1] if p.poll() is not None else ""
+        time.sleep(0.1)
+    t_sig = time.monotonic()
+    p.send_signal(signal.SIGINT)
+    p.communicate(timeout=10)
+    assert time.monotonic() - t_sig < 2.0 + 1.0  # 2 s for the processes, plus the summary
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["interrupted"] and s["complete"]
+    m = read_columns_csv(tmp_path / "master.csv")
+    assert 100 < len(m["t_s"]) < 30000 and np.all(np.isfinite(m["xm_m"]))
+    assert not math.isnan(s["indices"]["ise_x"])
