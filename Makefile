@@ -16,11 +16,13 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
-## run: run one scenario (default S3) and print its indices
+## run: the real-time testbed (three UDP processes) on one scenario, default S3
 run: $(STAMP)
-	$(BIN)/teleop sim $(SCENARIO) $(ARGS)
+	$(BIN)/teleop run $(SCENARIO) $(ARGS)
 
-sim: run
+## sim: the same scenario in virtual time (faster than real time)
+sim: $(STAMP)
+	$(BIN)/teleop sim $(SCENARIO) $(ARGS)
 
 ## test: the fast suite (what CI runs)
 test: $(STAMP)
@@ -36,7 +38,15 @@ lint: $(STAMP)
 
 ## bench: every benchmark, as ratios against baselines measured in the same run
 bench: $(STAMP)
+	$(BIN)/pip install --quiet -e '.[dev,bench]'
 	$(BIN)/python -m bench
+
+## validate-ns2: cross-validate the dcf model against NS2 2.35 (installs the Debian ns2 package if
+## `ns` is missing) and write the comparison table into docs/ns2-validation.md
+.PHONY: validate-ns2
+validate-ns2: $(STAMP)
+	@command -v ns >/dev/null 2>&1 || (apt-get update && apt-get install -y ns2)
+	$(BIN)/python -m netem.ns2 validate --doc docs/ns2-validation.md
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

@@ -90,11 +90,12 @@ def udp_hop_baseline(n: int = 3000) -> float:
     return float(np.percentile(rtts, 50)) / 2e3
 
 
-def testbed(rate_hz: float, duration_s: float) -> dict:
+def testbed(rate_hz: float, duration_s: float, delay_s: float = 0.0) -> dict:
     from teleop.cmd_run import run_realtime
 
+    model = ["channel.model=delay", f"channel.delay_s={delay_s}"] if delay_s else ["channel.model=ideal"]
     with tempfile.TemporaryDirectory() as d:
-        return run_realtime("S3", ["channel.model=ideal", f"traffic.rate_hz={rate_hz}",
+        return run_realtime("S3", [*model, f"traffic.rate_hz={rate_hz}",
                                    "realtime.master_port=47301", "realtime.netem_master_port=47302",
                                    "realtime.netem_slave_port=47303", "realtime.slave_port=47304"],
                             duration_s=duration_s, out_dir=Path(d))
@@ -116,11 +117,6 @@ def rows(duration_s: float = 30.0) -> list[Row]:
         unexplained = sum(p["unexplained"] for p in s["packets"].values())
         out.append(Row(f"{tag}: unexplained losses", unexplained, "pkts", "packets sent",
                        sum(p["sent"] for p in s["packets"].values()), target="<= 0"))
-        rel = t["netem"]["release_error_us"]
-        out.append(Row(f"{tag}: netem release error p50", rel["p50"], "us", "bare timer p50", timer_p50,
-                       target="<= 50"))
-        out.append(Row(f"{tag}: netem release error p99", rel["p99"], "us", "bare timer p50", timer_p50,
-                       target="<= 1000"))
         res = t["netem"]["residence_us"]
         out.append(Row(f"{tag}: relay residence p99", res["p99"], "us", "bare UDP hop p50", hop_p50,
                        target="<= 100"))
@@ -130,4 +126,11 @@ def rows(duration_s: float = 30.0) -> list[Row]:
         out.append(Row(f"{tag}: CPU of the three processes", t["cpu_total_cores"], "cores", "one core", 1.0,
                        target="<= 1"))
         out.append(Row(f"{tag}: ready after launch", s["ready_s"], "s", "2 s target", 2.0, target="<= 2"))
+    # Releases on the precise timer: every packet held 2 ms by the channel, 5 kHz each way.
+    s = testbed(5000.0, min(duration_s, 10.0), delay_s=2e-3)
+    rel = s["timing"]["netem"]["release_error_us"]
+    out.append(Row("5 kHz, 2 ms delay: netem release error p50", rel["p50"], "us", "bare timer p50", timer_p50,
+                   target="<= 50"))
+    out.append(Row("5 kHz, 2 ms delay: netem release error p99", rel["p99"], "us", "bare timer p50", timer_p50,
+                   target="<= 1000"))
     return out

@@ -55,10 +55,19 @@ def parse_yaml(text: str):
 class TrafficParams:
     rate_hz: float = field(default=1000.0, metadata=spec(gt=0, le=20000, doc="packets/s each way = control rate"))
     payload_B: int = field(default=50, metadata=spec(ge=1, doc="datagram size the channel sees (Table IV: 50)"))
+    slave_phase: float = field(default=0.5, metadata=spec(ge=0, lt=1, doc="slave ticks this fraction of a period after the master"))
 
     @property
     def period_s(self) -> float:
         return 1.0 / self.rate_hz
+
+    @property
+    def slave_t0_s(self) -> float:
+        """The slave's first tick. Half a period after the master's by default, so a master packet
+        (~0.1-0.2 ms on loopback) reaches the slave before the tick that uses it, and the reply
+        reaches the master before its next tick: the real-time testbed then has the twin's
+        information flow (one period round trip), instead of losing a tick to the race."""
+        return self.slave_phase * self.period_s
 
 
 @dataclass(frozen=True)

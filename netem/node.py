@@ -74,17 +74,24 @@ class NetemNode(Node):
         return handler
 
     def pump(self) -> None:
-        now = self.clock.now_s()
-        for dv in self.model.advance(now):
-            f = dv.frame
-            d = f.direction
-            self.out[d].sendto(f.payload, self.addr[Direction(1 - d)])  # type: ignore[arg-type]
-            actual = self.clock.now_s()
-            self.releases.append((int(d), f.seq, f.t_offer_s, dv.t_s, actual))
-            self._release_err.append(actual - dv.t_s)
-            if dv.t_s <= f.t_offer_s:
-                self._residence.append(actual - f.t_offer_s)  # zero-delay: receive -> send
-        nd = self.model.next_deadline_s()
+        clock, spin_s = self.clock, self.timer.spin_s
+        while True:
+            for dv in self.model.advance(clock.now_s()):
+                f = dv.frame
+                d = f.direction
+                self.out[d].sendto(f.payload, self.addr[Direction(1 - d)])  # type: ignore[arg-type]
+                actual = clock.now_s()
+                self.releases.append((int(d), f.seq, f.t_offer_s, dv.t_s, actual))
+                self._release_err.append(actual - dv.t_s)
+                if dv.t_s <= f.t_offer_s:
+                    self._residence.append(actual - f.t_offer_s)  # zero-delay: receive -> send
+            nd = self.model.next_deadline_s()
+            # A release due within the spin window is waited for here: a trip round the event
+            # loop costs more than the wait, and at 5 kHz each way releases come 100 us apart.
+            if nd is None or nd - clock.now_s() > spin_s:
+                break
+            while clock.now_s() < nd:
+                pass
         if nd is not None and nd < self._handle_t:
             if self._handle is not None:
                 self._handle.cancel()

@@ -8,6 +8,7 @@ seed: 1
 traffic:
   rate_hz: 1000          # the Omni's servo rate; packets/s each way
   payload_B: 50          # Table IV "packet size"
+  slave_phase: 0.5       # slave ticks half a period after the master (docs/architecture.md)
 
 plant:                   # Table II
   ps_Pa: 17.2e6          # supply pressure (2500 psi)

@@ -20,7 +20,7 @@ class SlaveNode(PeriodicNode):
 
     def __init__(self, scn: Scenario, seed: int, run_dir: Path, **kw: Any) -> None:
         super().__init__(scn, seed, run_dir, **kw)
-        self.core = SlaveCore(scn.control, Plant(scn.plant), scn.traffic.period_s)
+        self.core = SlaveCore(scn.control, Plant(scn.plant), scn.traffic.period_s, t0_s=scn.traffic.slave_t0_s)
         self.peer_addr = (self.rt.host, self.rt.netem_slave_port)
         self.own_port = self.rt.slave_port
 

@@ -76,7 +76,7 @@ def build_cores(scn: Scenario, seed: int, record: bool = True, record_fates: boo
     period = scn.traffic.period_s
     source = make_source(scn.operator, scn.plant.contact_m, scn.plant.ks_N_per_m, stream(seed, "operator"))
     master = MasterCore(scn.control, scn.master, source, period, record=record)
-    slave = SlaveCore(scn.control, Plant(scn.plant), period, record=record)
+    slave = SlaveCore(scn.control, Plant(scn.plant), period, t0_s=scn.traffic.slave_t0_s, record=record)
     channel = build_model(scn.channel, seed, scn.traffic.rate_hz)
     if not record_fates and isinstance(vars(channel).get("fates"), FateLog):
         channel.fates = NullFateLog()  # type: ignore[attr-defined]
