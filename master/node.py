@@ -25,6 +25,22 @@ class MasterNode(PeriodicNode):
         self.core = MasterCore(scn.control, scn.master, source, scn.traffic.period_s)
         self.peer_addr = (self.rt.host, self.rt.netem_master_port)
         self.own_port = self.rt.master_port
+        self._running = [0.0, 0.0, 0.0, 0.0]  # ISE_x, IAE_x, ISE_F, IAE_F in SI, from the start
+
+    def tick(self) -> None:
+        super().tick()
+        # Running ISE/IAE as the master sees them (against the slave data it holds), for the
+        # dashboard only; the run's real indices come from the traces afterwards.
+        c = self.core
+        if c.xs_rx is not None:
+            dt = c.period_s
+            ex = c.x_m - c.xs_rx
+            ef = c.f_m / c.c.H - c.fs_rx
+            r = self._running
+            r[0] += ex * ex * dt
+            r[1] += abs(ex) * dt
+            r[2] += ef * ef * dt
+            r[3] += abs(ef) * dt
 
     def encode(self, msg: MasterState, t_ns: int) -> bytes:
         return encode_master(msg, t_ns)
@@ -34,8 +50,14 @@ class MasterNode(PeriodicNode):
 
     def status(self) -> dict[str, Any]:
         c = self.core
+        t = max(self.clock.now_s(), 1e-9)
+        norm = self.scn.indices.normalise_to_s
+        k = 1.0 if norm is None else norm / t
+        ise_x, iae_x, ise_F, iae_F = self._running
         return {"sent": self.counters.get("sent", 0), "received": self.counters.get("received", 0),
-                "x_m": c.x_m, "f_m": c.f_m, "xs_rx": c.xs_rx, "fs_rx": c.fs_rx}
+                "x_m": c.x_m, "f_m": c.f_m, "xs_rx": c.xs_rx, "fs_rx": c.fs_rx,
+                "running": {"ise_x": ise_x * 1e6 * k, "iae_x": iae_x * 1e3 * k, "ise_F": ise_F * k,
+                            "iae_F": iae_F * k}}
 
 
 def main(argv: list[str] | None = None) -> int:

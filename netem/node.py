@@ -106,7 +106,9 @@ class NetemNode(Node):
     def status(self) -> dict[str, Any]:
         out = {}
         for d, st in self.model.stats.items():
-            out[d.label] = {"offered": st.offered, "delivered": st.delivered, "lost": st.lost_total}
+            recent = st.delay_s[-500:]
+            out[d.label] = {"offered": st.offered, "delivered": st.delivered, "lost": st.lost_total,
+                            "delay_p50_us": sorted(recent)[len(recent) // 2] * 1e6 if recent else None}
         return out
 
     def flush(self) -> None:

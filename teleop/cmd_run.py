@@ -208,10 +208,12 @@ def _reap(children: dict[str, _Child]) -> None:
 def run(args: argparse.Namespace) -> int:
     show = None
     dash = None
-    if not args.quiet and not args.json and sys.stderr.isatty():
+    if not args.quiet and not args.json and sys.stdout.isatty():
+        from common.scenario import load_scenario
         from teleop.dashboard import Dashboard
 
-        dash = Dashboard()
+        scn = load_scenario(args.scenario, args.overrides, args.seed)
+        dash = Dashboard(args.duration or scn.duration_s, scn.indices.thresholds)
         show = dash.update
     try:
         if dash is not None:

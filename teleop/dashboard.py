@@ -7,12 +7,19 @@ from typing import Any
 from rich.console import Group
 from rich.live import Live
 from rich.table import Table
+from rich.text import Text
+
+from analysis.indices import Thresholds
+
+_TH = {"ise_x": "ise_x_mm2s", "iae_x": "iae_x_mms", "ise_F": "ise_F_N2s", "iae_F": "iae_F_Ns"}
 
 
 class Dashboard:
-    def __init__(self) -> None:
-        self.live = Live(Table(title="starting..."), refresh_per_second=4, transient=False)
-        self._prev: dict[str, tuple[float, int]] = {}
+    def __init__(self, duration_s: float = 0.0, thresholds: Thresholds | None = None) -> None:
+        self.duration_s = duration_s
+        self.th = thresholds or Thresholds()
+        self.live = Live(Text("starting..."), refresh_per_second=4, transient=False)
+        self._last: dict[str, tuple[float, int, float]] = {}
 
     def start(self) -> None:
         self.live.start()
@@ -20,21 +27,50 @@ class Dashboard:
     def stop(self) -> None:
         self.live.stop()
 
+    def _rate(self, key: str, t_s: float, count: int) -> float:
+        """Packets per second between this process's last two reports (its own clock)."""
+        prev = self._last.get(key)
+        if prev is None or t_s <= prev[0]:
+            if prev is None:
+                self._last[key] = (t_s, count, 0.0)
+            return prev[2] if prev else 0.0
+        rate = (count - prev[1]) / (t_s - prev[0])
+        self._last[key] = (t_s, count, rate)
+        return rate
+
     def update(self, stats: dict[str, dict[str, Any]]) -> None:
         if len(stats) < 3:
             return
         m, s, n = stats["master"], stats["slave"], stats["netem"]
-        tab = Table(title=f"teleop run  t = {m.get('t_s', 0):.1f} s")
-        for col in ("direction", "offered", "delivered", "lost", "loss %"):
-            tab.add_column(col, justify="right")
+        t = max(0.0, m.get("t_s", 0.0))
+        head = Text(f"teleop run   elapsed {t:5.1f} s   remaining {max(0.0, self.duration_s - t):5.1f} s",
+                    style="bold")
+        net = Table(title="channel")
+        for col in ("direction", "rate /s", "offered", "delivered", "loss %", "delay p50 us"):
+            net.add_column(col, justify="right")
         for d in ("m2s", "s2m"):
             x = n.get(d, {})
             off = x.get("offered", 0)
-            tab.add_row(d, str(off), str(x.get("delivered", 0)), str(x.get("lost", 0)),
-                        f"{100 * x.get('lost', 0) / off:.1f}" if off else "-")
-        sig = Table(show_header=True)
-        for col in ("x_m mm", "x_s mm", "F_m N", "F_s* N", "u V", "master tx", "slave tx"):
+            dly = x.get("delay_p50_us")
+            net.add_row(d, f"{self._rate(d, n.get('t_s', 0.0), off):.0f}", str(off), str(x.get("delivered", 0)),
+                        f"{100 * x.get('lost', 0) / off:.1f}" if off else "-", "-" if dly is None else f"{dly:.0f}")
+        sig = Table(title="signals")
+        for col in ("x_m mm", "x_s mm", "F_m N", "F_s N (at master)", "u V"):
             sig.add_column(col, justify="right")
         sig.add_row(f"{m.get('x_m', 0) * 1e3:.2f}", f"{s.get('x_s', 0) * 1e3:.2f}", f"{m.get('f_m', 0):.3f}",
-                    f"{m.get('fs_rx', 0):.1f}", f"{s.get('u', 0):.2f}", str(m.get("sent", 0)), str(s.get("sent", 0)))
-        self.live.update(Group(tab, sig))
+                    f"{m.get('fs_rx', 0):.1f}", f"{s.get('u', 0):.2f}")
+        idx = Table(title="running indices (master's view, per 10 s)")
+        region = "acceptable"
+        for name in _TH:
+            idx.add_column(name, justify="right")
+        cells = []
+        for name, field in _TH.items():
+            v = m.get("running", {}).get(name, 0.0)
+            lo, hi = getattr(self.th, field)
+            if v > hi:
+                region = "unacceptable"
+            elif v > lo and region == "acceptable":
+                region = "marginal"
+            cells.append(f"{v:.3g}")
+        idx.add_row(*cells)
+        self.live.update(Group(head, net, sig, idx, Text(f"region so far: {region}")))
