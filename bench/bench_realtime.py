@@ -118,8 +118,11 @@ def rows(duration_s: float = 30.0) -> list[Row]:
         out.append(Row(f"{tag}: unexplained losses", unexplained, "pkts", "packets sent",
                        sum(p["sent"] for p in s["packets"].values()), target="<= 0"))
         res = t["netem"]["residence_us"]
-        out.append(Row(f"{tag}: relay residence p99", res["p99"], "us", "bare UDP hop p50", hop_p50,
+        out.append(Row(f"{tag}: relay residence p99 (read -> sent)", res["p99"], "us", "bare UDP hop p50", hop_p50,
                        target="<= 100"))
+        kres = t["netem"]["kernel_residence_us"]
+        out.append(Row(f"{tag}: relay residence p99 (kernel arrival -> sent)", kres["p99"], "us", "bare UDP hop p50",
+                       hop_p50))
         lat = s["latency_us"]["m2s"]
         out.append(Row(f"{tag}: master->slave latency p50", lat["p50"], "us", "bare UDP hop p50", hop_p50,
                        target="<= 100"))

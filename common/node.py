@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from common.recorder import CsvRecorder
-from common.rtloop import PreciseTimer, RunClock, new_event_loop, open_udp, udp_socket_drops
+from common.rtloop import KernelRxStamps, PreciseTimer, RunClock, new_event_loop, open_udp, udp_socket_drops
 from common.scenario import Scenario
 from common.wire import WireError, decode
 
@@ -108,18 +108,19 @@ class Node:
         self.timer.clock = self.clock
         self._wall0, self._cpu0 = time.monotonic(), time.process_time()
         self.start()
-        self.loop.create_task(self._periodic())
+        periodic = self.loop.create_task(self._periodic())
         end = self.loop.call_at(self.clock.loop_time(self.end_s()), self.stop)
         await self._stop.wait()
         end.cancel()
+        periodic.cancel()
         self.flush()
         drops = udp_socket_drops(self.ports)
         wall = time.monotonic() - self._wall0
+        cpu = (time.process_time() - self._cpu0) / wall if wall > 0 else None
+        final = self.finish()  # first: it may still take datagrams, which the counters must include
         stats = {
             "role": self.role, "ran_s": self.clock.now_s(), "counters": dict(self.counters),
-            "cpu_fraction": (time.process_time() - self._cpu0) / wall if wall > 0 else None,
-            "socket_drops": sum(drops.values()) - sum(drops0.values()),
-            **self.finish(),
+            "cpu_fraction": cpu, "socket_drops": sum(drops.values()) - sum(drops0.values()), **final,
         }
         (self.run_dir / f"{self.role}.json").write_text(json.dumps(stats, indent=2, default=_nan_none) + "\n")
         self._say("DONE", {"role": self.role})
@@ -169,6 +170,7 @@ def percentiles_us(xs: list[float]) -> dict[str, float | None]:
 
 
 TIMING_COLUMNS = ("seq", "intended_s", "actual_s")
+DRAIN_S = 0.25  # the netem keeps releasing this long after the traffic stops
 RX_COLUMNS = ("seq", "sent_s", "received_s")
 
 
@@ -198,7 +200,12 @@ class PeriodicNode(Node):
         self.timer.spin_s = self.rt.tick_spin_us * 1e-6  # the schedule only has to keep its rate
         self._late_ticks = 0
         self._send_err: list[float] = []
-        self.tx = await self.udp(self.own_port, self.on_datagram)
+        # Not registered with the event loop: the core only ever uses the newest datagram at its
+        # next tick, so the tick drains the socket itself. That halves the process's wake-ups (each
+        # costs ~20 us of CPU on these VMs); the kernel's receive timestamp keeps the arrival time.
+        self.sock = open_udp(self.rt.host, self.own_port, self.rt.rcvbuf_B)
+        self.ports.append(self.sock.getsockname()[1])
+        self.rx_stamps = KernelRxStamps(self.sock)
         d = self.run_dir
         self.trace = CsvRecorder(d / f"{self.role}.csv", self.trace_columns)
         self.timing = CsvRecorder(d / f"{self.role}_timing.csv", TIMING_COLUMNS)
@@ -207,8 +214,12 @@ class PeriodicNode(Node):
     def start(self) -> None:
         self.timer.call_at(self.core.next_deadline_s, self.tick)
 
-    def on_datagram(self, data: bytes, addr: tuple) -> None:
-        now = self.clock.now_s()
+    def drain(self) -> None:
+        """Hand every datagram waiting in the socket to the core, with its kernel arrival time."""
+        for data, addr, t_ns in self.rx_stamps.recv_all():
+            self.on_datagram(data, addr, self.clock.of_ns(t_ns))
+
+    def on_datagram(self, data: bytes, addr: tuple, now: float) -> None:
         if addr[:2] != self.peer_addr:
             self.count("foreign")
             return
@@ -225,16 +236,20 @@ class PeriodicNode(Node):
         self.rx.append((msg.seq, msg.t_s, now))
 
     def tick(self) -> None:
+        self.drain()
         t = self.core.next_deadline_s
         msg = self.core.tick(t)
         t_ns = time.monotonic_ns()
-        self.tx.sendto(self.encode(msg, t_ns), self.peer_addr)
+        try:
+            self.sock.sendto(self.encode(msg, t_ns), self.peer_addr)
+        except OSError:  # the peer's port unreachable (ICMP) or a full buffer: counted, not fatal
+            self.count("send_errors")
         actual = self.clock.of_ns(t_ns)
         self.count("sent")
         self.timing.append((msg.seq, t, actual))
         self._send_err.append(actual - t)
         nxt = self.core.next_deadline_s
-        if nxt >= self.end_s():
+        if nxt >= self.duration_s:
             return
         if self.clock.now_s() >= nxt:
             self._late_ticks += 1
@@ -242,15 +257,22 @@ class PeriodicNode(Node):
         else:
             self.timer.call_at(nxt, self.tick)
 
+    def end_s(self) -> float:
+        # Stay up after the last tick until the netem has released what was in flight (it stops
+        # DRAIN_S after the traffic), then take those datagrams too: none is lost at the end.
+        return self.duration_s + DRAIN_S + 0.05
+
+    def finish(self) -> dict[str, Any]:
+        self.drain()
+        for r in (self.trace, self.timing, self.rx):
+            r.close()
+        self.sock.close()
+        return {"late_ticks": self._late_ticks, "send_error_us": percentiles_us(self._send_err),
+                "intended_rate_hz": self.scn.traffic.rate_hz}
+
     def flush(self) -> None:
         if self.core.trace:
             self.trace.extend(self.core.trace)
             self.core.trace.clear()
         for r in (self.trace, self.timing, self.rx):
             r.flush()
-
-    def finish(self) -> dict[str, Any]:
-        for r in (self.trace, self.timing, self.rx):
-            r.close()
-        return {"late_ticks": self._late_ticks, "send_error_us": percentiles_us(self._send_err),
-                "intended_rate_hz": self.scn.traffic.rate_hz}

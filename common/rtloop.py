@@ -16,6 +16,7 @@ import contextlib
 import ctypes
 import selectors
 import socket
+import struct
 import time
 from collections.abc import Callable
 
@@ -121,3 +122,45 @@ def rcvbuf_errors() -> int | None:
     if len(lines) < 2 or "RcvbufErrors" not in lines[0]:
         return None
     return int(lines[1][lines[0].index("RcvbufErrors")])
+
+
+SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)  # Linux value; SCM_TIMESTAMPNS is the same
+_TIMESPEC = struct.Struct("@qq")
+
+
+class KernelRxStamps:
+    """Non-blocking receive of everything queued on a socket, each datagram with the kernel's
+    arrival time mapped onto CLOCK_MONOTONIC ns.
+
+    SO_TIMESTAMPNS stamps with CLOCK_REALTIME, so the realtime-minus-monotonic offset is taken
+    once at construction (a run is too short for NTP slew to matter). Where the option is refused
+    the time of the recv call is used instead.
+    """
+
+    def __init__(self, sock: socket.socket, bufsize: int = 2048) -> None:
+        self.sock = sock
+        self.bufsize = bufsize
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+            self.stamped = True
+        except OSError:
+            self.stamped = False
+        self._offset_ns = time.time_ns() - time.monotonic_ns()
+        self._cmsg = socket.CMSG_SPACE(_TIMESPEC.size)
+
+    def recv_all(self) -> list[tuple[bytes, tuple, int]]:
+        out = []
+        recvmsg = self.sock.recvmsg
+        while True:
+            try:
+                data, anc, _flags, addr = recvmsg(self.bufsize, self._cmsg)
+            except (BlockingIOError, InterruptedError):
+                return out
+            except OSError:  # e.g. ICMP port unreachable reported on a later call: skip it
+                continue
+            t_ns = 0
+            for level, kind, payload in anc:
+                if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(payload) >= _TIMESPEC.size:
+                    sec, nsec = _TIMESPEC.unpack_from(payload)
+                    t_ns = sec * 1_000_000_000 + nsec - self._offset_ns
+            out.append((data, addr, t_ns or time.monotonic_ns()))

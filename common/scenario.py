@@ -55,7 +55,7 @@ def parse_yaml(text: str):
 class TrafficParams:
     rate_hz: float = field(default=1000.0, metadata=spec(gt=0, le=20000, doc="packets/s each way = control rate"))
     payload_B: int = field(default=50, metadata=spec(ge=1, doc="datagram size the channel sees (Table IV: 50)"))
-    slave_phase: float = field(default=0.5, metadata=spec(ge=0, lt=1, doc="slave ticks this fraction of a period after the master"))
+    slave_phase: float = field(default=0.5, metadata=spec(ge=0, lt=1, doc="slave tick offset, in periods"))
 
     @property
     def period_s(self) -> float:

@@ -14,8 +14,9 @@ import asyncio
 from pathlib import Path
 from typing import Any
 
-from common.node import Node, percentiles_us
+from common.node import DRAIN_S, Node, percentiles_us
 from common.recorder import CsvRecorder
+from common.rtloop import KernelRxStamps, open_udp
 from common.scenario import Scenario
 from common.wire import MSG_MASTER_STATE, MSG_SLAVE_STATE, WireError, peek_header
 from netem.channel_sim import build_model
@@ -23,7 +24,6 @@ from netem.link import Direction, Frame
 from netem.trace import write_trace
 
 RELEASE_COLUMNS = ("direction", "seq", "offered_s", "emulated_s", "actual_s")
-DRAIN_S = 0.25  # keep releasing this long after the traffic stops
 
 
 class NetemNode(Node):
@@ -38,24 +38,38 @@ class NetemNode(Node):
         self._handle_t = float("inf")
         self._release_err: list[float] = []
         self._residence: list[float] = []
+        self._kernel_residence: list[float] = []
+        self._arrival: dict[tuple[Direction, int], float] = {}  # kernel arrival of frames in the model
 
     def end_s(self) -> float:
         return self.duration_s + DRAIN_S
 
     async def setup(self) -> None:
-        self.out = {
-            Direction.S2M: await self.udp(self.rt.netem_master_port, self._rx(Direction.M2S, MSG_MASTER_STATE)),
-            Direction.M2S: await self.udp(self.rt.netem_slave_port, self._rx(Direction.S2M, MSG_SLAVE_STATE)),
-        }  # out[d]: the socket a frame travelling in direction d leaves by
+        # Raw sockets read with add_reader, each wake-up draining everything queued (asyncio's
+        # datagram transport reads one datagram per select() round); the kernel's receive stamp
+        # gives each datagram's true arrival, so residence includes time spent in the socket.
+        self.out = {}  # out[d]: the socket a frame travelling in direction d leaves by
+        for d, port, expect in ((Direction.M2S, self.rt.netem_master_port, MSG_MASTER_STATE),
+                                (Direction.S2M, self.rt.netem_slave_port, MSG_SLAVE_STATE)):
+            sock = open_udp(self.rt.host, port, self.rt.rcvbuf_B)
+            self.ports.append(sock.getsockname()[1])
+            self.out[Direction(1 - d)] = sock
+            self.loop.add_reader(sock, self._drain, KernelRxStamps(sock), self._rx(d, expect))
         self.releases = CsvRecorder(self.run_dir / "netem_releases.csv", RELEASE_COLUMNS)
+
+    def _drain(self, stamps: KernelRxStamps, handler) -> None:
+        for data, addr, t_ns in stamps.recv_all():
+            handler(data, addr, t_ns)
+        self.pump()
 
     def _rx(self, direction: Direction, expect: int):
         src = self.addr[direction]
         label = direction.label
         payload_B = self.scn.traffic.payload_B
+        arrival = self._arrival
 
-        def handler(data: bytes, addr: tuple) -> None:
-            now = self.clock.now_s()
+        def handler(data: bytes, addr: tuple, t_ns: int) -> None:
+            now = self.clock.now_s()  # model time must not run backwards across the two sockets
             if addr[:2] != src:
                 self.count(f"foreign_{label}")
                 return
@@ -68,8 +82,8 @@ class NetemNode(Node):
                 self.count(f"bad_type_{label}")
                 return
             self.count(f"received_{label}")
+            arrival[(direction, seq)] = self.clock.of_ns(t_ns)
             self.model.offer(Frame(direction, seq, now, payload_B, data), now)
-            self.pump()
 
         return handler
 
@@ -79,12 +93,17 @@ class NetemNode(Node):
             for dv in self.model.advance(clock.now_s()):
                 f = dv.frame
                 d = f.direction
-                self.out[d].sendto(f.payload, self.addr[Direction(1 - d)])  # type: ignore[arg-type]
+                try:
+                    self.out[d].sendto(f.payload, self.addr[Direction(1 - d)])  # type: ignore[arg-type]
+                except OSError:  # far side not up (ICMP) or buffer full: counted, the run goes on
+                    self.count(f"send_errors_{d.label}")
                 actual = clock.now_s()
+                arrived = self._arrival.pop((d, f.seq), f.t_offer_s)
                 self.releases.append((int(d), f.seq, f.t_offer_s, dv.t_s, actual))
                 self._release_err.append(actual - dv.t_s)
-                if dv.t_s <= f.t_offer_s:
-                    self._residence.append(actual - f.t_offer_s)  # zero-delay: receive -> send
+                if dv.t_s <= f.t_offer_s:  # zero delay: how long the relay held the datagram
+                    self._residence.append(actual - f.t_offer_s)  # read by the process -> sent
+                    self._kernel_residence.append(actual - arrived)  # in the kernel's queue too
             nd = self.model.next_deadline_s()
             # A release due within the spin window is waited for here: a trip round the event
             # loop costs more than the wait, and at 5 kHz each way releases come 100 us apart.
@@ -116,6 +135,9 @@ class NetemNode(Node):
 
     def finish(self) -> dict[str, Any]:
         self.releases.close()
+        for sock in self.out.values():
+            self.loop.remove_reader(sock)
+            sock.close()
         fates = getattr(self.model, "fates", None)
         if fates is not None:
             write_trace(self.run_dir / "fates.npz", fates,
@@ -126,7 +148,8 @@ class NetemNode(Node):
             dirs[d.label] = {"offered": st.offered, "delivered": st.delivered, "lost": dict(st.lost),
                              "loss": st.loss_ratio, "delay_us": percentiles_us(st.delay_s)}
         return {"directions": dirs, "release_error_us": percentiles_us(self._release_err),
-                "residence_us": percentiles_us(self._residence)}
+                "residence_us": percentiles_us(self._residence),
+                "kernel_residence_us": percentiles_us(self._kernel_residence)}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -74,7 +74,7 @@ def summarise_run(run_dir: Path, scn: Scenario) -> dict[str, Any]:
                         "send_error_us": p.get("send_error_us"), "late_ticks": p.get("late_ticks"),
                         "cpu_fraction": p.get("cpu_fraction")}
     timing["netem"] = {"release_error_us": net.get("release_error_us"), "residence_us": net.get("residence_us"),
-                       "cpu_fraction": net.get("cpu_fraction")}
+                       "kernel_residence_us": net.get("kernel_residence_us"), "cpu_fraction": net.get("cpu_fraction")}
     cpu = [proc.get(r, {}).get("cpu_fraction") for r in ROLES]
     timing["cpu_total_cores"] = sum(c for c in cpu if c is not None)
     out["timing"] = timing
