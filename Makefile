@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed-stamp
 SCENARIO ?= S3
 ARGS ?=
 
-.PHONY: run sim test test-all lint bench clean
+.PHONY: run sim test test-all lint bench paper clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -47,6 +47,10 @@ bench: $(STAMP)
 validate-ns2: $(STAMP)
 	@command -v ns >/dev/null 2>&1 || (apt-get update && apt-get install -y ns2)
 	$(BIN)/python -m netem.ns2 validate --doc docs/ns2-validation.md
+
+## paper: the report that puts every number the paper quotes next to the tool's (docs/paper-report.md)
+paper: $(STAMP)
+	$(BIN)/teleop paper --out docs
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

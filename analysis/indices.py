@@ -184,10 +184,7 @@ def compute_indices(
     for name, g in signals.items():
         # The window's first point: the trapezoid's own interpolant of g, cut at a.
         g_win = np.concatenate(([np.interp(a, t, g)], g[first:]))
-        if name.startswith("mmo"):
-            raw = float(np.max(g_win))
-        else:
-            raw = float(np.trapezoid(g_win, t_win)) * scale
+        raw = float(np.max(g_win)) if name.startswith("mmo") else float(np.trapezoid(g_win, t_win)) * scale
         values[name] = float(raw * _REPORT_SCALE[name])
     return Indices(**values)
 

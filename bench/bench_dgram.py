@@ -62,12 +62,12 @@ async def protocol_rtt_us(port: int) -> float:
     done = loop.create_future()
 
     class P(asyncio.DatagramProtocol):
-        def connection_made(self, tr):  # type: ignore[override]
+        def connection_made(self, tr):
             self.tr = tr
             self.t0 = time.perf_counter_ns()
             tr.sendto(b"x" * 32)
 
-        def datagram_received(self, data, addr):  # type: ignore[override]
+        def datagram_received(self, data, addr):
             rtts.append(time.perf_counter_ns() - self.t0)
             if len(rtts) >= N:
                 done.set_result(None)
@@ -96,6 +96,7 @@ async def dgram_rtt_us(port: int) -> float:
 
 
 def _run(coro_fn, port: int, use_uvloop: bool) -> float:
+    loop: asyncio.AbstractEventLoop
     if use_uvloop:
         import uvloop
 

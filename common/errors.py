@@ -27,6 +27,9 @@ class ConfigError(TeleopError):
         self.why = why
         super().__init__(f"{path} = {value!r}: {why}" if path else f"{value!r}: {why}")
 
+    def __reduce__(self):  # survive a process pool: the default would call __init__(message)
+        return (type(self), (self.path, self.value, self.why))
+
 
 class InputFileError(TeleopError):
     """A file the user gave us (trajectory, measurements, trace) cannot be read as asked."""

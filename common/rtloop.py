@@ -149,7 +149,7 @@ class KernelRxStamps:
         self._cmsg = socket.CMSG_SPACE(_TIMESPEC.size)
 
     def recv_all(self) -> list[tuple[bytes, tuple, int]]:
-        out = []
+        out: list[tuple[bytes, tuple, int]] = []
         recvmsg = self.sock.recvmsg
         while True:
             try:

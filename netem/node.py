@@ -94,7 +94,7 @@ class NetemNode(Node):
                 f = dv.frame
                 d = f.direction
                 try:
-                    self.out[d].sendto(f.payload, self.addr[Direction(1 - d)])  # type: ignore[arg-type]
+                    self.out[d].sendto(f.payload, self.addr[Direction(1 - d)])  # type: ignore[call-overload]
                 except OSError:  # far side not up (ICMP) or buffer full: counted, the run goes on
                     self.count(f"send_errors_{d.label}")
                 actual = clock.now_s()

@@ -9,8 +9,10 @@ Linear vs dB, because NS2 and the paper mix them: powers in the config are mW (`
 from __future__ import annotations
 
 import math
+from statistics import NormalDist
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 C_M_PER_S = 3e8  # NS2 uses exactly 3e8 (propagation.cc), so do we
 
@@ -45,14 +47,69 @@ def mean_rx_dbm(
     return w_to_dbm(pr0_w) + avg_db
 
 
-def drop_probability(mean_dbm: float | np.ndarray, pmin_dBm: float, sigma_dB: float) -> float | np.ndarray:
-    """Eq. 5: P[Pr <= Pmin] for a log-normal Pr with the given mean (dBm) and sigma (dB)."""
+def drop_probability(mean_dbm: ArrayLike, pmin_dBm: float, sigma_dB: float) -> float | np.ndarray:
+    """Eq. 5: P[Pr <= Pmin] for a log-normal Pr with the given mean (dBm) and sigma (dB).
+
+    A scalar in gives a float out; anything array-like (a list too) gives an array. With
+    ``sigma_dB == 0`` there is no shadowing and Eq. 5 is a step: 1 where mean <= Pmin, else 0.
+    """
+    m = np.asarray(mean_dbm, dtype=float)
     if sigma_dB == 0:
-        return np.where(np.asarray(mean_dbm) <= pmin_dBm, 1.0, 0.0) if isinstance(mean_dbm, np.ndarray) else float(mean_dbm <= pmin_dBm)
-    z = (pmin_dBm - np.asarray(mean_dbm, dtype=float)) / (sigma_dB * math.sqrt(2.0))
-    p = 0.5 * (1.0 + _erf(z))
+        p = np.where(m <= pmin_dBm, 1.0, 0.0)
+    else:
+        p = 0.5 * (1.0 + _erf((pmin_dBm - m) / (sigma_dB * math.sqrt(2.0))))
     return float(p) if np.ndim(p) == 0 else p
 
 
 def _erf(z: np.ndarray) -> np.ndarray:
     return np.vectorize(math.erf, otypes=[float])(z)
+
+
+# --- Inverses of Eq. 5 (closed form: the mean power is affine in Pt_dBm and in log10 d) ---------
+
+def margin_for_loss(p: float, sigma_dB: float) -> float:
+    """mean - Pmin (dB) at which Eq. 5 gives the drop probability ``p``: -sigma * Phi^-1(p).
+
+    ``p`` must lie strictly between 0 and 1 (0 and 1 need an infinite margin). With sigma = 0
+    Eq. 5 is a step and every p in (0, 1) is reached exactly at mean = Pmin (margin 0).
+    """
+    if not 0.0 < p < 1.0:
+        raise ValueError(f"loss {p!r} must be strictly between 0 and 1")
+    if sigma_dB == 0:
+        return 0.0
+    return -sigma_dB * NormalDist().inv_cdf(p)
+
+
+def mean_for_loss(p: float, pmin_dBm: float, sigma_dB: float) -> float:
+    """The mean received power (dBm) at which Eq. 5's drop probability is ``p``."""
+    return pmin_dBm + margin_for_loss(p, sigma_dB)
+
+
+def distance_for_loss(
+    p: float, pt_mW: float, gt_dBi: float, gr_dBi: float, freq_Hz: float, L: float, d0_m: float,
+    n: float, pmin_dBm: float, sigma_dB: float,
+) -> float:
+    """The distance (m) at which Eq. 5's drop probability reaches ``p`` (loss grows with d).
+
+    Solves Pr(d0) - 10 n log10(d/d0) = Pmin - sigma Phi^-1(p) for d. Inside d0 NS2 holds the
+    mean at Pr(d0), so when the loss at d0 already exceeds ``p`` no distance gives a loss as low
+    as ``p``: the answer is NaN.
+    """
+    target = mean_for_loss(p, pmin_dBm, sigma_dB)
+    pr0 = mean_rx_dbm(pt_mW, gt_dBi, gr_dBi, freq_Hz, L, d0_m, n, d0_m)
+    if pr0 < target:
+        return math.nan
+    return d0_m * 10.0 ** ((pr0 - target) / (10.0 * n))
+
+
+def pt_for_loss(
+    p: float, d_m: float, gt_dBi: float, gr_dBi: float, freq_Hz: float, L: float, d0_m: float,
+    n: float, pmin_dBm: float, sigma_dB: float,
+) -> float:
+    """The transmit power (mW) at which Eq. 5's drop probability at ``d_m`` is exactly ``p``.
+
+    The mean is Pt_dBm + (the mean for 1 mW), so Pt_dBm = target mean - mean(1 mW, d).
+    """
+    target = mean_for_loss(p, pmin_dBm, sigma_dB)
+    per_mW = mean_rx_dbm(1.0, gt_dBi, gr_dBi, freq_Hz, L, d0_m, n, d_m)
+    return 10.0 ** ((target - per_mW) / 10.0)

@@ -25,6 +25,12 @@ COMMAND_MODULES = (
     "teleop.cmd_nodes",
     "teleop.cmd_run",
     "netem.cli",
+    "teleop.cmd_thresholds",
+    "teleop.cmd_charts",
+    "teleop.cmd_advise",
+    "teleop.cmd_validate",
+    "teleop.cmd_fit",
+    "teleop.cmd_paper",
 )
 
 

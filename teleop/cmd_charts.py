@@ -34,16 +34,16 @@ def f_from_args(args: argparse.Namespace) -> tuple[float, float, str]:
     """(F_M, F_U, label of where they came from)."""
     from analysis.charts import PAPER_F, check_f
     from analysis.thresholds import read_result
-    from common.errors import ConfigError
+    from common.errors import TeleopError
 
     given = [args.thresholds is not None, args.fm is not None or args.fu is not None, args.paper_f]
     if sum(given) > 1:
-        raise ConfigError("--thresholds/--fm/--paper-f", None, "give only one source of F_M and F_U")
+        raise TeleopError("give only one of --thresholds FILE, --fm/--fu and --paper-f")
     if args.thresholds is not None:
         fm, fu, label = read_result(args.thresholds, args.method)
     elif args.fm is not None or args.fu is not None:
         if args.fm is None or args.fu is None:
-            raise ConfigError("--fm/--fu", args.fm if args.fu is None else args.fu, "give both --fm and --fu")
+            raise TeleopError("give both --fm and --fu")
         fm, fu, label = args.fm, args.fu, "given (--fm/--fu)"
     else:
         fm, fu = PAPER_F
@@ -79,62 +79,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def make_charts(scn, fm: float, fu: float, f_label: str, ns: list[float], pts: list[float], which: str,
-                fig2_n: float, out: Path) -> dict:
-    """Write every table and figure into ``out``; return the JSON report."""
-    from analysis.charts import (
-        FIG2_PTS_MW,
-        lookup_table,
-        models_for,
-        plot_fig2,
-        plot_fig11,
-        power_for,
-        radio_dict,
-        table_markdown,
-        write_table_csv,
-    )
-
-    radio = scn.channel.radio
-    models = models_for(scn, which)
-    rows = lookup_table(radio, ns, pts, fm, fu, models)
-    out.mkdir(parents=True, exist_ok=True)
-    files = [out / "table-v.csv", out / "table-v.md"]
-    write_table_csv(files[0], rows)
-    head = (f"# Lookup table (Table V)\n\nRadio: scenario `{scn.name}` — {_radio_line(radio)}.\n"
-            f"F_M = {fm * 100:.4g} %, F_U = {fu * 100:.4g} %: {f_label}.\n\n")
-    hl = [(2.7, 90.0), (2.0, 63.0)]
-    files[1].write_text(head + table_markdown(rows, models, fm, fu, hl))
-    for m in models:
-        marks = []
-        if 2.0 in ns:
-            marks.append((2.0, 300.0, 63.0, "paper: 300 m, 63 mW"))
-            marks.append((2.0, 300.0, power_for(radio, 2.0, 300.0, fm, m), "ours"))
-        files += plot_fig11(out / f"fig11-{m.name}", radio, ns, fm, fu, m, max(pts), marks)
-    files += plot_fig2(out / "fig2", radio, fig2_n, FIG2_PTS_MW, models, fm, fu,
-                       [(95.2, 0.40), (84.0, 0.20)] if fig2_n == 2.7 else [])
-    return {"scenario": scn.name, "radio": radio_dict(radio),
-            "F": {"F_M": fm, "F_U": fu, "source": f_label},
-            "models": [{"name": m.name, "label": m.label, "R": m.R} for m in models],
-            "table": rows, "files": [str(f) for f in files]}
-
-
-def _radio_line(r) -> str:
-    return (f"Gt = Gr = {r.gt_dBi:g}/{r.gr_dBi:g} dBi, f = {r.freq_Hz / 1e9:.4g} GHz, L = {r.L:g}, "
-            f"d0 = {r.d0_m:g} m, sigma = {r.sigma_dB:g} dB, Pmin = {r.pmin_dBm:g} dBm")
-
-
 def run(args: argparse.Namespace) -> int:
+    from analysis.charts import radio_line, write_charts
     from common.scenario import load_scenario
 
     scn = load_scenario(args.scenario, args.overrides)
     fm, fu, label = f_from_args(args)
-    rep = make_charts(scn, fm, fu, label, float_list(args.ns, "--n"), float_list(args.pts, "--pt-mw"),
+    rep = write_charts(scn, fm, fu, label, float_list(args.ns, "--n"), float_list(args.pts, "--pt-mw"),
                       args.loss_model, args.fig2_n, args.out)
     if args.json:
         print_json(rep)
         return 0
     print(f"F_M = {fm * 100:.4g} %, F_U = {fu * 100:.4g} %: {label}")
-    print(f"radio: {scn.name}: {_radio_line(scn.channel.radio)}\n")
+    print(f"radio: {scn.name}: {radio_line(scn.channel.radio)}\n")
     print((args.out / "table-v.md").read_text())
     for f in rep["files"]:
         print(f"wrote {f}")

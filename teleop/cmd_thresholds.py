@@ -49,7 +49,8 @@ def threshold_overrides(items: list[str]) -> list[str]:
         name, sep, rest = item.partition("=")
         name = name.strip()
         if not sep or name not in _THRESHOLD_FIELD:
-            raise ConfigError("--threshold", item, f"expected INDEX=LO,HI with INDEX one of {', '.join(_THRESHOLD_FIELD)}")
+            raise ConfigError("--threshold", item,
+                              f"expected INDEX=LO,HI with INDEX one of {', '.join(_THRESHOLD_FIELD)}")
         try:
             lo, hi = (float(v) for v in rest.split(","))
         except ValueError:
@@ -68,9 +69,16 @@ def progress_bar(enabled: bool):
             yield lambda label, i, n: None
             return
         from rich.console import Console
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TaskID,
+            TextColumn,
+            TimeRemainingColumn,
+        )
 
-        tasks: dict[str, int] = {}
+        tasks: dict[str, TaskID] = {}
         cols = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
         with Progress(*cols, console=Console(stderr=True), transient=True) as prog:
             def update(label: str, i: int, n: int) -> None:
@@ -95,11 +103,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="how the loss is applied, both directions (default bernoulli: independent per packet)")
     p.add_argument("--burst-len", type=positive_float, default=4.0, metavar="PKTS",
                    help="mean burst length for --loss-model burst (4)")
-    p.add_argument("--levels", default="0:0.95:0.05", metavar="A:B:STEP|A,B,..",
-                   help="stepped method: constant loss levels (default 0:0.95:0.05)")
+    p.add_argument("--levels", default=None, metavar="A:B:STEP|A,B,..",
+                   help="stepped method: constant loss levels (default 0:0.95:0.05, up to the loss model's maximum)")
     p.add_argument("--trial-s", type=positive_float, default=10.0, metavar="S",
                    help="stepped method: trial length, = the indices' 10 s window (10)")
-    p.add_argument("--ramp-max", type=float, default=1.0, metavar="LOSS", help="ramp method: final loss (1.0)")
+    p.add_argument("--ramp-max", type=float, default=None, metavar="LOSS",
+                   help="ramp method: final loss (default 1.0; phy 0.999; burst its maximum)")
     p.add_argument("--ramp-s", type=positive_float, default=200.0, metavar="S",
                    help="ramp method: ramp (= trial) length (200 s: 0.5 %%/s, 5 %% of loss per 10 s window)")
     p.add_argument("--window", type=positive_float, default=10.0, metavar="S", help="ramp method: sliding window (10)")
@@ -122,11 +131,18 @@ def plan_from_args(args: argparse.Namespace):
     overrides = [*args.overrides, *threshold_overrides(args.index_thresholds)]
     scn = load_scenario(args.scenario, overrides)  # one-line errors here, before any worker starts
     loss = LossApplication(args.loss_model, args.burst_len, scn.channel.radio)
+    top = loss.max_level()
+    if args.levels is None:
+        levels = [lv for lv in stepped_levels("0:0.95:0.05") if lv <= top]
+    else:
+        levels = stepped_levels(args.levels)
+    ramp_max = top if args.ramp_max is None else args.ramp_max
     plan = Plan(args.scenario, tuple(overrides), METHODS[args.method], args.trials, args.seed, loss,
-                tuple(stepped_levels(args.levels)), args.trial_s, args.ramp_max, args.ramp_s, args.window,
+                tuple(levels), args.trial_s, ramp_max, args.ramp_s, args.window,
                 args.step, args.confidence, args.clock)
     for lv in plan.levels:
         loss.level_overrides(lv)  # range check of every level for this loss model
+    loss.ramp_overrides(ramp_max, args.ramp_s)
     return plan, scn
 
 

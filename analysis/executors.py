@@ -1,0 +1,142 @@
+"""Where independent trials run: in this process, on local worker processes, or on a Dask cluster.
+
+Every executor has one method, ``map(fn, items, progress) -> list``: results in the order of
+``items``, ``progress(done, total)`` called as results arrive. ``fn`` must be a module-level
+function and ``items`` picklable, because the work may cross a process (or machine) boundary.
+
+* `SerialExecutor`: one after the other, here. What a single trial, ``--jobs 1`` or the wall
+  clock use (the real-time testbed owns fixed UDP ports, so its trials cannot overlap).
+* `LocalExecutor`: a ``ProcessPoolExecutor`` with one worker per core by default.
+* `DaskExecutor`: ``dask.distributed.Client(address)``; the same functions run on the cluster's
+  workers, which must be able to import this project (same code, same virtualenv). Dask is an
+  optional dependency, imported only here and only when a scheduler address is given.
+
+`run_spec_wall` is the wall-clock counterpart of `analysis.sweep.run_spec`: one trial through the
+real-time testbed (``teleop.cmd_run.run_realtime``), imported lazily.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any, Protocol
+
+from common.errors import ConfigError, TeleopError
+
+Progress = Callable[[int, int], None]
+
+
+class WorkerError(TeleopError):
+    """A user mistake met inside a worker, re-raised as a plain (picklable) one-line error."""
+
+
+class _Guarded:
+    """``fn`` with its TeleopErrors turned into WorkerError.
+
+    ConfigError's constructor takes (path, value, why), so it does not survive the pickling a
+    process pool or Dask does on the way back (the pool breaks instead); its message does.
+    """
+
+    def __init__(self, fn: Callable[[Any], Any]) -> None:
+        self.fn = fn
+
+    def __call__(self, item: Any) -> Any:
+        try:
+            return self.fn(item)
+        except TeleopError as e:
+            raise WorkerError(str(e)) from None
+
+
+class Executor(Protocol):
+    name: str
+
+    def map(self, fn: Callable[[Any], Any], items: Sequence[Any], progress: Progress | None = None) -> list: ...
+
+
+class SerialExecutor:
+    name = "serial"
+
+    def map(self, fn: Callable[[Any], Any], items: Sequence[Any], progress: Progress | None = None) -> list:
+        out = []
+        for i, item in enumerate(items):
+            out.append(fn(item))
+            if progress:
+                progress(i + 1, len(items))
+        return out
+
+
+class LocalExecutor:
+    """Worker processes on this machine (``jobs`` of them; None or 0: one per core)."""
+
+    def __init__(self, jobs: int | None = None) -> None:
+        if jobs is not None and jobs < 0:
+            raise ConfigError("--jobs", jobs, "must be >= 1 (0 or none: one per core)")
+        self.jobs = jobs or os.cpu_count() or 1
+        self.name = f"local ({self.jobs} processes)"
+
+    def map(self, fn: Callable[[Any], Any], items: Sequence[Any], progress: Progress | None = None) -> list:
+        if self.jobs == 1 or len(items) <= 1:
+            return SerialExecutor().map(fn, items, progress)
+        out = []
+        with ProcessPoolExecutor(max_workers=min(self.jobs, len(items))) as pool:
+            for i, r in enumerate(pool.map(_Guarded(fn), items, chunksize=1)):
+                out.append(r)
+                if progress:
+                    progress(i + 1, len(items))
+        return out
+
+
+class DaskExecutor:
+    """A Dask distributed scheduler at ``address`` (``tcp://host:port``)."""
+
+    def __init__(self, address: str) -> None:
+        if "://" not in address:
+            raise ConfigError("--scheduler", address, "expected a scheduler address like tcp://127.0.0.1:8786")
+        self.address = address
+        self.name = f"dask ({address})"
+
+    def map(self, fn: Callable[[Any], Any], items: Sequence[Any], progress: Progress | None = None) -> list:
+        try:
+            from dask.distributed import Client, as_completed
+        except ImportError:
+            raise TeleopError("--scheduler needs Dask: pip install 'dask[distributed]' "
+                              "(or the project's 'dask' extra)") from None
+        try:
+            client = Client(self.address, timeout="10s")
+        except (OSError, TimeoutError) as e:
+            raise TeleopError(f"--scheduler {self.address}: cannot connect ({e})") from None
+        try:
+            futures = client.map(_Guarded(fn), list(items), pure=False)
+            if progress:
+                for i, _ in enumerate(as_completed(futures)):
+                    progress(i + 1, len(items))
+            return list(client.gather(futures))
+        finally:
+            client.close()
+
+
+def make_executor(scheduler: str | None = None, jobs: int | None = None) -> Executor:
+    """Dask when a scheduler address is given, else local processes (``jobs``, default all cores)."""
+    if scheduler:
+        return DaskExecutor(scheduler)
+    return LocalExecutor(jobs)
+
+
+def realtime_runner() -> Callable[..., dict]:
+    """``teleop.cmd_run.run_realtime``, or a one-line error when the testbed is not installed."""
+    try:
+        from teleop.cmd_run import run_realtime
+    except ImportError:
+        raise TeleopError("--clock wall: the real-time testbed (teleop.cmd_run.run_realtime) "
+                          "is not available") from None
+    return run_realtime
+
+
+def run_spec_wall(spec: Any) -> dict:
+    """One `analysis.sweep.TrialSpec` through the real-time testbed; its summary dict."""
+    run = realtime_runner()
+    with tempfile.TemporaryDirectory(prefix="teleop-wall-") as tmp:
+        return run(spec.scenario, list(spec.overrides), spec.seed, None, Path(tmp), quiet=True)

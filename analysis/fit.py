@@ -1,0 +1,416 @@
+"""Fit the channel (Eq. 4: Pr(d0), n, sigma) to field measurements, with confidence intervals.
+
+Two kinds of measurement file (CSV with a header; columns in any order, units in the names):
+
+* **power**: ``d_m, rx_dBm`` -- one received-power reading per row. Eq. 4 is a linear model,
+  rx = Pr(d0) - 10 n log10(d/d0) + X_sigma, so ordinary least squares gives Pr(d0) and n with
+  Student-t intervals (N - 2 degrees of freedom), and sigma = sqrt(RSS / (N - 2)) with the
+  chi-square interval sqrt(RSS / chi2_{(1+-c)/2, N-2}).
+* **loss**: ``d_m`` with packet counts (``sent, received`` or ``sent, lost``, or ``loss, packets``).
+  Eq. 5 says P(lost | d) = Phi(a + b log10(d/d0)) with a = (Pmin - Pr(d0)) / sigma and
+  b = 10 n / sigma: a binomial model with a probit link, fitted by maximum likelihood (Fisher
+  scoring), Wald intervals from the inverse information. Loss data identify only (a, b), i.e.
+  two of the three parameters: Pmin must be known (the receiver's threshold) and one of Pr(d0),
+  sigma or n fixed -- by default Pr(d0) from the base scenario's radio (Friis at d0, Eq. 3). The
+  other two follow, with delta-method intervals.
+
+`channel_yaml` turns a fit into a scenario ``channel`` block: n and sigma directly, Pr(d0) as the
+system loss L (or, when Pr(d0) is above Friis with L = 1, as the carrier frequency that gives it).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from statistics import NormalDist
+from typing import Any
+
+import numpy as np
+
+from analysis.thresholds import t_ppf
+from common.errors import InputFileError, TeleopError
+
+_N = NormalDist()
+
+
+# --- chi-square quantile (no SciPy at run time) ---------------------------------------------------
+
+def gammainc_lower(a: float, x: float) -> float:
+    """Regularised lower incomplete gamma P(a, x) (series below a + 1, continued fraction above)."""
+    if x <= 0:
+        return 0.0
+    gln = math.lgamma(a)
+    if x < a + 1.0:
+        term = total = 1.0 / a
+        ap = a
+        for _ in range(10000):
+            ap += 1.0
+            term *= x / ap
+            total += term
+            if abs(term) < abs(total) * 1e-16:
+                break
+        return total * math.exp(-x + a * math.log(x) - gln)
+    tiny = 1e-300
+    b = x + 1.0 - a
+    c = 1.0 / tiny
+    d = 1.0 / b
+    h = d
+    for i in range(1, 10000):
+        an = -i * (i - a)
+        b += 2.0
+        d = an * d + b
+        d = tiny if abs(d) < tiny else d
+        c = b + an / c
+        c = tiny if abs(c) < tiny else c
+        d = 1.0 / d
+        delta = d * c
+        h *= delta
+        if abs(delta - 1.0) < 1e-16:
+            break
+    return 1.0 - math.exp(-x + a * math.log(x) - gln) * h
+
+
+def chi2_ppf(p: float, df: float) -> float:
+    if not 0.0 < p < 1.0:
+        raise ValueError(f"p = {p!r} must be in (0, 1)")
+    lo, hi = 0.0, max(1.0, 2.0 * df)
+    while gammainc_lower(df / 2.0, hi / 2.0) < p:
+        hi *= 2.0
+    for _ in range(300):
+        mid = 0.5 * (lo + hi)
+        if gammainc_lower(df / 2.0, mid / 2.0) < p:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo < 1e-12 * max(1.0, hi):
+            break
+    return 0.5 * (lo + hi)
+
+
+# --- reading measurements -------------------------------------------------------------------------
+
+@dataclass
+class Measurements:
+    path: str
+    kind: str  # "power" | "loss"
+    d_m: np.ndarray
+    rx_dBm: np.ndarray | None = None
+    sent: np.ndarray | None = None
+    lost: np.ndarray | None = None
+    lines: list[int] = field(default_factory=list)
+
+
+def _num(path: Path, line: int, col: str, text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise InputFileError(f"{path}: line {line}: {col} = {text!r}: not a number") from None
+    if not math.isfinite(v):
+        raise InputFileError(f"{path}: line {line}: {col} = {text!r}: not a finite number")
+    return v
+
+
+def read_measurements(path: Path, kind: str = "auto") -> Measurements:
+    """Read and check a measurement CSV; every mistake is one line naming file, line and value."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise InputFileError(f"{path}: cannot read ({e.strerror})") from None
+    rows = list(csv.reader(line for line in text.splitlines() if line.strip() and not line.lstrip().startswith("#")))
+    if not rows:
+        raise InputFileError(f"{path}: empty file (expected a header such as d_m,rx_dBm)")
+    header = [h.strip() for h in rows[0]]
+    cols = {h: i for i, h in enumerate(header)}
+    # physical line numbers of the data rows (comments and blank lines skipped)
+    phys = [i + 1 for i, line in enumerate(text.splitlines()) if line.strip() and not line.lstrip().startswith("#")]
+    has_power = "rx_dBm" in cols
+    has_loss = "d_m" in cols and (("sent" in cols and ("received" in cols or "lost" in cols))
+                                  or ("loss" in cols and "packets" in cols))
+    if "d_m" not in cols:
+        raise InputFileError(f"{path}: line {phys[0]}: no d_m column (header: {', '.join(header)})")
+    if kind == "auto":
+        kind = "power" if has_power else ("loss" if has_loss else "")
+    if kind == "power" and not has_power:
+        raise InputFileError(f"{path}: line {phys[0]}: a power file needs columns d_m,rx_dBm "
+                             f"(header: {', '.join(header)})")
+    if kind == "loss" and not has_loss:
+        raise InputFileError(f"{path}: line {phys[0]}: a loss file needs d_m with sent,received or sent,lost or "
+                             f"loss,packets (header: {', '.join(header)})")
+    if kind not in ("power", "loss"):
+        raise InputFileError(f"{path}: line {phys[0]}: cannot tell the kind of file from its header "
+                             f"({', '.join(header)}); expected d_m,rx_dBm or d_m,sent,received")
+    d, rx, sent, lost, lines = [], [], [], [], []
+    for row, line in zip(rows[1:], phys[1:], strict=True):
+        if len(row) != len(header):
+            raise InputFileError(f"{path}: line {line}: {len(row)} fields, the header has {len(header)}")
+
+        def get(col: str, row: list[str] = row, line: int = line) -> float:
+            return _num(path, line, col, row[cols[col]].strip())
+
+        dm = get("d_m")
+        if dm <= 0:
+            raise InputFileError(f"{path}: line {line}: d_m = {row[cols['d_m']].strip()!r}: must be > 0")
+        d.append(dm)
+        lines.append(line)
+        if kind == "power":
+            rx.append(get("rx_dBm"))
+            continue
+        if "sent" in cols:
+            s = get("sent")
+            k = get("lost") if "lost" in cols else s - get("received")
+            other = "lost" if "lost" in cols else "received"
+        else:
+            s = get("packets")
+            loss = get("loss")
+            if not 0.0 <= loss <= 1.0:
+                raise InputFileError(f"{path}: line {line}: loss = {row[cols['loss']].strip()!r}: must be in [0, 1]")
+            k = round(loss * s)
+            other = "loss"
+        if s <= 0 or s != int(s):
+            raise InputFileError(f"{path}: line {line}: packets sent = {s:g}: must be a positive whole number")
+        if k < 0 or k > s or k != int(k):
+            raise InputFileError(f"{path}: line {line}: {other} gives {k:g} lost of {s:g} sent: "
+                                 "must be a whole number between 0 and sent")
+        sent.append(s)
+        lost.append(k)
+    if len(d) < 3:
+        raise InputFileError(f"{path}: {len(d)} data rows: need at least 3 to fit")
+    arr = np.asarray(d, dtype=float)
+    if np.unique(arr).size < 2:
+        raise InputFileError(f"{path}: every row is at d_m = {arr[0]:g}: need at least two distances")
+    if kind == "power":
+        return Measurements(str(path), "power", arr, rx_dBm=np.asarray(rx, dtype=float), lines=lines)
+    return Measurements(str(path), "loss", arr, sent=np.asarray(sent, dtype=float),
+                        lost=np.asarray(lost, dtype=float), lines=lines)
+
+
+# --- fits -----------------------------------------------------------------------------------------
+
+def _interval(est: float, se: float, q: float) -> list[float]:
+    return [est - q * se, est + q * se]
+
+
+def fit_power(m: Measurements, d0_m: float = 1.0, confidence: float = 0.95) -> dict[str, Any]:
+    """OLS of rx_dBm on -10 log10(d/d0): Pr(d0), n, sigma with their intervals."""
+    assert m.rx_dBm is not None
+    x = np.log10(m.d_m / d0_m)
+    y = m.rx_dBm
+    N = y.size
+    X = np.column_stack([np.ones(N), -10.0 * x])
+    beta, *_ = np.linalg.lstsq(X, y, rcond=None)
+    resid = y - X @ beta
+    dof = N - 2
+    if dof < 1:
+        raise InputFileError(f"{m.path}: {N} readings: need at least 3 for a fit with an interval")
+    rss = float(resid @ resid)
+    s2 = rss / dof
+    cov = s2 * np.linalg.inv(X.T @ X)
+    q = t_ppf(0.5 + confidence / 2.0, dof)
+    a = 1.0 - confidence
+    sigma = math.sqrt(s2)
+    sig_ci = [math.sqrt(rss / chi2_ppf(1 - a / 2, dof)), math.sqrt(rss / chi2_ppf(a / 2, dof))]
+    p0, n = float(beta[0]), float(beta[1])
+    se0, sen = math.sqrt(cov[0, 0]), math.sqrt(cov[1, 1])
+    return {
+        "kind": "power", "file": m.path, "points": N, "d0_m": d0_m, "confidence": confidence,
+        "method": "ordinary least squares of Eq. 4 (t intervals, chi-square interval for sigma)",
+        "pr0_dBm": {"estimate": p0, "se": se0, "ci": _interval(p0, se0, q)},
+        "n": {"estimate": n, "se": sen, "ci": _interval(n, sen, q)},
+        "sigma_dB": {"estimate": sigma, "ci": sig_ci},
+        "residual_sd_dB": sigma,
+        "d_range_m": [float(m.d_m.min()), float(m.d_m.max())],
+    }
+
+
+def _phi(z: np.ndarray) -> np.ndarray:
+    return np.exp(-0.5 * z * z) / math.sqrt(2.0 * math.pi)
+
+
+def _Phi(z: np.ndarray) -> np.ndarray:
+    return 0.5 * np.vectorize(math.erfc, otypes=[float])(-z / math.sqrt(2.0))
+
+
+def probit_mle(x: np.ndarray, k: np.ndarray, m: np.ndarray, path: str = "") -> tuple[np.ndarray, np.ndarray, float]:
+    """Binomial probit MLE of P(lost) = Phi(a + b x): ((a, b), covariance, log-likelihood)."""
+    if np.all(k == 0) or np.all(k == m):
+        raise InputFileError(f"{path}: every row has {'no' if np.all(k == 0) else 'total'} loss: "
+                             "the loss curve cannot be located (need partial losses)")
+    X = np.column_stack([np.ones_like(x), x])
+    y = np.clip((k + 0.5) / (m + 1.0), 1e-6, 1 - 1e-6)  # empirical probits for the start
+    z0 = np.array([_N.inv_cdf(float(v)) for v in y])
+    w0 = m
+    beta = np.linalg.solve(X.T @ (X * w0[:, None]), X.T @ (w0 * z0))
+    ll_old = -math.inf
+    for _ in range(100):
+        eta = X @ beta
+        P = np.clip(_Phi(eta), 1e-300, 1 - 1e-16)
+        f = np.maximum(_phi(eta), 1e-300)
+        w = m * f * f / (P * (1 - P))
+        z = eta + (k / m - P) / f
+        info = X.T @ (X * w[:, None])
+        try:
+            new = np.linalg.solve(info, X.T @ (w * z))
+        except np.linalg.LinAlgError:
+            raise InputFileError(f"{path}: the loss data do not determine the curve (singular information)") from None
+        beta = new
+        eta = X @ beta
+        P = np.clip(_Phi(eta), 1e-300, 1 - 1e-16)
+        ll = float(np.sum(k * np.log(P) + (m - k) * np.log1p(-P)))
+        if abs(ll - ll_old) < 1e-10 * (1 + abs(ll)):
+            break
+        ll_old = ll
+    if not np.all(np.isfinite(beta)) or beta[1] <= 0:
+        raise InputFileError(f"{path}: the fitted loss does not grow with distance (slope {beta[1]:.3g}): "
+                             "not the shadowing model")
+    eta = X @ beta
+    P = np.clip(_Phi(eta), 1e-300, 1 - 1e-16)
+    f = _phi(eta)
+    w = m * f * f / (P * (1 - P))
+    cov = np.linalg.inv(X.T @ (X * w[:, None]))
+    return beta, cov, ll
+
+
+def fit_loss(m: Measurements, pmin_dBm: float, d0_m: float = 1.0, confidence: float = 0.95,
+             pr0_dBm: float | None = None, sigma_dB: float | None = None, n: float | None = None) -> dict[str, Any]:
+    """Probit MLE of the loss data; exactly one of pr0_dBm, sigma_dB, n is held fixed."""
+    assert m.sent is not None and m.lost is not None
+    fixed = [v is not None for v in (pr0_dBm, sigma_dB, n)]
+    if sum(fixed) != 1:
+        raise TeleopError("a loss fit needs exactly one of Pr(d0), sigma or n fixed "
+                          "(--pr0-dbm, --fix-sigma, --fix-n; default: Pr(d0) from the scenario's radio)")
+    x = np.log10(m.d_m / d0_m)
+    (a, b), cov, ll = probit_mle(x, m.lost, m.sent, m.path)
+    q = _N.inv_cdf(0.5 + confidence / 2.0)
+    # each derived parameter g(a, b): estimate and gradient for the delta method
+    if pr0_dBm is not None:
+        c = pmin_dBm - pr0_dBm
+        if a >= 0:
+            raise InputFileError(f"{m.path}: the fitted loss at d0 is {float(_Phi(np.array([a]))[0]) * 100:.0f} %: "
+                                 f"incompatible with Pr(d0) = {pr0_dBm:g} dBm above Pmin = {pmin_dBm:g} dBm")
+        sig = c / a
+        derived = {"sigma_dB": (sig, np.array([-c / a**2, 0.0])),
+                   "n": (b * c / (10 * a), np.array([-b * c / (10 * a**2), c / (10 * a)])),
+                   "pr0_dBm": (pr0_dBm, None)}
+        held = "pr0_dBm"
+    elif sigma_dB is not None:
+        derived = {"pr0_dBm": (pmin_dBm - a * sigma_dB, np.array([-sigma_dB, 0.0])),
+                   "n": (b * sigma_dB / 10, np.array([0.0, sigma_dB / 10])),
+                   "sigma_dB": (sigma_dB, None)}
+        held = "sigma_dB"
+    else:
+        assert n is not None
+        derived = {"sigma_dB": (10 * n / b, np.array([0.0, -10 * n / b**2])),
+                   "pr0_dBm": (pmin_dBm - a * 10 * n / b, np.array([-10 * n / b, a * 10 * n / b**2])),
+                   "n": (n, None)}
+        held = "n"
+    out: dict[str, Any] = {
+        "kind": "loss", "file": m.path, "points": int(m.d_m.size), "packets": int(m.sent.sum()),
+        "d0_m": d0_m, "pmin_dBm": pmin_dBm, "confidence": confidence, "held_fixed": held,
+        "method": "binomial maximum likelihood, probit link (Eq. 5); Wald / delta-method intervals",
+        "probit": {"a": float(a), "b": float(b), "cov": cov.tolist(), "loglik": ll},
+        "d_range_m": [float(m.d_m.min()), float(m.d_m.max())],
+    }
+    for name, (est, grad) in derived.items():
+        if grad is None:
+            out[name] = {"estimate": float(est), "fixed": True}
+        else:
+            se = math.sqrt(float(grad @ cov @ grad))
+            out[name] = {"estimate": float(est), "se": se, "ci": _interval(float(est), se, q)}
+    # deviance goodness of fit: observed vs fitted counts
+    P = _Phi(a + b * x)
+    out["fitted_loss"] = P.tolist()
+    return out
+
+
+def channel_yaml(fit: dict[str, Any], base_radio: Any) -> str:
+    """A scenario ``channel`` block with the fitted n, sigma and Pr(d0) (as L, else as the carrier)."""
+    from netem.propagation import mean_rx_dbm
+
+    n = fit["n"]["estimate"]
+    sigma = fit["sigma_dB"]["estimate"]
+    p0 = fit["pr0_dBm"]["estimate"]
+    r = base_radio
+    friis = mean_rx_dbm(r.pt_mW, r.gt_dBi, r.gr_dBi, r.freq_Hz, 1.0, fit["d0_m"], n, fit["d0_m"])
+    gap = friis - p0  # dB the measured Pr(d0) lies below Friis with L = 1
+    if gap >= 0:
+        how = {"L": 10 ** (gap / 10), "freq_Hz": r.freq_Hz}
+        note = f"Pr(d0) = {p0:.2f} dBm is Friis ({friis:.2f} dBm at L = 1) minus {gap:.2f} dB -> L"
+    else:
+        how = {"L": 1.0, "freq_Hz": r.freq_Hz * 10 ** (gap / 20)}
+        note = f"Pr(d0) = {p0:.2f} dBm is {-gap:.2f} dB above Friis at L = 1 -> an equivalent carrier frequency"
+
+    def ci(name: str) -> str:
+        v = fit[name]
+        if v.get("fixed"):
+            return "fixed"
+        return f"{int(fit['confidence'] * 100)} % CI [{v['ci'][0]:.4g}, {v['ci'][1]:.4g}]"
+
+    lines = [
+        f"# teleop fit {fit['file']}: {fit['kind']} data, {fit['points']} rows; {fit['method']}",
+        f"# n = {n:.4g} ({ci('n')}), sigma = {sigma:.4g} dB ({ci('sigma_dB')}), "
+        f"Pr(d0) = {p0:.4g} dBm ({ci('pr0_dBm')})",
+        f"# {note}; pt_mW, gains as in the base radio",
+        "channel:",
+        "  radio:",
+        f"    n: {n:.6g}",
+        f"    sigma_dB: {sigma:.6g}",
+        f"    d0_m: {fit['d0_m']:g}",
+        f"    pt_mW: {r.pt_mW:g}",
+        f"    gt_dBi: {r.gt_dBi:g}",
+        f"    gr_dBi: {r.gr_dBi:g}",
+        f"    freq_Hz: {how['freq_Hz']:.6g}",
+        f"    L: {how['L']:.6g}",
+    ]
+    if fit["kind"] == "loss":
+        lines.append(f"    pmin_dBm: {fit['pmin_dBm']:g}")
+        lines.append(f"    cs_dBm: {min(fit['pmin_dBm'], r.cs_dBm):g}")
+    return "\n".join(lines) + "\n"
+
+
+def plot_fit(path: Path, m: Measurements, fit: dict[str, Any]) -> None:
+    from analysis.plots import _pyplot
+
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7.5, 4.8))
+    dd = np.geomspace(m.d_m.min(), m.d_m.max(), 200)
+    x = np.log10(dd / fit["d0_m"])
+    n, p0, sig = fit["n"]["estimate"], fit["pr0_dBm"]["estimate"], fit["sigma_dB"]["estimate"]
+    if fit["kind"] == "power":
+        assert m.rx_dBm is not None
+        ax.plot(m.d_m, m.rx_dBm, ".", ms=4, alpha=0.6, label="measured")
+        mean = p0 - 10 * n * x
+        ax.plot(dd, mean, "k-", label=f"fit: Pr(d0) = {p0:.2f} dBm, n = {n:.3f}")
+        ax.fill_between(dd, mean - sig, mean + sig, color="k", alpha=0.12, label=f"± sigma = {sig:.2f} dB")
+        ax.set_ylabel("received power (dBm)")
+    else:
+        assert m.sent is not None and m.lost is not None
+        r = m.lost / m.sent
+        err = 1.96 * np.sqrt(np.maximum(r * (1 - r), 0.25 / m.sent) / m.sent)
+        ax.errorbar(m.d_m, r * 100, yerr=err * 100, fmt="o", ms=4, label="measured (±1.96 binomial s.e.)")
+        a, b = fit["probit"]["a"], fit["probit"]["b"]
+        ax.plot(dd, _Phi(a + b * x) * 100, "k-", label=f"probit fit: n = {n:.3f}, sigma = {sig:.2f} dB")
+        ax.set_ylabel("packet loss (%)")
+    ax.set_xscale("log")
+    ax.set_xlabel("distance d (m)")
+    ax.set_title(f"teleop fit: {Path(m.path).name} ({fit['kind']})")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize="small")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# --- synthetic data (tests, examples) -------------------------------------------------------------
+
+def synthetic_power(rng: np.random.Generator, d_m: np.ndarray, pr0_dBm: float, n: float, sigma_dB: float,
+                    d0_m: float = 1.0) -> np.ndarray:
+    return pr0_dBm - 10 * n * np.log10(d_m / d0_m) + sigma_dB * rng.standard_normal(d_m.size)
+
+
+def synthetic_loss(rng: np.random.Generator, d_m: np.ndarray, packets: int, pr0_dBm: float, n: float,
+                   sigma_dB: float, pmin_dBm: float, d0_m: float = 1.0) -> np.ndarray:
+    p = _Phi((pmin_dBm - pr0_dBm + 10 * n * np.log10(d_m / d0_m)) / sigma_dB)
+    return rng.binomial(packets, p)

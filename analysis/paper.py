@@ -1,0 +1,472 @@
+"""The paper, reproduced: every number it quotes next to the tool's, with the reasons they differ.
+
+``python -m analysis.paper --out DIR`` (or ``teleop paper --out DIR``; ``make paper``) writes
+``DIR/paper-report.md`` and its figures in ``DIR/paper-figures/``.
+
+The quoted numbers: d_40% = 95.2 m and d_20% = 84.0 m (n = 2.7, sigma = 4 dB, Pt = 90 mW;
+Sec. II-C, Table V), 63 mW for acceptable tracking at 300 m with n = 2 (Sec. IV-D), F_M = 20 %
+and F_U = 40 % (Sec. IV-D), and the regions of S1-S8 (Table VI).
+
+**The unspecified link constant.** With d0 = 1 m every quoted point obeys
+Pt_dBm + K - 10 n log10 d = -sigma Phi^-1(p_F), where K = Gt + Gr - 20 log10(4 pi d0 f / c)
+- 10 log10 L - Pmin (dB) lumps together what the paper leaves open or states twice (carrier
+frequency; antenna gains "2" or "2 dBi"; Pmin -70 or -83 dBm). Each quoted point therefore gives
+its own K_i (`point_constant`). The ``paper`` preset (scenarios/paper.yaml) uses the K that
+minimises the squared *relative* errors of the quoted quantities (distances and power):
+d and Pt depend on K through ln d = ln10 (K - K_i) / (10 n) and ln Pt = -ln10 (K - K_i) / 10, so
+the least-squares K is the mean of the K_i weighted by (ln10 / 10n)^2 (distances) and
+(ln10 / 10)^2 (power) (`fit_constant`). K is then expressed as a carrier frequency with 2 dBi
+gains, L = 1 and Pmin = -70 dBm (`freq_for_constant`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from analysis.charts import (
+    PAPER_F,
+    LossModel,
+    channel_mean_loss,
+    distance_for,
+    loss_at,
+    power_for,
+    radio_line,
+    region_of,
+    write_charts,
+)
+from analysis.executors import Executor
+from netem.config import RadioParams
+from netem.propagation import C_M_PER_S, margin_for_loss, mean_rx_dbm
+
+LN10 = math.log(10.0)
+
+
+@dataclass(frozen=True)
+class Quoted:
+    key: str
+    what: str
+    n: float
+    pt_mW: float
+    d_m: float
+    loss: float
+    solve: str  # "d": the quoted number is the distance; "pt": it is the power
+    where: str
+
+    @property
+    def value(self) -> float:
+        return self.d_m if self.solve == "d" else self.pt_mW
+
+    @property
+    def unit(self) -> str:
+        return "m" if self.solve == "d" else "mW"
+
+
+QUOTED = (
+    Quoted("d40", "d_40% (n = 2.7, sigma = 4, Pt = 90 mW)", 2.7, 90.0, 95.2, 0.40, "d", "Sec. II-C (Fig. 2), Table V"),
+    Quoted("d20", "d_20% (n = 2.7, sigma = 4, Pt = 90 mW)", 2.7, 90.0, 84.0, 0.20, "d", "Table V"),
+    Quoted("p63", "min Pt for acceptable at 300 m, n = 2", 2.0, 63.0, 300.0, 0.20, "pt", "Sec. IV-D, Table V, Fig. 11"),
+)
+PAPER_SIGMA = 4.0
+SIGMA_CHECK = 4.0
+
+
+def point_constant(q: Quoted, sigma_dB: float, model: LossModel, d0_m: float = 1.0) -> float:
+    """K (dB) that makes the quoted point exact: margin(F) - Pt_dBm + 10 n log10(d/d0)."""
+    return (margin_for_loss(model.frame_target(q.loss), sigma_dB) - 10 * math.log10(q.pt_mW)
+            + 10 * q.n * math.log10(q.d_m / d0_m))
+
+
+def radio_constant(radio: RadioParams) -> float:
+    """K of a radio: the mean received power at d0 for 1 mW, minus Pmin (dB)."""
+    return mean_rx_dbm(1.0, radio.gt_dBi, radio.gr_dBi, radio.freq_Hz, radio.L, radio.d0_m, 2.0, radio.d0_m) \
+        - radio.pmin_dBm
+
+
+def freq_for_constant(K: float, radio: RadioParams) -> float:
+    """The carrier (Hz) that gives the radio the link constant K (gains, L, Pmin, d0 kept)."""
+    fspl_db = radio.gt_dBi + radio.gr_dBi - 10 * math.log10(radio.L) - radio.pmin_dBm - K
+    return C_M_PER_S / (4 * math.pi * radio.d0_m) * 10 ** (fspl_db / 20)
+
+
+def _weight(q: Quoted) -> float:
+    return (LN10 / (10 * q.n)) ** 2 if q.solve == "d" else (LN10 / 10) ** 2
+
+
+def fit_constant(points: Sequence[Quoted], sigma_dB: float, model: LossModel, d0_m: float = 1.0) -> dict[str, Any]:
+    """Least squares of the relative errors of the quoted quantities over K."""
+    ks = [point_constant(q, sigma_dB, model, d0_m) for q in points]
+    ws = [_weight(q) for q in points]
+    K = sum(k * w for k, w in zip(ks, ws, strict=True)) / sum(ws)
+    per = []
+    for q, k, w in zip(points, ks, ws, strict=True):
+        rel = math.exp(math.sqrt(w) * (K - k) * (1 if q.solve == "d" else -1)) - 1
+        per.append({"key": q.key, "K_i_dB": k, "weight": w, "predicted": q.value * (1 + rel),
+                    "quoted": q.value, "unit": q.unit, "rel_error": rel, "dK_dB": K - k})
+    rms = math.sqrt(sum(w * (K - k) ** 2 for k, w in zip(ks, ws, strict=True)) / len(points))
+    return {"K_dB": K, "sigma_dB": sigma_dB, "model": model.name, "points": per, "rms_log_error": rms}
+
+
+def predict(q: Quoted, radio: RadioParams, model: LossModel) -> float:
+    """The tool's value of a quoted number for a radio (distance in m, or power in mW)."""
+    r = replace(radio, sigma_dB=PAPER_SIGMA)
+    if q.solve == "d":
+        return distance_for(r, q.n, q.pt_mW, q.loss, model)
+    return power_for(r, q.n, q.d_m, q.loss, model)
+
+
+def pair_implied(q_hi: Quoted, q_lo: Quoted, model: LossModel, sigma_dB: float = PAPER_SIGMA) -> dict[str, float]:
+    """What two distances at one (n, Pt) imply, whatever K is.
+
+    10 n log10(d_hi / d_lo) = sigma (Phi^-1(p_hi) - Phi^-1(p_lo)): the sigma implied at the quoted
+    n, and the n implied at the quoted sigma.
+    """
+    spread_db = 10 * q_hi.n * math.log10(q_hi.d_m / q_lo.d_m)
+    z = (margin_for_loss(model.frame_target(q_lo.loss), 1.0) - margin_for_loss(model.frame_target(q_hi.loss), 1.0))
+    return {"spread_dB": spread_db, "z_gap": z, "sigma_implied_dB": spread_db / z,
+            "n_implied": sigma_dB * z / (10 * math.log10(q_hi.d_m / q_lo.d_m))}
+
+
+def variants(base: RadioParams) -> list[tuple[str, RadioParams]]:
+    """The readings of the paper's unstated / doubly stated radio constants."""
+    lin2 = 10 * math.log10(2.0)
+    out = []
+    for f_lab, f in (("2.4 GHz", 2.4e9), ("914 MHz (NS2 default)", 914e6)):
+        for g_lab, g in (("2 dBi", 2.0), ('"2" linear (3.01 dBi)', lin2)):
+            for pmin in (-70.0, -83.0):
+                lab = f"{f_lab}, G = {g_lab}, Pmin = {pmin:g} dBm"
+                out.append((lab, replace(base, freq_Hz=f, gt_dBi=g, gr_dBi=g, pmin_dBm=pmin, cs_dBm=pmin,
+                                         sigma_dB=PAPER_SIGMA, L=1.0)))
+    return out
+
+
+# --- the report -----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class ReportSettings:
+    trials: int = 10
+    validate_trials: int = 5
+    trial_s: float = 10.0
+    levels: tuple[float, ...] = tuple(round(0.05 * i, 2) for i in range(20))
+    ramp_s: float = 200.0
+    system: str = "S3"
+
+    @classmethod
+    def quick(cls) -> ReportSettings:
+        """For tests: a handful of short trials (the numbers are then rough)."""
+        return cls(trials=2, validate_trials=1, trial_s=2.0, levels=(0.0, 0.4, 0.6, 0.8, 0.95), ramp_s=30.0)
+
+
+def _fmt(v: float | None, unit: str = "", nd: int = 1) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "—"
+    return f"{v:.{nd}f}{(' ' + unit) if unit else ''}"
+
+
+def _pct(v: float | None, nd: int = 1) -> str:
+    return "—" if v is None else f"{v * 100:.{nd}f} %"
+
+
+def _ci(f: dict[str, Any]) -> str:
+    if f["mean"] is None:
+        return "not reached"
+    s = _pct(f["mean"])
+    if f["ci"][0] is not None:
+        s += f" [{f['ci'][0] * 100:.1f}, {f['ci'][1] * 100:.1f}]"
+    if f["censored"]:
+        s += f" (lower bound: {f['censored']} trial(s) never crossed)"
+    return s
+
+
+def build_report(out: Path, settings: ReportSettings | None = None, executor: Executor | None = None,
+                 progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
+    """Run everything the report needs, write it, return its numbers."""
+    from analysis.executors import LocalExecutor
+    from analysis.sweep import run_specs
+    from analysis.thresholds import LossApplication, Plan, find_thresholds, plot_curves
+    from analysis.validate import validation_rows, validation_specs
+    from common.scenario import load_scenario
+
+    st = settings or ReportSettings()
+    ex = executor or LocalExecutor()
+    figs = out / "paper-figures"
+    figs.mkdir(parents=True, exist_ok=True)
+    base = load_scenario("table-vi")
+    preset = load_scenario("paper")
+    R = base.channel.mac.retry_limit()
+    eq5, retry = LossModel("eq5", R), LossModel("retry", R)
+    r0 = replace(base.channel.radio, sigma_dB=PAPER_SIGMA)
+    rp = replace(preset.channel.radio, sigma_dB=PAPER_SIGMA)
+    nums: dict[str, Any] = {"quoted": {}}
+
+    # 1. The quoted channel numbers under our default radio, the preset, and with retries.
+    for q in QUOTED:
+        nums["quoted"][q.key] = {"paper": q.value, "unit": q.unit, "default_eq5": predict(q, r0, eq5),
+                                 "default_retry": predict(q, r0, retry), "preset_eq5": predict(q, rp, eq5)}
+    fit = fit_constant(QUOTED, PAPER_SIGMA, eq5)
+    fit_retry = fit_constant(QUOTED, PAPER_SIGMA, retry)
+    f_fit = freq_for_constant(fit["K_dB"], base.channel.radio)
+    pair = pair_implied(QUOTED[0], QUOTED[1], eq5)
+    pair_retry = pair_implied(QUOTED[0], QUOTED[1], retry)
+    loo = {}
+    for leave in QUOTED:
+        rest = [q for q in QUOTED if q is not leave]
+        K = fit_constant(rest, PAPER_SIGMA, eq5)["K_dB"]
+        r = replace(r0, freq_Hz=freq_for_constant(K, r0))
+        loo[leave.key] = {"K_dB": K, "spread_dB": max(point_constant(q, 4, eq5) for q in rest)
+                          - min(point_constant(q, 4, eq5) for q in rest),
+                          "predicted_left_out": predict(leave, r, eq5)}
+    nums["preset_fit"] = {**fit, "freq_Hz": f_fit, "preset_freq_Hz": preset.channel.radio.freq_Hz,
+                          "default_K_dB": radio_constant(r0), "retry_fit": fit_retry,
+                          "pair": pair, "pair_retry": pair_retry, "leave_one_out": loo}
+    var_rows = [(lab, {q.key: predict(q, r, eq5) for q in QUOTED}, radio_constant(r)) for lab, r in variants(r0)]
+
+    # 2. F_M and F_U of S3's system, both methods.
+    plan = Plan(st.system, (), ("ramp", "stepped"), st.trials, 1, LossApplication("bernoulli"), st.levels,
+                st.trial_s, 1.0, st.ramp_s, min(10.0, st.ramp_s / 3), 0.5)
+    scn_sys = load_scenario(st.system)
+    th = find_thresholds(plan, scn_sys.indices.thresholds, ex, progress)
+    for m, r in th["methods"].items():
+        plot_curves({**r, "thresholds": th["thresholds"]}, figs / f"indices-{m}", ("png",))
+    fm_meas, fu_meas = th["F_M"], th["F_U"]
+    nums["thresholds"] = {m: {k: {kk: r[k][kk] for kk in ("mean", "ci", "sd", "n", "censored", "binding",
+                                                            "binding_counts")} | {"mean_curve": r[k]["mean_curve"]}
+                              for k in ("F_M", "F_U")} for m, r in th["methods"].items()}
+    measured_ok = fm_meas is not None and fu_meas is not None and 0 < fm_meas <= fu_meas < 1
+
+    # 3. Charts: the paper's F with our radio, with the preset, and with our measured F.
+    ns, pts = (2.0, 2.3, 2.7, 3.0, 3.3), (10, 20, 30, 40, 50, 60, 63, 70, 80, 90, 100)
+    charts_default = write_charts(base, *PAPER_F, "the paper's values", ns, pts, "both", 2.7, figs / "default",
+                                  ("png",))
+    charts_preset = write_charts(preset, *PAPER_F, "the paper's values", ns, pts, "eq5", 2.7, figs / "preset",
+                                 ("png",))
+    charts_meas = None
+    if measured_ok:
+        charts_meas = write_charts(base, fm_meas, fu_meas, "measured (S3's system, stepped)", (2.0, 2.3, 2.7, 3.0),
+                                   (10, 30, 60, 90), "both", 2.7, figs / "measured", ("png",))
+
+    # 4. S1-S8: predictions and the emulator.
+    names = [f"S{i}" for i in range(1, 9)]
+    loaded = [load_scenario(s, [f"duration_s={st.trial_s!r}"]) for s in names]
+    seeds = list(range(1, st.validate_trials + 1))
+    specs = validation_specs(names, seeds, (), st.trial_s)
+    summaries = run_specs(specs, executor=ex,
+                          progress=None if progress is None else (lambda i, n: progress("validation", i, n)))
+    val_paper = {"rows": validation_rows(loaded, summaries, len(seeds), *PAPER_F)}
+    val_meas = {"rows": validation_rows(loaded, summaries, len(seeds), fm_meas, fu_meas)} if measured_ok else None
+    pred = []
+    for s in loaded:
+        lp, _ = channel_mean_loss(s)
+        sp = load_scenario(s.name, [f"channel.radio.freq_Hz={rp.freq_Hz!r}"])
+        lpp, _ = channel_mean_loss(sp)
+        lr = loss_at(s.channel.radio, s.channel.radio.n, s.channel.radio.pt_mW, s.channel.radio.d_m, retry)
+        pred.append({"scenario": s.name, "table_vi": s.expected_region, "loss_default": lp,
+                     "region_default": region_of(lp or 0, *PAPER_F), "loss_preset": lpp,
+                     "region_preset": region_of(lpp or 0, *PAPER_F), "loss_retry": lr,
+                     "region_retry": region_of(lr, *PAPER_F)})
+    nums["regions"] = pred
+    nums["validation_paper_F"] = val_paper["rows"]
+    nums["validation_measured_F"] = val_meas["rows"] if val_meas else None
+
+    text = _markdown(st, base, preset, nums, var_rows, th, charts_default, charts_preset, charts_meas,
+                     val_paper, val_meas, figs.relative_to(out), ex.name)
+    (out / "paper-report.md").write_text(text)
+    nums["files"] = [str(out / "paper-report.md"), str(figs)]
+    return nums
+
+
+def _table(charts: dict[str, Any]) -> str:
+    from analysis.charts import table_markdown
+
+    models = [LossModel(m["name"], m["R"]) for m in charts["models"]]
+    return table_markdown(charts["table"], models, charts["F"]["F_M"], charts["F"]["F_U"], [(2.7, 90.0), (2.0, 63.0)])
+
+
+def _markdown(st: ReportSettings, base: Any, preset: Any, nums: dict[str, Any], var_rows: list, th: dict,
+              charts_default: dict, charts_preset: dict, charts_meas: dict | None, val_paper: dict,
+              val_meas: dict | None, figs: Path, executor: str) -> str:
+    from analysis.validate import markdown as vmd
+
+    q = nums["quoted"]
+    pf = nums["preset_fit"]
+    L: list[str] = []
+    add = L.append
+    add("# The paper, reproduced\n")
+    add("Generated by `teleop paper` (analysis/paper.py); every number below is computed when the report is "
+        f"built. Trials: {st.trials} per method (thresholds), {st.validate_trials} per scenario (validation), "
+        f"virtual time, {executor}.\n")
+    add(f"Default radio (`table-vi`, the base of S1-S8): {radio_line(base.channel.radio)}. "
+        f"`paper` preset: {radio_line(preset.channel.radio)}.\n")
+
+    add("## 1. Every quoted number next to ours\n")
+    add("| quantity | paper | ours: Eq. 5, default radio | ours: after retries (p^2), default radio | "
+        "ours: Eq. 5, `paper` preset |")
+    add("|---|---:|---:|---:|---:|")
+    for qq in QUOTED:
+        v = q[qq.key]
+        add(f"| {qq.what} ({qq.where}) | {qq.value:g} {qq.unit} | {_fmt(v['default_eq5'], qq.unit)} | "
+            f"{_fmt(v['default_retry'], qq.unit)} | {_fmt(v['preset_eq5'], qq.unit)} |")
+    for key, lab in (("F_M", "F_M"), ("F_U", "F_U")):
+        paper = PAPER_F[0] if key == "F_M" else PAPER_F[1]
+        cells = [f"{m}: {_ci(th['methods'][m][key])}, binds {th['methods'][m][key]['binding']}"
+                 for m in ("stepped", "ramp") if m in th["methods"]]
+        add(f"| {lab} (Sec. IV-D), S3's system, Bernoulli loss both ways | {paper * 100:g} % | "
+            f"{'; '.join(cells)} | — | — |")
+    agree_tab = sum(r["region_default"] == r["table_vi"] for r in nums["regions"])
+    add(f"| regions of S1-S8 (Table VI) | 4 A, 4 M | charts (Eq. 5, paper F): {agree_tab}/8 as Table VI | "
+        f"{sum(r['region_retry'] == r['table_vi'] for r in nums['regions'])}/8 | "
+        f"{sum(r['region_preset'] == r['table_vi'] for r in nums['regions'])}/8 |")
+    obs = val_paper["rows"]
+    add(f"| regions of S1-S8 observed in the emulator (indices, {st.validate_trials} trials) | 4 A, 4 M | "
+        f"{sum(r['observed'] == 'acceptable' for r in obs)} A, {sum(r['observed'] == 'marginal' for r in obs)} M, "
+        f"{sum(r['observed'] == 'unacceptable' for r in obs)} U | — | — |\n")
+
+    add("## 2. Why the channel numbers differ\n")
+    add("The paper does not state its carrier frequency; it gives Pmin = -70 dBm for Fig. 2 but -83 dBm in "
+        "Table IV; its antenna gains are \"2\" in Fig. 2's caption and \"2 dBi\" in Table IV. All three enter "
+        "only through one link constant K = Gt + Gr - 20 log10(4 pi d0 f / c) - 10 log10 L - Pmin (dB, d0 = 1 m), "
+        f"so each reading of the text is one K. Our default (2.4 GHz, 2 dBi, -70 dBm) has K = "
+        f"{pf['default_K_dB']:.3f} dB.\n")
+    add("| reading | K (dB) | d_40% (m) | d_20% (m) | Pt at 300 m, n = 2 (mW) |")
+    add("|---|---:|---:|---:|---:|")
+    add("| paper | — | 95.2 | 84.0 | 63 |")
+    for lab, vals, K in var_rows:
+        add(f"| {lab} | {K:.2f} | {_fmt(vals['d40'])} | {_fmt(vals['d20'])} | {_fmt(vals['p63'])} |")
+    add("")
+    add("Each quoted point, solved for K (sigma = 4 dB, Eq. 5):\n")
+    add("| point | K_i (dB) | weight (ln10/10n)^2 | preset K - K_i (dB) | preset gives | quoted | error |")
+    add("|---|---:|---:|---:|---:|---:|---:|")
+    for p in pf["points"]:
+        add(f"| {p['key']} | {p['K_i_dB']:.3f} | {p['weight']:.5f} | {p['dK_dB']:+.3f} | "
+            f"{p['predicted']:.1f} {p['unit']} | {p['quoted']:g} {p['unit']} | {p['rel_error'] * 100:+.1f} % |")
+    add("")
+    add(f"**The `paper` preset** (scenarios/paper.yaml): the K minimising the squared relative errors of the three "
+        f"quoted quantities, K = {pf['K_dB']:.3f} dB, {pf['K_dB'] - pf['default_K_dB']:+.3f} dB from our default. "
+        f"With 2 dBi gains, L = 1 and Pmin = -70 dBm that is a carrier of {pf['freq_Hz'] / 1e9:.4f} GHz "
+        f"(the preset stores {pf['preset_freq_Hz'] / 1e9:.4f} GHz). It is an *equivalent* frequency, not a claim "
+        "about the paper's hardware: any mix of f, L, gains and Pmin with the same K gives the same charts.\n")
+    pr = pf["pair"]
+    add("**What no single setting reproduces.** d_20% = 84.0 m and d_40% = 95.2 m are quoted at the same n, "
+        "sigma and Pt, so K cancels: 10 n log10(d_40/d_20) = sigma (Phi^-1(0.4) - Phi^-1(0.2)). The quoted "
+        f"distances put {pr['spread_dB']:.3f} dB between them; sigma = 4 dB needs {4 * pr['z_gap']:.3f} dB. So the "
+        f"pair implies sigma = {pr['sigma_implied_dB']:.2f} dB at n = 2.7, or n = {pr['n_implied']:.2f} at "
+        f"sigma = 4 dB; with retries (p^2) it implies sigma = {pf['pair_retry']['sigma_implied_dB']:.2f} dB. "
+        "No carrier, gain, L or Pmin reproduces both; the preset misses d_20% by "
+        f"{pf['points'][1]['rel_error'] * 100:+.1f} %. Leaving one point out:\n")
+    add("| left out | K of the other two (dB) | their K_i spread (dB) | prediction of the left-out point |")
+    add("|---|---:|---:|---:|")
+    for qq in QUOTED:
+        lo = pf["leave_one_out"][qq.key]
+        add(f"| {qq.key} ({qq.value:g} {qq.unit}) | {lo['K_dB']:.3f} | {lo['spread_dB']:.3f} | "
+            f"{_fmt(lo['predicted_left_out'], qq.unit)} |")
+    add("")
+    add("d_40% and the 63 mW example agree with each other to a few hundredths of a dB (one K fits both); "
+        "d_20% is the odd one out.\n")
+
+    add("## 3. F_M and F_U of our system\n")
+    add("System: scenario S3's plant, gains, operator and indices (Table III thresholds, indices per 10 s); its "
+        "channel replaced by Bernoulli loss, the same mean loss in both directions, no delay. "
+        "Ramp method: one 0 -> 100 % ramp per seed over "
+        f"{th['methods']['ramp']['settings']['ramp_s']:g} s, indices over a "
+        f"{th['methods']['ramp']['settings']['window_s']:g} s window every 0.5 s against the window's mean loss. "
+        f"Stepped: {len(st.levels)} constant levels, {st.trial_s:g} s trials. F = mean of the per-trial "
+        "first crossings, 95 % Student-t interval over trials.\n")
+    add("| method | F_M | binds (trials) | F_U | binds (trials) | mean-curve F_M / F_U |")
+    add("|---|---|---|---|---|---|")
+    for m, r in th["methods"].items():
+        add(f"| {m} | {_ci(r['F_M'])} | {r['F_M']['binding']} {r['F_M']['binding_counts']} | {_ci(r['F_U'])} | "
+            f"{r['F_U']['binding']} {r['F_U']['binding_counts']} | {_pct(r['F_M']['mean_curve']['F'])} / "
+            f"{_pct(r['F_U']['mean_curve']['F'])} |")
+    add("")
+    add("The paper's system reached its limits at 20 % and 40 %; ours tolerates much more loss before any index "
+        "crosses Table III's thresholds: the force overshoot MMO_F binds, the position indices stay far below "
+        "theirs. Candidate reasons, none isolated here: the gains are ours (tuned as the paper says, at 0 delay "
+        "and 0 % loss, docs/tuning.md, but the paper gives no values); the slave and master hold the last value "
+        "received when packets are lost (the paper does not say what its controllers did); the paper's operator "
+        "was a human, ours a script. The channel is not the reason: the loss is applied as specified and "
+        "measured (the measured loss column of thresholds.json).\n")
+    for m in th["methods"]:
+        add(f"![indices against loss, {m}]({figs}/indices-{m}.png)\n")
+
+    add("## 4. Table V\n")
+    add("Default radio, the paper's F_M/F_U (bold: the paper's shaded cells; paper: 84.0 / 95.2 m at n = 2.7, "
+        "90 mW):\n")
+    add(_table(charts_default))
+    add("`paper` preset, Eq. 5:\n")
+    add(_table(charts_preset))
+    if charts_meas is not None:
+        add(f"With our measured F_M = {_pct(charts_meas['F']['F_M'])}, F_U = {_pct(charts_meas['F']['F_U'])} "
+            "(default radio):\n")
+        add(_table(charts_meas))
+    add(f"![Fig. 2]({figs}/default/fig2.png)\n")
+    add(f"![Fig. 11, Eq. 5]({figs}/default/fig11-eq5.png)\n")
+    add(f"![Fig. 11, after retries]({figs}/default/fig11-retry.png)\n")
+    add(f"![Fig. 11, paper preset]({figs}/preset/fig11-eq5.png)\n")
+
+    add("## 5. The 63 mW example\n")
+    p63 = q["p63"]
+    p83 = {lab: v for lab, v, _ in var_rows}["2.4 GHz, G = 2 dBi, Pmin = -83 dBm"]["p63"]
+    add(f"n = 2, 300 m, acceptable (loss <= F_M = 20 %): the paper says at least 63 mW. Ours: "
+        f"{p63['default_eq5']:.1f} mW with Eq. 5 and the default radio "
+        f"({10 * math.log10(p63['default_eq5'] / 63):+.2f} dB "
+        f"from the paper), {p63['default_retry']:.1f} mW after retries, {p63['preset_eq5']:.1f} mW with the preset. "
+        f"The gap is the link constant of Section 2: with our 2.4 GHz / 2 dBi / -70 dBm, K is "
+        f"{pf['points'][2]['K_i_dB'] - pf['default_K_dB']:.2f} dB below what 63 mW needs; with Table IV's -83 dBm "
+        f"the same point needs only {_fmt(p83, 'mW', 2)}.\n")
+
+    add("## 6. S1-S8 (Table VI)\n")
+    add("Predicted by the charts with the paper's F_M/F_U (the channel's mean loss):\n")
+    add("| | Table VI | Eq. 5, default | region | Eq. 5, preset | region | after retries | region |")
+    add("|---|---|---:|---|---:|---|---:|---|")
+    ab = {"acceptable": "A", "marginal": "M", "unacceptable": "U", None: "-"}
+    for r in nums["regions"]:
+        add(f"| {r['scenario']} | {ab[r['table_vi']]} | {_pct(r['loss_default'])} | {ab[r['region_default']]} | "
+            f"{_pct(r['loss_preset'])} | {ab[r['region_preset']]} | {_pct(r['loss_retry'])} | "
+            f"{ab[r['region_retry']]} |")
+    add("")
+    add(f"Through the emulator ({st.validate_trials} trials of {st.trial_s:g} s each, `phy` channel), "
+        "predicted with the paper's F_M/F_U:\n")
+    add(vmd(val_paper))
+    add("")
+    if val_meas is not None:
+        add("The same trials, predicted with our measured F_M/F_U:\n")
+        add(vmd(val_meas))
+        add("")
+    add("With the paper's thresholds the charts reproduce Table VI's labels, but our system tracks acceptably in "
+        "every scenario (its F_M is far above 20 %), so the marginal scenarios disagree; with the F_M/F_U "
+        "measured for this system the charts and the emulator agree. In the paper the validation showed "
+        "\"good tracking in both regions\" too.\n")
+    return "\n".join(L) + "\n"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m analysis.paper --out DIR``."""
+    import json
+
+    from analysis.executors import make_executor
+
+    ap = argparse.ArgumentParser(prog="python -m analysis.paper", description=__doc__.split("\n")[0])
+    ap.add_argument("--out", type=Path, default=Path("paper"), help="output directory")
+    ap.add_argument("--quick", action="store_true", help="few short trials (rough numbers; for tests)")
+    ap.add_argument("--trials", type=int, default=None, help="trials per thresholds method (10)")
+    ap.add_argument("--jobs", type=int, default=None)
+    ap.add_argument("--scheduler", default=None)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    st = ReportSettings.quick() if args.quick else ReportSettings()
+    if args.trials:
+        st = replace(st, trials=args.trials)
+    nums = build_report(args.out, st, make_executor(args.scheduler, args.jobs))
+    if args.json:
+        print(json.dumps(nums, indent=1, default=str))
+    else:
+        print(f"wrote {args.out / 'paper-report.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,32 @@
+# The `paper` preset: the default radio with the one link constant the paper leaves open fitted to
+# the numbers it quotes (analysis/paper.py; docs/charts.md, "The paper preset").
+#
+# With d0 = 1 m every quoted point obeys Pt_dBm + K - 10 n log10 d = -sigma Phi^-1(F), where
+# K = Gt + Gr - 20 log10(4 pi d0 f / c) - 10 log10 L - Pmin (dB) holds everything the paper does
+# not state (carrier) or states twice (gains "2" / "2 dBi", Pmin -70 / -83 dBm). Each quoted point
+# gives its own K_i (sigma = 4 dB, Eq. 5):
+#   d_40% = 95.2 m at n = 2.7, Pt = 90 mW    -> K = 34.894 dB
+#   d_20% = 84.0 m at n = 2.7, Pt = 90 mW    -> K = 35.780 dB
+#   63 mW for 20 % at 300 m, n = 2           -> K = 34.916 dB
+# K here minimises the squared relative errors of the quoted distances and power, i.e. the K_i
+# weighted by (ln10 / 10n)^2 and (ln10 / 10)^2: K = 35.006 dB (our 2.4 GHz default: 33.954 dB).
+# Kept: 2 dBi gains, L = 1, Pmin = CS = -70 dBm (Fig. 2); so K becomes an *equivalent* carrier of
+# 2.1262 GHz. It reproduces d_40% as 96.1 m and 63 mW as 61.7 mW, but d_20% as 78.6 m: the pair
+# 84.0 / 95.2 m implies sigma = 2.50 dB (or n = 4.33 at sigma = 4), which no K can mend.
+# tests/test_charts.py checks this file against the fit.
+extends: table-vi
+name: paper
+description: paper preset - link constant fitted to the quoted d_40%, d_20%, 63 mW (equivalent f = 2.126 GHz)
+channel:
+  model: phy
+  radio:
+    freq_Hz: 2.1261816e9
+    gt_dBi: 2.0
+    gr_dBi: 2.0
+    L: 1.0
+    pmin_dBm: -70.0
+    cs_dBm: -70.0
+    sigma_dB: 4.0
+    n: 2.7
+    pt_mW: 90.0
+    d_m: 95.2

@@ -1,0 +1,43 @@
+"""``teleop advise --n N --distance M`` (or ``--pt-mw P``): the power or distance for each region."""
+
+from __future__ import annotations
+
+import argparse
+
+from teleop.cli import add_json_arg, positive_float, print_json
+from teleop.cmd_charts import add_f_args, add_radio_args, f_from_args
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("advise", help="minimum power at a distance, or maximum distance at a power, per region")
+    add_radio_args(p)
+    p.add_argument("--n", type=positive_float, required=True, help="path loss exponent of the environment")
+    p.add_argument("--distance", type=positive_float, default=None, metavar="M", help="master-slave distance (m)")
+    p.add_argument("--pt-mw", type=positive_float, default=None, metavar="P", help="transmit power (mW)")
+    p.add_argument("--loss-model", choices=("eq5", "retry", "both"), default="both",
+                   help="eq5 (per frame, no retries), retry (after 802.11 retries) or both (default)")
+    add_f_args(p)
+    add_json_arg(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from analysis.advise import advise, describe
+    from analysis.charts import models_for, radio_dict
+    from common.errors import TeleopError
+    from common.scenario import load_scenario
+
+    if args.distance is None and args.pt_mw is None:
+        raise TeleopError("give --distance M, --pt-mw P, or both")
+    scn = load_scenario(args.scenario, args.overrides)
+    fm, fu, label = f_from_args(args)
+    results = [advise(scn.channel.radio, args.n, fm, fu, m, args.distance, args.pt_mw)
+               for m in models_for(scn, args.loss_model)]
+    if args.json:
+        print_json({"scenario": scn.name, "radio": radio_dict(scn.channel.radio), "F_source": label,
+                    "results": results})
+        return 0
+    print(f"radio: scenario {scn.name}; F_M/F_U: {label}")
+    for r in results:
+        print("\n".join(describe(r)))
+    return 0

@@ -1,0 +1,73 @@
+"""``teleop fit FILE.csv``: estimate n, sigma and Pr(d0) from field measurements (analysis/fit.py)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from teleop.cli import add_json_arg, positive_float, print_json
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("fit", help="fit the shadowing channel (n, sigma, Pr(d0)) to measurements")
+    p.add_argument("file", type=Path, help="CSV: d_m,rx_dBm (power) or d_m,sent,received (loss)")
+    p.add_argument("--kind", choices=("auto", "power", "loss"), default="auto", help="file kind (from the header)")
+    p.add_argument("--base", default="table-vi", metavar="SCENARIO",
+                   help="scenario whose radio supplies Pt, gains, carrier, d0, Pmin (default table-vi)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a setting of the base scenario (repeatable)")
+    p.add_argument("--d0", type=positive_float, default=None, metavar="M", help="reference distance (base's d0_m)")
+    p.add_argument("--pmin-dbm", type=float, default=None, metavar="DBM",
+                   help="loss fit: the receive threshold (default: the base's pmin_dBm)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--pr0-dbm", type=float, default=None, metavar="DBM",
+                   help="loss fit: hold Pr(d0) at this value (default: Friis at d0 from the base radio)")
+    g.add_argument("--fix-sigma", type=positive_float, default=None, metavar="DB", help="loss fit: hold sigma")
+    g.add_argument("--fix-n", type=positive_float, default=None, metavar="N", help="loss fit: hold n")
+    p.add_argument("--confidence", type=float, default=0.95, metavar="C", help="confidence level (0.95)")
+    p.add_argument("--yaml", type=Path, default=None, metavar="FILE", help="write the channel block to FILE")
+    p.add_argument("--plot", type=Path, default=None, metavar="FILE.png", help="plot the data and the fit")
+    add_json_arg(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from analysis.fit import channel_yaml, fit_loss, fit_power, plot_fit, read_measurements
+    from common.errors import ConfigError
+    from common.scenario import load_scenario
+    from netem.propagation import mean_rx_dbm
+
+    if not 0.5 <= args.confidence < 1.0:
+        raise ConfigError("--confidence", args.confidence, "expected a level in [0.5, 1)")
+    base = load_scenario(args.base, args.overrides)
+    r = base.channel.radio
+    d0 = args.d0 or r.d0_m
+    m = read_measurements(args.file, args.kind)
+    if m.kind == "power":
+        fit = fit_power(m, d0, args.confidence)
+    else:
+        pmin = r.pmin_dBm if args.pmin_dbm is None else args.pmin_dbm
+        pr0 = args.pr0_dbm
+        if pr0 is None and args.fix_sigma is None and args.fix_n is None:
+            pr0 = mean_rx_dbm(r.pt_mW, r.gt_dBi, r.gr_dBi, r.freq_Hz, r.L, d0, r.n, d0)
+        fit = fit_loss(m, pmin, d0, args.confidence, pr0, args.fix_sigma, args.fix_n)
+    yaml_text = channel_yaml(fit, r)
+    fit["channel_yaml"] = yaml_text
+    if args.yaml is not None:
+        args.yaml.write_text(yaml_text)
+    if args.plot is not None:
+        plot_fit(args.plot, m, fit)
+    if args.json:
+        print_json(fit)
+        return 0
+    conf = int(round(args.confidence * 100))
+    print(f"{m.path}: {fit['kind']} data, {fit['points']} rows; {fit['method']}")
+    for name, unit in (("pr0_dBm", "dBm"), ("n", ""), ("sigma_dB", "dB")):
+        v = fit[name]
+        extra = "(held fixed)" if v.get("fixed") else f"{conf} % CI [{v['ci'][0]:.4g}, {v['ci'][1]:.4g}]"
+        print(f"  {name:9s} = {v['estimate']:.4g} {unit:3s} {extra}")
+    print("\n" + yaml_text, end="")
+    for f in (args.yaml, args.plot):
+        if f is not None:
+            print(f"wrote {f}")
+    return 0
