@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from common.histogram import Samples
 from common.recorder import CsvRecorder
 from common.rtloop import KernelRxStamps, PreciseTimer, RunClock, new_event_loop, open_udp, udp_socket_drops
 from common.scenario import Scenario
@@ -159,16 +160,6 @@ def _nan_none(o: Any) -> Any:
     return None
 
 
-def percentiles_us(xs: list[float]) -> dict[str, float | None]:
-    if not xs:
-        return {"p50": None, "p90": None, "p99": None, "max": None, "n": 0}
-    import numpy as np
-
-    a = np.asarray(xs) * 1e6
-    p50, p90, p99 = np.percentile(a, [50, 90, 99])
-    return {"p50": float(p50), "p90": float(p90), "p99": float(p99), "max": float(a.max()), "n": len(xs)}
-
-
 TIMING_COLUMNS = ("seq", "intended_s", "actual_s")
 DRAIN_S = 0.25  # the netem keeps releasing this long after the traffic stops
 RX_COLUMNS = ("seq", "sent_s", "received_s")
@@ -199,7 +190,7 @@ class PeriodicNode(Node):
     async def setup(self) -> None:
         self.timer.spin_s = self.rt.tick_spin_us * 1e-6  # the schedule only has to keep its rate
         self._late_ticks = 0
-        self._send_err: list[float] = []
+        self._send_err = Samples()
         # Not registered with the event loop: the core only ever uses the newest datagram at its
         # next tick, so the tick drains the socket itself. That halves the process's wake-ups (each
         # costs ~20 us of CPU on these VMs); the kernel's receive timestamp keeps the arrival time.
@@ -267,7 +258,7 @@ class PeriodicNode(Node):
         for r in (self.trace, self.timing, self.rx):
             r.close()
         self.sock.close()
-        return {"late_ticks": self._late_ticks, "send_error_us": percentiles_us(self._send_err),
+        return {"late_ticks": self._late_ticks, "send_error_us": self._send_err.summary_us(),
                 "intended_rate_hz": self.scn.traffic.rate_hz}
 
     def flush(self) -> None:
@@ -276,3 +267,4 @@ class PeriodicNode(Node):
             self.core.trace.clear()
         for r in (self.trace, self.timing, self.rx):
             r.flush()
+        self._send_err.fold()

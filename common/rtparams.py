@@ -21,6 +21,9 @@ class RealtimeParams:
     start_delay_s: float = field(default=0.3, metadata=spec(ge=0, doc="from all-ready to the common start"))
     flush_s: float = field(default=0.5, metadata=spec(gt=0, doc="how often traces are flushed to disk"))
     status_s: float = field(default=0.25, metadata=spec(gt=0, doc="how often processes report to the dashboard"))
+    bridge_host: str = field(default="127.0.0.1", metadata=spec(doc="master binds this for the device bridge "
+                                                                    "(operator.source=device); 0.0.0.0: any host"))
+    bridge_port: int = field(default=47110, metadata=spec(ge=0, le=65535, doc="master's device-bridge port"))
 
     def check(self, path: str) -> None:
         ports = {"master_port": self.master_port, "netem_master_port": self.netem_master_port,

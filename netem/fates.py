@@ -71,6 +71,14 @@ class FateLog:
     def __len__(self) -> int:
         return len(self.seq)
 
+    def take_arrays(self) -> dict[str, np.ndarray]:
+        """The columns so far, emptying the log (a long run streams its fates to disk in chunks)."""
+        cols = self.to_arrays()
+        for lst in (self.direction, self.seq, self.t_enqueue_s, self.attempts, self.outcome, self.t_deliver_s,
+                    self.rx_dBm, self.rx_offset, self.ack_dBm, self.t_mac_s):
+            lst.clear()
+        return cols
+
     def to_arrays(self) -> dict[str, np.ndarray]:
         return {
             "direction": np.asarray(self.direction, dtype=np.uint8),

@@ -14,16 +14,21 @@ import asyncio
 from pathlib import Path
 from typing import Any
 
-from common.node import DRAIN_S, Node, percentiles_us
+import numpy as np
+
+from common.histogram import LogHistogram, Samples
+from common.node import DRAIN_S, Node
 from common.recorder import CsvRecorder
 from common.rtloop import KernelRxStamps, open_udp
 from common.scenario import Scenario
 from common.wire import MSG_MASTER_STATE, MSG_SLAVE_STATE, WireError, peek_header
 from netem.channel_sim import build_model
 from netem.link import Direction, Frame
-from netem.trace import write_trace
+from netem.trace import concat_columns, write_trace_columns
 
 RELEASE_COLUMNS = ("direction", "seq", "offered_s", "emulated_s", "actual_s")
+FATE_CHUNK = 20_000  # fate records kept in memory before a chunk goes to disk (~5 ms to write)
+ARRIVAL_HORIZON_S = 10.0  # an arrival stamp older than this belongs to a frame the channel dropped
 
 
 class NetemNode(Node):
@@ -36,9 +41,11 @@ class NetemNode(Node):
         self.addr = {Direction.M2S: (rt.host, rt.master_port), Direction.S2M: (rt.host, rt.slave_port)}
         self._handle: asyncio.TimerHandle | None = None
         self._handle_t = float("inf")
-        self._release_err: list[float] = []
-        self._residence: list[float] = []
-        self._kernel_residence: list[float] = []
+        self._release_err = Samples()
+        self._residence = Samples()
+        self._kernel_residence = Samples()
+        self._delay = {d: LogHistogram() for d in Direction}  # the model's delays, folded at each flush
+        self._fate_parts: list[Path] = []
         self._arrival: dict[tuple[Direction, int], float] = {}  # kernel arrival of frames in the model
 
     def end_s(self) -> float:
@@ -131,25 +138,53 @@ class NetemNode(Node):
         return out
 
     def flush(self) -> None:
+        """Keep memory bounded on long runs: fold timing samples into histograms, move the model's
+        delay lists into histograms, stream the fate log to disk in chunks, forget arrival stamps
+        of frames the channel dropped."""
         self.releases.flush()
+        for s in (self._release_err, self._residence, self._kernel_residence):
+            s.fold()
+        for d, st in self.model.stats.items():
+            self._delay[d].add_many(st.delay_s)
+            st.delay_s.clear()
+        fates = getattr(self.model, "fates", None)
+        if fates is not None and len(fates) >= FATE_CHUNK:
+            self._write_fate_part(fates)
+        horizon = self.clock.now_s() - ARRIVAL_HORIZON_S
+        stale = [k for k, t in self._arrival.items() if t < horizon]
+        for k in stale:
+            del self._arrival[k]
+
+    def _write_fate_part(self, fates) -> None:
+        part = self.run_dir / f"fates.part{len(self._fate_parts):04d}.npz"
+        np.savez(part, **fates.take_arrays())
+        self._fate_parts.append(part)
 
     def finish(self) -> dict[str, Any]:
+        self.flush()
         self.releases.close()
         for sock in self.out.values():
             self.loop.remove_reader(sock)
             sock.close()
         fates = getattr(self.model, "fates", None)
         if fates is not None:
-            write_trace(self.run_dir / "fates.npz", fates,
-                        {"scenario": self.scn.name, "seed": self.seed, "model": self.scn.channel.model,
-                         "clock": "wall"})
+            self._write_fate_part(fates)
+            chunks = []
+            for part in self._fate_parts:
+                with np.load(part) as z:
+                    chunks.append({k: z[k] for k in z.files})
+            write_trace_columns(self.run_dir / "fates.npz", concat_columns(chunks),
+                                {"scenario": self.scn.name, "seed": self.seed, "model": self.scn.channel.model,
+                                 "clock": "wall"})
+            for part in self._fate_parts:
+                part.unlink()
         dirs = {}
         for d, st in self.model.stats.items():
             dirs[d.label] = {"offered": st.offered, "delivered": st.delivered, "lost": dict(st.lost),
-                             "loss": st.loss_ratio, "delay_us": percentiles_us(st.delay_s)}
-        return {"directions": dirs, "release_error_us": percentiles_us(self._release_err),
-                "residence_us": percentiles_us(self._residence),
-                "kernel_residence_us": percentiles_us(self._kernel_residence)}
+                             "loss": st.loss_ratio, "delay_us": self._delay[d].summary_us()}
+        return {"directions": dirs, "release_error_us": self._release_err.summary_us(),
+                "residence_us": self._residence.summary_us(),
+                "kernel_residence_us": self._kernel_residence.summary_us()}
 
 
 def main(argv: list[str] | None = None) -> int:

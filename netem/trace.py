@@ -100,8 +100,25 @@ class FateTrace:
 
 def write_trace(path: str | Path, fates: FateLog, meta: dict[str, Any]) -> Path:
     """Write ``fates`` and ``meta`` (JSON-able, no wall-clock values if it must be reproducible)."""
+    return write_trace_columns(path, fates.to_arrays(), meta)
+
+
+def concat_columns(chunks: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """FateLog columns of consecutive chunks as one set (``rx_offset`` re-based onto the joined powers)."""
+    out: dict[str, np.ndarray] = {}
+    base = 0
+    offsets = []
+    for ch in chunks:
+        offsets.append(ch["rx_offset"] + base)
+        base += len(ch["rx_dBm"])
+    for name in COLUMNS:
+        parts = offsets if name == "rx_offset" else [ch[name] for ch in chunks]
+        out[name] = np.concatenate(parts) if parts else np.zeros(0)
+    return out
+
+
+def write_trace_columns(path: str | Path, cols: dict[str, np.ndarray], meta: dict[str, Any]) -> Path:
     path = Path(path)
-    cols = fates.to_arrays()
     full_meta = {"format": FORMAT, "version": VERSION, "outcomes": list(OUTCOMES), **meta}
     arrays = {name: cols[name] for name in COLUMNS}
     arrays["meta"] = np.asarray(json.dumps(full_meta, sort_keys=True, default=_json_default))

@@ -1,0 +1,347 @@
+"""The device bridge protocol: a PHANToM Omni / Touch (or ``teleop bridge-sim``) <-> the master, UDP.
+
+Two fixed little-endian layouts, every field naturally aligned, so a plain C struct on a
+little-endian host matches them byte for byte (docs/bridge.md, tools/omni_bridge.c):
+
+    DEVICE_STATE  device -> master, 72 bytes        FORCE_COMMAND  master -> device, 64 bytes
+    off size field                                  off size field
+    0   2    magic "TB"                             0   2    magic "TB"
+    2   1    version (BRIDGE_VERSION)               2   1    version
+    3   1    type = 1                               3   1    type = 2
+    4   4    seq        uint32, +1 per state        4   4    seq          uint32, +1 per command
+    8   8    t_dev_ns   int64, device clock         8   4    echo_seq     uint32, the state answered
+    16  24   pos_m[3]   float64, REP-103 frame      12  4    valid_us     uint32
+    40  24   vel_m_s[3] float64                     16  8    echo_t_dev_ns int64, that state's t_dev_ns
+    64  4    buttons    uint32 bitmask              24  8    t_master_ns  int64, master's run clock
+    68  4    status     uint32 STATUS_* bits        32  24   force_N[3]   float64, REP-103 frame
+                                                    56  4    flags        uint32 FLAG_* bits
+                                                    60  4    reserved (0)
+
+Units are SI; the frame is ROS REP-103 (x forward -- away from the user, towards the device --,
+y left, z up). A command is applied from its arrival until ``echo_t_dev_ns + valid_us`` on the
+device's own clock; one arriving later is stale. ``struct`` rather than msgpack: a fixed layout is
+what a C bridge can write from the table alone, with no library, and it costs ~0.2 us per message
+instead of ~1 us. A datagram that does not decode raises ``BridgeError`` (a RemoteProtocolError)
+with a ``kind`` the shells count and log once; it never reaches a core. Non-finite numbers are
+refused here, so NaN can never become a force.
+
+``BridgeDevice`` is the device side as a sans-I/O core (time in, bytes in and out): what
+``teleop bridge-sim`` and tools/omni_bridge.py do at every servo tick. The master side is
+``master.device_source.DeviceSource``.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+
+from common.errors import RemoteProtocolError
+
+MAGIC = b"TB"
+BRIDGE_VERSION = 1
+MSG_STATE = 1
+MSG_FORCE = 2
+
+STATUS_FORCE_ON = 1  # the device's motors are enabled
+STATUS_CLAMPED = 2  # the device clamped the last command it applied
+STATUS_WATCHDOG = 4  # the device's watchdog has zeroed the force (no valid command)
+FLAG_CLAMPED = 1  # the master clamped this command
+
+_PREFIX = struct.Struct("<2sBB")
+_STATE = struct.Struct("<2sBBIq3d3dII")
+_FORCE = struct.Struct("<2sBBIIIqq3dII")
+STATE_B = _STATE.size  # 72
+FORCE_B = _FORCE.size  # 64
+SIZES = {MSG_STATE: STATE_B, MSG_FORCE: FORCE_B}
+MAX_DATAGRAM_B = 2048  # receive buffer per datagram: longer is oversized by definition
+
+#: every reason a datagram is refused, for the statistics
+ERROR_KINDS = ("short", "oversized", "magic", "version", "type", "nonfinite")
+
+_U32 = 1 << 32
+_HALF = 1 << 31
+
+Vec3 = tuple[float, float, float]
+ZERO3: Vec3 = (0.0, 0.0, 0.0)
+
+
+class BridgeError(RemoteProtocolError):
+    def __init__(self, kind: str, detail: str) -> None:
+        self.kind = kind
+        self.detail = detail
+        super().__init__(f"bad bridge datagram ({kind}): {detail}")
+
+
+class DeviceState:
+    """device -> master: one servo sample (SI, REP-103)."""
+
+    __slots__ = ("seq", "t_dev_ns", "pos", "vel", "buttons", "status")
+
+    def __init__(self, seq: int, t_dev_ns: int, pos: Vec3, vel: Vec3, buttons: int = 0, status: int = 0) -> None:
+        self.seq = seq
+        self.t_dev_ns = t_dev_ns
+        self.pos = pos
+        self.vel = vel
+        self.buttons = buttons
+        self.status = status
+
+    def __repr__(self) -> str:
+        return f"DeviceState(seq={self.seq}, t_dev_ns={self.t_dev_ns}, pos={self.pos}, buttons={self.buttons:#x})"
+
+
+class ForceCommand:
+    """master -> device: the force to render, and the state it answers."""
+
+    __slots__ = ("seq", "echo_seq", "valid_us", "echo_t_dev_ns", "t_master_ns", "force", "flags")
+
+    def __init__(self, seq: int, echo_seq: int, valid_us: int, echo_t_dev_ns: int, t_master_ns: int,
+                 force: Vec3, flags: int = 0) -> None:
+        self.seq = seq
+        self.echo_seq = echo_seq
+        self.valid_us = valid_us
+        self.echo_t_dev_ns = echo_t_dev_ns
+        self.t_master_ns = t_master_ns
+        self.force = force
+        self.flags = flags
+
+    def __repr__(self) -> str:
+        return f"ForceCommand(seq={self.seq}, echo_seq={self.echo_seq}, force={self.force}, valid_us={self.valid_us})"
+
+
+def _finite3(v: Vec3, what: str) -> None:
+    if not all(math.isfinite(c) for c in v):
+        raise ValueError(f"{what} {v} is not finite: refusing to encode it")
+
+
+def encode_state(s: DeviceState) -> bytes:
+    _finite3(s.pos, "position")
+    _finite3(s.vel, "velocity")
+    return _STATE.pack(MAGIC, BRIDGE_VERSION, MSG_STATE, s.seq % _U32, s.t_dev_ns, *s.pos, *s.vel,
+                       s.buttons % _U32, s.status % _U32)
+
+
+def encode_force(c: ForceCommand) -> bytes:
+    _finite3(c.force, "force")
+    return _FORCE.pack(MAGIC, BRIDGE_VERSION, MSG_FORCE, c.seq % _U32, c.echo_seq % _U32, c.valid_us % _U32,
+                       c.echo_t_dev_ns, c.t_master_ns, *c.force, c.flags % _U32, 0)
+
+
+def decode(data: bytes) -> DeviceState | ForceCommand:
+    """Either message, or ``BridgeError``; checks in the order a reader can tell them apart."""
+    n = len(data)
+    if n < _PREFIX.size:
+        raise BridgeError("short", f"{n} bytes, the prefix alone is {_PREFIX.size}")
+    magic, version, mtype = _PREFIX.unpack_from(data)
+    if magic != MAGIC:
+        raise BridgeError("magic", f"{bytes(magic)!r} is not {MAGIC!r}")
+    if version != BRIDGE_VERSION:  # before any length check: another version may have other sizes
+        raise BridgeError("version", f"version {version}, this build speaks {BRIDGE_VERSION}")
+    if n > MAX_DATAGRAM_B:
+        raise BridgeError("oversized", f"{n} bytes")
+    size = SIZES.get(mtype)
+    if size is None:
+        raise BridgeError("type", f"unknown message type {mtype}")
+    if n != size:
+        raise BridgeError("short" if n < size else "oversized", f"{n} bytes, type {mtype} is {size}")
+    if mtype == MSG_STATE:
+        _, _, _, seq, t_ns, px, py, pz, vx, vy, vz, buttons, status = _STATE.unpack(data)
+        pos, vel = (px, py, pz), (vx, vy, vz)
+        if not all(math.isfinite(c) for c in (*pos, *vel)):
+            raise BridgeError("nonfinite", f"position {pos}, velocity {vel}")
+        return DeviceState(seq, t_ns, pos, vel, buttons, status)
+    _, _, _, seq, echo, valid_us, echo_t, t_m, fx, fy, fz, flags, _ = _FORCE.unpack(data)
+    force = (fx, fy, fz)
+    if not all(math.isfinite(c) for c in force):
+        raise BridgeError("nonfinite", f"force {force}")
+    return ForceCommand(seq, echo, valid_us, echo_t, t_m, force, flags)
+
+
+def decode_state(data: bytes) -> DeviceState:
+    msg = decode(data)
+    if not isinstance(msg, DeviceState):
+        raise BridgeError("type", "a force command sent to the master")
+    return msg
+
+
+def decode_force(data: bytes) -> ForceCommand:
+    msg = decode(data)
+    if not isinstance(msg, ForceCommand):
+        raise BridgeError("type", "a device state sent to the device")
+    return msg
+
+
+def seq_newer(a: int, b: int) -> bool:
+    """Serial-number order (RFC 1982) on uint32: ``a`` is after ``b``, across the wrap."""
+    d = (a - b) % _U32
+    return 0 < d < _HALF
+
+
+def seq_gap(a: int, b: int) -> int:
+    """How many numbers lie strictly between ``b`` and the newer ``a``."""
+    return (a - b) % _U32 - 1
+
+
+def clamp_norm(f: Vec3, f_max: float) -> tuple[Vec3, bool]:
+    """``f`` scaled down to at most ``f_max`` newtons in magnitude (direction kept)."""
+    n = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
+    if n <= f_max:
+        return f, False
+    k = f_max / n
+    return (f[0] * k, f[1] * k, f[2] * k), True
+
+
+class Notices:
+    """Log-once bookkeeping: the first refusal of each kind is worth a line, the rest a counter."""
+
+    def __init__(self, limit: int = 20) -> None:
+        self.pending: list[str] = []
+        self.seen: set[str] = set()
+        self.limit = limit
+        self._n = 0
+
+    def once(self, key: str, text: str) -> None:
+        if key not in self.seen:
+            self.seen.add(key)
+            self.say(text)
+
+    def say(self, text: str) -> None:
+        self._n += 1
+        if self._n <= self.limit:
+            self.pending.append(text)
+        elif self._n == self.limit + 1:
+            self.pending.append("further notices suppressed (everything is still counted)")
+
+    def take(self) -> list[str]:
+        out, self.pending = self.pending, []
+        return out
+
+
+class BridgeDevice:
+    """The device side, sans I/O. Per servo tick: ``on_datagram`` for each waiting datagram,
+    ``force(now)`` to render, ``state(now, ...)`` to send. Time is the device clock in ns.
+
+    Safety: a command is used only between its arrival and ``echo_t_dev_ns + valid_us`` (later:
+    stale, ignored) and for at most ``watchdog_s`` after its arrival; then the force is zero until
+    a fresh command arrives. Older commands than the newest (by the master's ``seq``) are ignored.
+    The force rendered never exceeds ``force_max_N``. Round-trip time and loss come from the echo.
+    """
+
+    def __init__(self, force_max_N: float = 3.3, watchdog_s: float = 0.05, peer: tuple | None = None) -> None:
+        self.force_max_N = force_max_N
+        self.watchdog_ns = int(watchdog_s * 1e9)
+        self.peer = peer
+        self.counters: dict[str, int] = {}
+        self.notices = Notices()
+        self.cmd: ForceCommand | None = None
+        self.cmd_rx_ns = 0
+        self.rtt_ns: list[int] = []
+        self.tripped = True  # no command yet: zero force
+        self.clamped = False
+        self._seq = 0
+        self._first_echo: int | None = None
+        self._last_echo: int | None = None
+
+    def count(self, key: str, n: int = 1) -> None:
+        self.counters[key] = self.counters.get(key, 0) + n
+
+    @property
+    def next_seq(self) -> int:
+        return self._seq
+
+    def state(self, now_ns: int, pos: Vec3, vel: Vec3, buttons: int = 0, status: int = 0) -> bytes:
+        if self.tripped:
+            status |= STATUS_WATCHDOG
+        if self.clamped:
+            status |= STATUS_CLAMPED
+        data = encode_state(DeviceState(self._seq, now_ns, pos, vel, buttons, status))
+        self._seq = (self._seq + 1) % _U32
+        self.count("sent")
+        return data
+
+    def on_datagram(self, data: bytes, addr: tuple, now_ns: int) -> None:
+        try:
+            cmd = decode_force(data)
+        except BridgeError as e:
+            self.count(f"bad_{e.kind}")
+            self.notices.once(e.kind, f"refused a datagram from {_addr(addr)} ({e.kind}): {e.detail} "
+                                      "(logged once; counted)")
+            return
+        if self.peer is not None and tuple(addr[:2]) != tuple(self.peer[:2]):
+            self.count("foreign")
+            self.notices.once("foreign", f"ignored a force command from {_addr(addr)}: the master is "
+                                         f"{_addr(self.peer)} (logged once; counted)")
+            return
+        if self.cmd is not None and not seq_newer(cmd.seq, self.cmd.seq):
+            self.count("out_of_order")
+            return
+        if self._last_echo is None or seq_newer(cmd.echo_seq, self._last_echo):
+            # First answer to this state: it measures the round trip (later ones would not).
+            self.rtt_ns.append(now_ns - cmd.echo_t_dev_ns)
+            self.count("answered")
+            if self._first_echo is None:
+                self._first_echo = cmd.echo_seq
+            self._last_echo = cmd.echo_seq
+        if self.cmd is not None:
+            self.count("downlink_lost", seq_gap(cmd.seq, self.cmd.seq))
+        self.cmd = cmd  # newest by seq, even if stale: order is the master's, validity is ours
+        self.cmd_rx_ns = now_ns
+        if now_ns > cmd.echo_t_dev_ns + cmd.valid_us * 1000:
+            self.count("stale")
+        else:
+            self.count("received")
+
+    def force(self, now_ns: int) -> Vec3:
+        """The force to render now (N, REP-103): zero without a valid, fresh command."""
+        c = self.cmd
+        ok = (c is not None and now_ns <= c.echo_t_dev_ns + c.valid_us * 1000
+              and now_ns - self.cmd_rx_ns <= self.watchdog_ns)
+        if not ok:
+            if not self.tripped:
+                self.tripped = True
+                self.count("watchdog_trips")
+            self.clamped = False
+            return ZERO3
+        assert c is not None
+        self.tripped = False
+        f, self.clamped = clamp_norm(c.force, self.force_max_N)
+        if self.clamped:
+            self.count("clamped_ticks")
+        return f
+
+    def stats(self) -> dict:
+        """Counters, round trip and loss. Loss is counted inside the answered window (first to last
+        echoed state), so states sent before the master was up or after it stopped do not count."""
+        c = dict(self.counters)
+        answered = c.get("answered", 0)
+        window = 0 if self._first_echo is None or self._last_echo is None else \
+            (self._last_echo - self._first_echo) % _U32 + 1
+        rt_lost = max(0, window - answered)
+        down = c.get("downlink_lost", 0)
+        return {
+            "counters": c,
+            "sent": c.get("sent", 0),
+            "answered": answered,
+            "window": window,
+            "round_trip_lost": rt_lost,
+            "round_trip_loss": rt_lost / window if window else None,
+            "downlink_lost": down,
+            "uplink_lost": max(0, rt_lost - down),
+            "rtt_us": percentiles_us(self.rtt_ns),
+        }
+
+
+def percentiles_us(ns: list[int]) -> dict[str, float | None]:
+    if not ns:
+        return {"p50": None, "p90": None, "p99": None, "max": None, "n": 0}
+    xs = sorted(ns)
+
+    def q(p: float) -> float:
+        return xs[min(len(xs) - 1, int(p * (len(xs) - 1) + 0.5))] / 1e3
+
+    return {"p50": q(0.5), "p90": q(0.9), "p99": q(0.99), "max": xs[-1] / 1e3, "n": len(xs)}
+
+
+def _addr(addr: tuple | None) -> str:
+    if not addr:
+        return "?"
+    return f"{addr[0]}:{addr[1]}" if len(addr) > 1 else str(addr[0])
