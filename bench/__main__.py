@@ -6,7 +6,8 @@ import importlib
 
 from bench.report import print_table
 
-BENCHES = ("bench.bench_twin", "bench.bench_dgram", "bench.bench_charts", "bench.bench_realtime")
+BENCHES = ("bench.bench_twin", "bench.bench_channel", "bench.bench_dgram", "bench.bench_charts",
+           "bench.bench_realtime")
 
 
 def main() -> int:

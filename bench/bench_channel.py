@@ -11,7 +11,6 @@ skipped with a message (``make validate-ns2`` installs it).
 from __future__ import annotations
 
 import sys
-import time
 
 from bench.report import Row
 
@@ -35,12 +34,9 @@ def measure(repeats: int = 3, duration_s: float = DURATION_S) -> list[dict]:
         inc, bat = [], []
         events = 0
         for _ in range(repeats):
-            t0 = time.perf_counter()
-            r = run_dcf(setup, 1)
-            inc.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            run_dcf(setup, 1, batch=True)
-            bat.append(time.perf_counter() - t0)
+            r = run_dcf(setup, 1)  # wall_s: the offer/advance loop (frames created inside), model only
+            inc.append(r.wall_s)
+            bat.append(run_dcf(setup, 1, batch=True).wall_s)
             events = r.events
         packets = sum(d.sent for d in r.dirs.values())
         out.append({"case": name, "describe": case.describe, "packets": packets, "events": events,

@@ -15,11 +15,13 @@ little-endian host matches them byte for byte (docs/bridge.md, tools/omni_bridge
     64  4    buttons    uint32 bitmask              24  8    t_master_ns  int64, master's run clock
     68  4    status     uint32 STATUS_* bits        32  24   force_N[3]   float64, REP-103 frame
                                                     56  4    flags        uint32 FLAG_* bits
-                                                    60  4    reserved (0)
+                                                    60  4    hold_us      uint32, state arrival -> send
 
 Units are SI; the frame is ROS REP-103 (x forward -- away from the user, towards the device --,
 y left, z up). A command is applied from its arrival until ``echo_t_dev_ns + valid_us`` on the
-device's own clock; one arriving later is stale. ``struct`` rather than msgpack: a fixed layout is
+device's own clock; one arriving later is stale. ``hold_us`` is how long the answered state waited
+at the master (arrival to this send), so the device can split its round trip into network and
+master parts. ``struct`` rather than msgpack: a fixed layout is
 what a C bridge can write from the table alone, with no library, and it costs ~0.2 us per message
 instead of ~1 us. A datagram that does not decode raises ``BridgeError`` (a RemoteProtocolError)
 with a ``kind`` the shells count and log once; it never reaches a core. Non-finite numbers are
@@ -92,10 +94,10 @@ class DeviceState:
 class ForceCommand:
     """master -> device: the force to render, and the state it answers."""
 
-    __slots__ = ("seq", "echo_seq", "valid_us", "echo_t_dev_ns", "t_master_ns", "force", "flags")
+    __slots__ = ("seq", "echo_seq", "valid_us", "echo_t_dev_ns", "t_master_ns", "force", "flags", "hold_us")
 
     def __init__(self, seq: int, echo_seq: int, valid_us: int, echo_t_dev_ns: int, t_master_ns: int,
-                 force: Vec3, flags: int = 0) -> None:
+                 force: Vec3, flags: int = 0, hold_us: int = 0) -> None:
         self.seq = seq
         self.echo_seq = echo_seq
         self.valid_us = valid_us
@@ -103,6 +105,7 @@ class ForceCommand:
         self.t_master_ns = t_master_ns
         self.force = force
         self.flags = flags
+        self.hold_us = hold_us
 
     def __repr__(self) -> str:
         return f"ForceCommand(seq={self.seq}, echo_seq={self.echo_seq}, force={self.force}, valid_us={self.valid_us})"
@@ -123,7 +126,7 @@ def encode_state(s: DeviceState) -> bytes:
 def encode_force(c: ForceCommand) -> bytes:
     _finite3(c.force, "force")
     return _FORCE.pack(MAGIC, BRIDGE_VERSION, MSG_FORCE, c.seq % _U32, c.echo_seq % _U32, c.valid_us % _U32,
-                       c.echo_t_dev_ns, c.t_master_ns, *c.force, c.flags % _U32, 0)
+                       c.echo_t_dev_ns, c.t_master_ns, *c.force, c.flags % _U32, min(max(c.hold_us, 0), _U32 - 1))
 
 
 def decode(data: bytes) -> DeviceState | ForceCommand:
@@ -149,11 +152,11 @@ def decode(data: bytes) -> DeviceState | ForceCommand:
         if not all(math.isfinite(c) for c in (*pos, *vel)):
             raise BridgeError("nonfinite", f"position {pos}, velocity {vel}")
         return DeviceState(seq, t_ns, pos, vel, buttons, status)
-    _, _, _, seq, echo, valid_us, echo_t, t_m, fx, fy, fz, flags, _ = _FORCE.unpack(data)
+    _, _, _, seq, echo, valid_us, echo_t, t_m, fx, fy, fz, flags, hold_us = _FORCE.unpack(data)
     force = (fx, fy, fz)
     if not all(math.isfinite(c) for c in force):
         raise BridgeError("nonfinite", f"force {force}")
-    return ForceCommand(seq, echo, valid_us, echo_t, t_m, force, flags)
+    return ForceCommand(seq, echo, valid_us, echo_t, t_m, force, flags, hold_us)
 
 
 def decode_state(data: bytes) -> DeviceState:
@@ -235,6 +238,7 @@ class BridgeDevice:
         self.cmd: ForceCommand | None = None
         self.cmd_rx_ns = 0
         self.rtt_ns: list[int] = []
+        self.hold_ns: list[int] = []  # the master's share of each round trip
         self.tripped = True  # no command yet: zero force
         self.clamped = False
         self._seq = 0
@@ -277,6 +281,7 @@ class BridgeDevice:
         if self._last_echo is None or seq_newer(cmd.echo_seq, self._last_echo):
             # First answer to this state: it measures the round trip (later ones would not).
             self.rtt_ns.append(now_ns - cmd.echo_t_dev_ns)
+            self.hold_ns.append(cmd.hold_us * 1000)
             self.count("answered")
             if self._first_echo is None:
                 self._first_echo = cmd.echo_seq
@@ -327,6 +332,8 @@ class BridgeDevice:
             "downlink_lost": down,
             "uplink_lost": max(0, rt_lost - down),
             "rtt_us": percentiles_us(self.rtt_ns),
+            "master_hold_us": percentiles_us(self.hold_ns),
+            "network_rtt_us": percentiles_us([r - h for r, h in zip(self.rtt_ns, self.hold_ns, strict=True)]),
         }
 
 

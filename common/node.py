@@ -184,7 +184,8 @@ class PeriodicNode(Node):
     def encode(self, msg: Any, t_ns: int) -> bytes:
         raise NotImplementedError
 
-    def deliver(self, msg: Any, now_s: float) -> None:
+    def deliver(self, msg: Any, now_s: float) -> bool:
+        """Hand a decoded message to the core; False when the core refused it as stale."""
         raise NotImplementedError
 
     async def setup(self) -> None:
@@ -222,8 +223,10 @@ class PeriodicNode(Node):
         if mtype != self.expect_type:
             self.count("bad_type")
             return
+        if not self.deliver(msg, now):
+            self.count("stale")  # replayed, duplicated or overtaken: refused by sequence number
+            return
         self.count("received")
-        self.deliver(msg, now)
         self.rx.append((msg.seq, msg.t_s, now))
 
     def tick(self) -> None:
@@ -259,6 +262,7 @@ class PeriodicNode(Node):
             r.close()
         self.sock.close()
         return {"late_ticks": self._late_ticks, "send_error_us": self._send_err.summary_us(),
+                "watchdog_trips": self.core.watchdog_trips,
                 "intended_rate_hz": self.scn.traffic.rate_hz}
 
     def flush(self) -> None:

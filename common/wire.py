@@ -13,7 +13,7 @@
 ``struct`` rather than msgpack: a fixed layout is what a C peer can write from this comment alone,
 and it costs ~0.2 us per message instead of ~1 us. A datagram that does not decode raises
 ``WireError`` (a RemoteProtocolError) with a ``kind`` the shells count; it never reaches a core.
-Non-finite numbers are refused here, so NaN can never reach the plant or the device.
+Non-finite and absurd numbers (``LIMITS``) are refused here, so they never reach the plant or the device.
 """
 
 from __future__ import annotations
@@ -35,7 +35,10 @@ DATAGRAM_B = _STATE.size  # 32
 MAX_DATAGRAM_B = 2048  # receive buffer per datagram: anything longer is oversized by definition
 
 #: every reason a datagram is refused, for the statistics
-ERROR_KINDS = ("short", "oversized", "magic", "version", "type", "nonfinite")
+ERROR_KINDS = ("short", "oversized", "magic", "version", "type", "nonfinite", "range")
+#: beyond these no real master or slave can be: a position past 100 m, a velocity past 1 km/s, a force
+#: past 10 MN is corruption or an attack, and must not reach the plant or the device
+LIMITS = {MSG_MASTER_STATE: (100.0, 1e3), MSG_SLAVE_STATE: (100.0, 1e7)}
 
 
 class WireError(RemoteProtocolError):
@@ -77,6 +80,9 @@ def decode(data: bytes, t_s_of_ns=None) -> tuple[int, MasterState | SlaveState, 
     a, b = struct.unpack_from("<dd", data, _HEADER.size)
     if not (math.isfinite(a) and math.isfinite(b)):
         raise WireError("nonfinite", f"payload ({a}, {b})")
+    lim_a, lim_b = LIMITS[mtype]
+    if abs(a) > lim_a or abs(b) > lim_b:
+        raise WireError("range", f"payload ({a:g}, {b:g}) beyond ({lim_a:g}, {lim_b:g})")
     t_s = t_s_of_ns(t_ns) if t_s_of_ns is not None else t_ns * 1e-9
     msg: MasterState | SlaveState
     msg = MasterState(seq, t_s, a, b) if mtype == MSG_MASTER_STATE else SlaveState(seq, t_s, a, b)

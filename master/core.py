@@ -3,7 +3,9 @@
 Per tick at time t (the step order, Drake-style): advance the device to t under the force rendered
 since the last tick, read x_m(t), compute F_m(t) from the newest slave data received, emit x_m(t).
 Slave data are held between arrivals (zero-order hold through losses); an older packet than the
-newest seen is ignored, so reordering cannot move the master backwards in time.
+newest seen is ignored, so reordering cannot move the master backwards in time. When no slave data
+has arrived for ``control.master_watchdog_s`` the master renders zero force (a stale force held
+for seconds is worse than none) until data flows again; ``watchdog_trips`` counts the outages.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from common.messages import MasterState, SlaveState
 from master.device import HandDevice, MasterParams
 from master.operator import OperatorSource
 
-MASTER_TRACE_COLUMNS = ("t_s", "xm_m", "vm_m_per_s", "fm_N", "xs_rx_m", "fs_rx_N", "s2m_rx")
+MASTER_TRACE_COLUMNS = ("t_s", "xm_m", "vm_m_per_s", "fm_N", "xs_rx_m", "fs_rx_N", "s2m_rx", "watchdog")
 
 
 class MasterCore:
@@ -39,15 +41,21 @@ class MasterCore:
         self.xs_rx: float | None = None  # newest slave position received (None: nothing yet)
         self.fs_rx = 0.0
         self._t_last = t0_s
+        self._t_rx = t0_s  # when slave data last arrived (the start counts as an arrival)
+        self.watchdog = False
+        self.watchdog_trips = 0
         self.trace: list[tuple] | None = [] if record else None
 
-    def on_slave_state(self, msg: SlaveState, now_s: float) -> None:
+    def on_slave_state(self, msg: SlaveState, now_s: float) -> bool:
+        """Take a slave packet; False (and no effect) for a stale or duplicate one."""
         if msg.seq <= self._rx_seq:
-            return  # stale or duplicate
+            return False
         self._rx_seq = msg.seq
         self._rx_new += 1
+        self._t_rx = now_s
         self.xs_rx = msg.x_s
         self.fs_rx = msg.f_s
+        return True
 
     def tick(self, now_s: float) -> MasterState:
         x_int, v_int = self.source.intention(now_s)
@@ -60,7 +68,11 @@ class MasterCore:
             self.x_m, self.v_m = m.to_slave(dev.x), dev.v * m.scale
         self._t_last = now_s
         c = self.c
-        if self.xs_rx is None:
+        starved = now_s - self._t_rx > c.master_watchdog_s
+        if starved and not self.watchdog:
+            self.watchdog_trips += 1
+        self.watchdog = starved
+        if self.xs_rx is None or starved:
             f = 0.0
         else:
             f = c.H * self.fs_rx + c.G_N_per_m * (self.x_m - self.xs_rx)
@@ -68,7 +80,7 @@ class MasterCore:
         self.f_m = f
         if self.trace is not None:
             self.trace.append((now_s, self.x_m, self.v_m, f, self.xs_rx if self.xs_rx is not None else float("nan"),
-                               self.fs_rx, self._rx_new))
+                               self.fs_rx, self._rx_new, 1.0 if starved else 0.0))
         self._rx_new = 0
         msg = MasterState(self._seq, now_s, self.x_m, self.v_m)
         self._seq += 1

@@ -38,6 +38,8 @@ control:                 # Eqs. 15-16; tuned at 0 delay, 0 % loss (docs/tuning.m
   H: 1.0e-3
   G_N_per_m: 1.5
   f_max_N: 3.3
+  slave_watchdog_s: 0.1  # no master command for this long: valve to null, hold (issue 7)
+  master_watchdog_s: 0.1 # no slave data for this long: render zero force
 
 master:
   hand: rigid            # rigid | impedance (Eq. 2 operator model)

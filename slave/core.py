@@ -3,7 +3,11 @@
 Per tick at time t: read x_s(t) and F_s(t), compute u = sat(K (x_m* - x_s)) from the newest master
 position received (held through losses; older packets ignored), emit (x_s, F_s) stamped t, then
 integrate the plant from t to t + period with u held (the valve input is a zero-order hold).
-Before the first master packet the slave holds its initial position.
+Before the first master packet the slave holds its initial position. When no master command has
+arrived for ``control.slave_watchdog_s`` the watchdog brings the valve to null (u = 0): the
+critically-centred valve then blocks both chambers and the piston holds where it is, instead of
+chasing a position that is no longer being commanded. The first fresh command resumes tracking;
+``watchdog_trips`` counts the outages.
 """
 
 from __future__ import annotations
@@ -13,7 +17,7 @@ from common.errors import ConfigError
 from common.messages import MasterState, SlaveState
 from slave.plant import S_P1, S_P2, S_V, S_X, Plant, sensor_force_N, step
 
-SLAVE_TRACE_COLUMNS = ("t_s", "xs_m", "vs_m_per_s", "fs_N", "u_V", "xm_rx_m", "p1_Pa", "p2_Pa", "m2s_rx")
+SLAVE_TRACE_COLUMNS = ("t_s", "xs_m", "vs_m_per_s", "fs_N", "u_V", "xm_rx_m", "p1_Pa", "p2_Pa", "m2s_rx", "watchdog")
 
 
 class SlaveCore:
@@ -30,6 +34,9 @@ class SlaveCore:
         self._rx_seq = -1
         self._rx_new = 0
         self._seq = 0
+        self._t_rx = t0_s  # when a master command last arrived (the start counts as one)
+        self.watchdog = False
+        self.watchdog_trips = 0
         self.u = 0.0
         self.trace: list[tuple] | None = [] if record else None
         n_sub = round(period_s / plant.params.substep_s)
@@ -40,23 +47,34 @@ class SlaveCore:
         self._h = period_s / n_sub
         self._p = plant.p
 
-    def on_master_state(self, msg: MasterState, now_s: float) -> None:
+    def on_master_state(self, msg: MasterState, now_s: float) -> bool:
+        """Take a master packet; False (and no effect) for a stale or duplicate one."""
         if msg.seq <= self._rx_seq:
-            return
+            return False
         self._rx_seq = msg.seq
         self._rx_new += 1
+        self._t_rx = now_s
         self.xm_rx = msg.x_m
+        return True
 
     def tick(self, now_s: float) -> SlaveState:
         s = self.state
         x = float(s[S_X])
         f = sensor_force_N(s, self._p)
         c = self.c
-        u = c.K_V_per_m * (self.xm_rx - x)
-        u = c.u_max_V if u > c.u_max_V else (-c.u_max_V if u < -c.u_max_V else u)
+        starved = now_s - self._t_rx > c.slave_watchdog_s
+        if starved and not self.watchdog:
+            self.watchdog_trips += 1
+        self.watchdog = starved
+        if starved:
+            u = 0.0
+        else:
+            u = c.K_V_per_m * (self.xm_rx - x)
+            u = c.u_max_V if u > c.u_max_V else (-c.u_max_V if u < -c.u_max_V else u)
         self.u = u
         if self.trace is not None:
-            self.trace.append((now_s, x, float(s[S_V]), f, u, self.xm_rx, float(s[S_P1]), float(s[S_P2]), self._rx_new))
+            self.trace.append((now_s, x, float(s[S_V]), f, u, self.xm_rx, float(s[S_P1]), float(s[S_P2]), self._rx_new,
+                               1.0 if starved else 0.0))
         self._rx_new = 0
         msg = SlaveState(self._seq, now_s, x, f)
         self._seq += 1

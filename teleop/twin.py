@@ -78,8 +78,8 @@ def build_cores(scn: Scenario, seed: int, record: bool = True, record_fates: boo
     master = MasterCore(scn.control, scn.master, source, period, record=record)
     slave = SlaveCore(scn.control, Plant(scn.plant), period, t0_s=scn.traffic.slave_t0_s, record=record)
     channel = build_model(scn.channel, seed, scn.traffic.rate_hz)
-    if not record_fates and isinstance(vars(channel).get("fates"), FateLog):
-        channel.fates = NullFateLog()  # type: ignore[attr-defined]
+    if not record_fates and isinstance(getattr(channel, "fates", None), FateLog):
+        channel.fates = NullFateLog()  # type: ignore[misc]
     return Cores(master, slave, channel)
 
 
@@ -110,7 +110,7 @@ def run_cores(cores: Cores, t_end_s: float, payload_B: int, clock: VirtualClock 
         ts = slave.next_deadline_s
         tc = next_deadline()
         t = min(tm, ts, inf if tc is None else tc)
-        if t >= t_end_s:
+        if t >= t_end_s - eps:  # k * period lands a rounding error short of the end: not a tick
             break
         clock.advance_to(t)
         if tc is not None and tc <= t + eps:

@@ -7,6 +7,7 @@ import pytest
 
 from common.messages import MasterState
 from common.scenario import load_scenario
+from master.core import MASTER_TRACE_COLUMNS
 from slave.core import SlaveCore
 from slave.plant import Plant
 from teleop.twin import build_cores, columns, run_cores, run_trial
@@ -54,15 +55,17 @@ def test_constant_delay_shifts_the_received_master_position():
     xm = r.master["xm_m"]
     xrx = r.slave["xm_rx_m"]
     k = 5  # 5 ms at 1 kHz
-    assert np.array_equal(xrx[k:], xm[:-k])  # x_m(t - 5 ms), exactly five ticks late
+    assert len(xm) == len(xrx) == 3000
+    # The slave ticks half a period after the master: at (j + 0.5) ms it holds x_m((j - 5) ms).
+    assert np.array_equal(xrx[k:], xm[:-k])
 
 
 def test_zero_delay_order_slave_sees_this_ticks_master_position():
     cores = build_cores(load_scenario("S3", ["duration_s=1", "channel.model=ideal"]), seed=1)
     run_cores(cores, 1.0, 50)
-    m = columns(cores.master.trace, ("t", "x", "v", "f", "xs", "fs", "rx"))
+    m = columns(cores.master.trace, MASTER_TRACE_COLUMNS)
     s = cores.slave.trace
-    assert [row[5] for row in s[1:]] == pytest.approx(list(m["x"][1:]), abs=0)
+    assert [row[5] for row in s[1:]] == pytest.approx(list(m["xm_m"][1:]), abs=0)
 
 
 def test_slave_gain_and_saturation():

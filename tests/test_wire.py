@@ -51,6 +51,7 @@ def _good() -> bytearray:
         (lambda b: b[:3] + b"\x09" + b[4:], "type"),
         (lambda b: b[:16] + struct.pack("<d", math.nan) + b[24:], "nonfinite"),
         (lambda b: b[:24] + struct.pack("<d", math.inf) + b[32:], "nonfinite"),
+        (lambda b: b[:16] + struct.pack("<d", 1e9) + b[24:], "range"),
     ],
 )
 def test_each_refusal_has_its_kind(mutate, kind):
