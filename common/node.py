@@ -44,12 +44,16 @@ class Node:
     role = "node"
 
     def __init__(self, scn: Scenario, seed: int, run_dir: Path, orchestrated: bool = False,
-                 duration_s: float | None = None) -> None:
+                 duration_s: float | None = None, segment: int = 0) -> None:
         self.scn = scn
         self.rt = scn.realtime
         self.seed = seed
         self.run_dir = run_dir
         self.orchestrated = orchestrated
+        # A process restarted within a run (the netem after a crash) writes its own files:
+        # <role>.<segment>.json etc., so the first one's records survive.
+        self.segment = segment
+        self.tag = "" if segment == 0 else f".{segment}"
         self.duration_s = scn.duration_s if duration_s is None else duration_s
         self.counters: dict[str, int] = {}
         self.ports: list[int] = []
@@ -123,7 +127,7 @@ class Node:
             "role": self.role, "ran_s": self.clock.now_s(), "counters": dict(self.counters),
             "cpu_fraction": cpu, "socket_drops": sum(drops.values()) - sum(drops0.values()), **final,
         }
-        (self.run_dir / f"{self.role}.json").write_text(json.dumps(stats, indent=2, default=_nan_none) + "\n")
+        (self.run_dir / f"{self.role}{self.tag}.json").write_text(json.dumps(stats, indent=2, default=_nan_none) + "\n")
         self._say("DONE", {"role": self.role})
         return 0
 

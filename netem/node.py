@@ -62,7 +62,7 @@ class NetemNode(Node):
             self.ports.append(sock.getsockname()[1])
             self.out[Direction(1 - d)] = sock
             self.loop.add_reader(sock, self._drain, KernelRxStamps(sock), self._rx(d, expect))
-        self.releases = CsvRecorder(self.run_dir / "netem_releases.csv", RELEASE_COLUMNS)
+        self.releases = CsvRecorder(self.run_dir / f"netem_releases{self.tag}.csv", RELEASE_COLUMNS)
 
     def _drain(self, stamps: KernelRxStamps, handler) -> None:
         for data, addr, t_ns in stamps.recv_all():
@@ -156,7 +156,7 @@ class NetemNode(Node):
             del self._arrival[k]
 
     def _write_fate_part(self, fates) -> None:
-        part = self.run_dir / f"fates.part{len(self._fate_parts):04d}.npz"
+        part = self.run_dir / f"fates{self.tag}.part{len(self._fate_parts):04d}.npz"
         np.savez(part, **fates.take_arrays())
         self._fate_parts.append(part)
 
@@ -173,7 +173,7 @@ class NetemNode(Node):
             for part in self._fate_parts:
                 with np.load(part) as z:
                     chunks.append({k: z[k] for k in z.files})
-            write_trace_columns(self.run_dir / "fates.npz", concat_columns(chunks),
+            write_trace_columns(self.run_dir / f"fates{self.tag}.npz", concat_columns(chunks),
                                 {"scenario": self.scn.name, "seed": self.seed, "model": self.scn.channel.model,
                                  "clock": "wall"})
             for part in self._fate_parts:

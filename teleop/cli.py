@@ -13,7 +13,7 @@ import json
 import math
 import sys
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, NoReturn
 
 from common.errors import TeleopError
 
@@ -31,6 +31,8 @@ COMMAND_MODULES = (
     "teleop.cmd_validate",
     "teleop.cmd_fit",
     "teleop.cmd_paper",
+    "teleop.cmd_bridge_sim",
+    "teleop.cmd_export",
 )
 
 
@@ -83,9 +85,17 @@ def _json_default(o: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse, but a usage mistake is one line (``teleop sim: error: ...``), exit code 2:
+    the same shape as every other user error; ``--help`` still shows the full usage."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="teleop", description="Wireless bilateral teleoperation emulator")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    parser = OneLineParser(prog="teleop", description="Wireless bilateral teleoperation emulator")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=OneLineParser)
     sub.required = True
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)

@@ -21,6 +21,7 @@ def add_node_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--run-dir", type=Path, default=None, metavar="DIR",
                    help="where to write traces (default runs/<role>-<time>)")
     p.add_argument("--orchestrated", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--segment", type=int, default=0, help=argparse.SUPPRESS)  # restarted within a run
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -30,26 +31,27 @@ def register(sub: argparse._SubParsersAction) -> None:
         p.set_defaults(func=lambda args, role=role: run_node(role, args))
 
 
-def make_node(role: str, scn, seed: int, run_dir: Path, orchestrated: bool, duration_s: float | None):
+def make_node(role: str, scn, seed: int, run_dir: Path, orchestrated: bool, duration_s: float | None,
+              segment: int = 0):
     # Imported on demand: each process loads only its own role (the slave's numba kernels, ...).
     if role == "master":
         from master.node import MasterNode
 
-        return MasterNode(scn, seed, run_dir, orchestrated=orchestrated, duration_s=duration_s)
+        return MasterNode(scn, seed, run_dir, orchestrated=orchestrated, duration_s=duration_s, segment=segment)
     if role == "slave":
         from slave.node import SlaveNode
 
-        return SlaveNode(scn, seed, run_dir, orchestrated=orchestrated, duration_s=duration_s)
+        return SlaveNode(scn, seed, run_dir, orchestrated=orchestrated, duration_s=duration_s, segment=segment)
     from netem.node import NetemNode
 
-    return NetemNode(scn, seed, run_dir, orchestrated=orchestrated, duration_s=duration_s)
+    return NetemNode(scn, seed, run_dir, orchestrated=orchestrated, duration_s=duration_s, segment=segment)
 
 
 def run_node(role: str, args: argparse.Namespace) -> int:
     scn = scenario_from_args(args)
     run_dir = args.run_dir or Path("runs") / f"{role}-{time.strftime('%Y%m%d-%H%M%S')}"
     run_dir.mkdir(parents=True, exist_ok=True)
-    node = make_node(role, scn, scn.seed, run_dir, args.orchestrated, None)
+    node = make_node(role, scn, scn.seed, run_dir, args.orchestrated, None, args.segment)
     return node.run()
 
 

@@ -20,8 +20,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from common.errors import TeleopError
-from teleop.cli import add_json_arg, add_scenario_args, print_json
+from common.errors import ConfigError, TeleopError
+from teleop.cli import add_json_arg, add_scenario_args, positive_float, print_json
 
 ROLES = ("netem", "slave", "master")  # start order: the receivers first
 READY_TIMEOUT_S = 60.0
@@ -35,7 +35,33 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="run directory (default runs/<scenario>-<time>)")
     p.add_argument("--quiet", action="store_true", help="no dashboard or log, only the result")
+    add_replay_args(p)
     p.set_defaults(func=run)
+
+
+def add_replay_args(p: argparse.ArgumentParser) -> None:
+    """``--replay FILE`` and its options (teleop run and teleop sim; docs/replay.md)."""
+    g = p.add_argument_group("replay a recorded operator trajectory (docs/replay.md)")
+    g.add_argument("--replay", type=Path, default=None, metavar="FILE",
+                   help="operator.csv (or a run directory, or any CSV with t_s and xm_m) to replay")
+    g.add_argument("--replay-mode", choices=("stimulus", "operator"), default="stimulus",
+                   help="stimulus: x_m is the recording (rigid hand); operator: the recording is the "
+                        "intention of the Eq. 2 hand, so the force fed back changes the motion (default stimulus)")
+    g.add_argument("--replay-rate", type=positive_float, default=1.0, metavar="R",
+                   help="recorded seconds per run second (default 1)")
+    g.add_argument("--replay-start", type=float, default=0.0, metavar="S",
+                   help="start this many seconds into the recording (default 0)")
+    g.add_argument("--replay-loop", action="store_true", help="loop the recording instead of holding its end")
+
+
+def replay_args_overrides(args: argparse.Namespace) -> list[str]:
+    if getattr(args, "replay", None) is None:
+        return []
+    from master.recording import replay_overrides
+
+    if args.replay_start < 0:
+        raise ConfigError("--replay-start", args.replay_start, "must be >= 0")
+    return replay_overrides(args.replay, args.replay_mode, args.replay_rate, args.replay_loop, args.replay_start)
 
 
 class _Child:
@@ -86,6 +112,9 @@ def run_realtime(scenario: str, overrides: list[str] | tuple[str, ...] = (), see
     if duration_s is not None:
         overrides.append(f"duration_s={duration_s}")
     scn = load_scenario(scenario, overrides, seed)  # validate here: one-line errors, no children
+    from master.recording import check_drive
+
+    check_drive(scn)
     run_dir = out_dir or Path("runs") / f"{scn.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "scenario.json").write_text(json.dumps(to_plain(scn), indent=2) + "\n")
@@ -101,6 +130,8 @@ def run_realtime(scenario: str, overrides: list[str] | tuple[str, ...] = (), see
     t_launch = time.monotonic()
     children = {r: _Child(r, [*base, r, *common], lines) for r in ROLES}
     stats: dict[str, dict] = {}
+    retired: list[_Child] = []  # netem processes that died and were replaced
+    restarts: list[float] = []
     interrupted = {"flag": False}
 
     def on_signal(signum, frame):  # forward, then let the children finish their files
@@ -118,19 +149,25 @@ def run_realtime(scenario: str, overrides: list[str] | tuple[str, ...] = (), see
         t0_ns = time.monotonic_ns() + int(scn.realtime.start_delay_s * 1e9)
         for c in children.values():
             c.send(f"START {t0_ns}")
-        _follow(children, lines, stats, scn.duration_s, show, log, interrupted)
+        restarts = _follow(children, lines, stats, scn.duration_s, show, log, interrupted,
+                           restart=lambda k: _Child("netem", [*base, "netem", *common, "--segment", str(k)], lines),
+                           t0_ns=t0_ns, retired=retired)
     finally:
         for s, h in old.items():
             signal.signal(s, h)
-        _reap(children)
+        _reap({**children, **{f"retired{i}": c for i, c in enumerate(retired)}})
     rcv1 = rcvbuf_errors()
     from teleop.run_summary import summarise_run
 
     summary = summarise_run(run_dir, scn)
     summary["ready_s"] = ready_s
     summary["interrupted"] = interrupted["flag"]
+    summary["netem_restarts_at_s"] = restarts
     summary["host_rcvbuf_errors"] = None if rcv0 is None or rcv1 is None else rcv1 - rcv0
     summary["warning"] = warning
+    master_json = run_dir / "master.json"
+    if scn.operator.source == "device" and master_json.exists():
+        summary["bridge"] = json.loads(master_json.read_text()).get("bridge")
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
     return summary
 
@@ -152,9 +189,13 @@ def _wait_ready(children: dict[str, _Child], lines: queue.Queue) -> None:
             c.ports = json.loads(rest).get("ports", [])
 
 
-def _follow(children, lines, stats, duration_s, show, log, interrupted) -> None:
+def _follow(children, lines, stats, duration_s, show, log, interrupted, restart, t0_ns, retired) -> list[float]:
+    """Relay STAT lines until every child is DONE. A netem that dies mid-run (a crash, a SIGKILL) is
+    started again with the run's epoch: master and slave keep running through the gap, which
+    their receive records show. Returns the run times at which the netem was restarted."""
     last_log = 0.0
     deadline = time.monotonic() + duration_s + 30.0
+    restarted: list[float] = []
     while not all(c.done for c in children.values()):
         try:
             role, line = lines.get(timeout=0.5)
@@ -166,11 +207,23 @@ def _follow(children, lines, stats, duration_s, show, log, interrupted) -> None:
         if line is None:
             if not c.done:
                 c.proc.wait()
+                t_run = (time.monotonic_ns() - t0_ns) * 1e-9
+                if role == "netem" and not interrupted["flag"] and t_run < duration_s:
+                    log(f"netem stopped at t = {t_run:.2f} s ({c.last_error()}); starting it again")
+                    retired.append(c)
+                    children["netem"] = restart(len(restarted) + 1)
+                    restarted.append(t_run)
+                    continue
                 if not interrupted["flag"]:
                     raise TeleopError(f"{role} stopped unexpectedly: {c.last_error()}")
                 c.done = True
             continue
         word, _, rest = line.partition(" ")
+        if word == "READY" and role == "netem" and restarted:
+            c.ready = True
+            c.send(f"START {t0_ns}")
+            log(f"netem running again (segment {len(restarted)})")
+            continue
         if word == "STAT":
             stats[role] = json.loads(rest)
             if show is not None:
@@ -180,6 +233,7 @@ def _follow(children, lines, stats, duration_s, show, log, interrupted) -> None:
                 log(_plain_status(stats, duration_s))
         elif word == "DONE":
             c.done = True
+    return restarted
 
 
 def _plain_status(stats: dict[str, dict], duration_s: float) -> str:
@@ -208,6 +262,7 @@ def _reap(children: dict[str, _Child]) -> None:
 def run(args: argparse.Namespace) -> int:
     show = None
     dash = None
+    args.overrides = [*args.overrides, *replay_args_overrides(args)]
     if not args.quiet and not args.json and sys.stdout.isatty():
         from common.scenario import load_scenario
         from teleop.dashboard import Dashboard
@@ -229,4 +284,15 @@ def run(args: argparse.Namespace) -> int:
         from teleop.run_summary import print_summary
 
         print_summary(summary)
+        _print_bridge(summary.get("bridge"))
     return 130 if summary.get("interrupted") else 0
+
+
+def _print_bridge(b: dict[str, Any] | None) -> None:
+    if not b:
+        return
+    c = b.get("counters", {})
+    refused = ", ".join(f"{k} {v}" for k, v in b.get("refused", {}).items()) or "none"
+    print(f"bridge: device {b.get('peer') or 'never seen'}  states accepted {c.get('accepted', 0)}  "
+          f"force commands {c.get('replies', 0)}  out of order {c.get('out_of_order', 0)}  stale {c.get('stale', 0)}  "
+          f"watchdog trips {b.get('watchdog_trips', 0)}  refused: {refused}")

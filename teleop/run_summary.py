@@ -25,9 +25,12 @@ def summarise_run(run_dir: Path, scn: Scenario) -> dict[str, Any]:
     from teleop.twin import indices_from_traces
 
     proc = {r: json.loads((run_dir / f"{r}.json").read_text()) for r in ROLES if (run_dir / f"{r}.json").exists()}
+    segments = sorted(run_dir.glob("netem.*.json"))  # a netem restarted within the run
+    if segments:
+        proc["netem"] = _merge_netem([proc["netem"]] if "netem" in proc else [], segments)
     out: dict[str, Any] = {"scenario": scn.name, "seed": scn.seed, "duration_s": scn.duration_s,
                            "channel": scn.channel.model, "rate_hz": scn.traffic.rate_hz, "run_dir": str(run_dir),
-                           "complete": sorted(proc) == sorted(ROLES)}
+                           "complete": sorted(proc) == sorted(ROLES), "netem_segments": 1 + len(segments)}
     m = read_columns_csv(run_dir / "master.csv")
     s = read_columns_csv(run_dir / "slave.csv")
     if len(m["t_s"]) > 2 and len(s["t_s"]) > 2:
@@ -49,13 +52,17 @@ def summarise_run(run_dir: Path, scn: Scenario) -> dict[str, Any]:
         far = "slave" if d == "m2s" else "master"
         lost_channel = sum(ch.get("lost", {}).values())
         lost_outside = (sent[d] - at_netem) + (ch.get("delivered", 0) - received[d])
+        gap = _longest_gap_s(run_dir / f"{far}_rx.csv")
         loss[d] = {
-            "sent": sent[d], "received": received[d],
+            "sent": sent[d], "received": received[d], "longest_gap_s": gap,
             "modelled": ch.get("loss"), "measured": 1 - received[d] / sent[d] if sent[d] else None,
             "lost_in_channel": lost_channel, "lost_by_cause": ch.get("lost", {}),
             "lost_outside_channel": lost_outside,
             "socket_drops": drops["netem"] + drops[far],
-            "unexplained": max(0, lost_outside - drops["netem"] - drops[far]),
+            # With a netem restart, packets sent while it was down (and those it held when it died,
+            # whose fates died with it) are lost outside any surviving channel record.
+            "lost_while_netem_down": lost_outside if segments else 0,
+            "unexplained": 0 if segments else max(0, lost_outside - drops["netem"] - drops[far]),
             "channel_delay_us": ch.get("delay_us"),
         }
     out["loss"] = {d: v["measured"] for d, v in loss.items()}
@@ -104,3 +111,36 @@ def print_summary(s: dict[str, Any]) -> None:
             f"slave rate {t['slave']['achieved_rate_fraction'] * 100:.2f} %  "
             f"netem release error p50 {rel.get('p50') or 0:.0f} us p99 {rel.get('p99') or 0:.0f} us  "
             f"cpu {t['cpu_total_cores'] * 100:.0f} % of a core")
+
+
+def _merge_netem(first: list[dict], segment_files: list[Path]) -> dict[str, Any]:
+    """One netem record from its segments: counters and per-direction counts summed; timing from the
+    last segment. A segment killed with SIGKILL wrote no record: its packets count as lost outside."""
+    parts = first + [json.loads(p.read_text()) for p in segment_files]
+    merged: dict[str, Any] = dict(parts[-1])
+    counters: dict[str, int] = {}
+    dirs: dict[str, dict[str, Any]] = {}
+    for p in parts:
+        for k, v in p.get("counters", {}).items():
+            counters[k] = counters.get(k, 0) + v
+        for d, x in p.get("directions", {}).items():
+            acc = dirs.setdefault(d, {"offered": 0, "delivered": 0, "lost": {}, "delay_us": x.get("delay_us")})
+            acc["offered"] += x["offered"]
+            acc["delivered"] += x["delivered"]
+            for cause, n in x["lost"].items():
+                acc["lost"][cause] = acc["lost"].get(cause, 0) + n
+    for acc in dirs.values():
+        acc["loss"] = sum(acc["lost"].values()) / acc["offered"] if acc["offered"] else 0.0
+    merged["counters"] = counters
+    merged["directions"] = dirs
+    merged["socket_drops"] = sum(p.get("socket_drops", 0) or 0 for p in parts)
+    return merged
+
+
+def _longest_gap_s(rx_csv: Path) -> float | None:
+    """The longest silence between two received packets: an outage shows up here."""
+    if not rx_csv.exists():
+        return None
+    rx = read_columns_csv(rx_csv)
+    t = np.sort(rx.get("received_s", np.zeros(0)))
+    return float(np.diff(t).max()) if t.size > 1 else None

@@ -64,3 +64,24 @@ def test_scenarios_lists_every_file(capsys):
     assert main(["scenarios", "--json"]) == 0
     names = {r["name"] for r in json.loads(capsys.readouterr().out)}
     assert {"defaults", "S1", "S8", "bernoulli20"} <= names
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ("sim", "S3", "--duration", "-3"),
+        ("sim", "S3", "--bogus"),
+        ("nosuchcmd",),
+        ("sweep", "S3", "--param", "channel.loss"),
+        ("sweep", "S3", "--param", "channel.loss", "--values", "0,abc", "--seeds", "1"),
+        ("run", "S3", "--set", "realtime.host=10.0.0.5"),
+        ("run", "S3", "--set", "realtime.master_port=47102"),
+        ("channel", "S3", "--rate-hz", "zero"),
+        ("advise", "--n", "-2", "--distance", "300"),
+    ],
+)
+def test_every_kind_of_bad_argument_is_one_line_and_exit_2(args):
+    r = run_cli(*args)
+    assert r.returncode == 2, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "Traceback" not in r.stderr and "error" in r.stderr

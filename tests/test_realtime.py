@@ -73,3 +73,48 @@ def test_sigint_stops_everything_within_two_seconds_with_complete_records(tmp_pa
     m = read_columns_csv(tmp_path / "master.csv")
     assert 100 < len(m["t_s"]) < 30000 and np.all(np.isfinite(m["xm_m"]))
     assert not math.isnan(s["indices"]["ise_x"])
+
+
+def _pid_of(role: str, run_dir) -> int | None:
+    """The pid of the testbed process of ``role`` writing into ``run_dir`` (from /proc)."""
+    from pathlib import Path
+
+    for p in Path("/proc").iterdir():
+        if not p.name.isdigit():
+            continue
+        try:
+            argv = (p / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if role.encode() in argv and str(run_dir).encode() in argv and b"--orchestrated" in argv:
+            return int(p.name)
+    return None
+
+
+def test_a_killed_netem_is_restarted_and_master_and_slave_ride_through(tmp_path, port_overrides):
+    import os
+    import threading
+
+    def killer():
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:
+            m = tmp_path / "master.csv"
+            if m.exists() and m.stat().st_size > 60_000:  # ~1.5 s into the run
+                pid = _pid_of("netem", tmp_path)
+                if pid:
+                    os.kill(pid, signal.SIGKILL)
+                    return
+            time.sleep(0.05)
+
+    th = threading.Thread(target=killer)
+    th.start()
+    s = run_realtime("S3", [*port_overrides, "channel.model=ideal"], seed=1, duration_s=5.0, out_dir=tmp_path)
+    th.join()
+    assert len(s["netem_restarts_at_s"]) == 1 and s["netem_segments"] == 2 and s["complete"]
+    for d in ("m2s", "s2m"):
+        p = s["packets"][d]
+        assert p["sent"] == 5000  # master and slave kept their schedule through the outage
+        assert 0.1 < p["longest_gap_s"] < 3.0  # the gap is in the records...
+        assert 2000 < p["received"] < 5000  # ...and packets flowed again after it
+        assert p["lost_while_netem_down"] == p["sent"] - p["received"]
+    assert (tmp_path / "netem.1.json").exists() and (tmp_path / "fates.1.npz").exists()
