@@ -18,6 +18,12 @@ def free_udp_ports(n: int) -> list[int]:
 
 
 @pytest.fixture
-def port_overrides() -> list[str]:
+def testbed_ports() -> list[int]:
+    """Free ports for master, netem (master side), netem (slave side), slave."""
+    return free_udp_ports(4)
+
+
+@pytest.fixture
+def port_overrides(testbed_ports) -> list[str]:
     names = ("master_port", "netem_master_port", "netem_slave_port", "slave_port")
-    return [f"realtime.{k}={p}" for k, p in zip(names, free_udp_ports(4), strict=True)]
+    return [f"realtime.{k}={p}" for k, p in zip(names, testbed_ports, strict=True)]
