@@ -36,7 +36,8 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy common master slave netem analysis teleop bench
 
-## bench: every benchmark, as ratios against baselines measured in the same run
+## bench: every benchmark, as ratios against baselines measured in the same run (~15 min: the
+## soak runs 10 min; `make bench SOAK_S=60` for a shorter one)
 bench: $(STAMP)
 	$(BIN)/pip install --quiet -e '.[dev,bench]'
 	$(BIN)/python -m bench

@@ -7,7 +7,7 @@ import importlib
 from bench.report import print_table
 
 BENCHES = ("bench.bench_twin", "bench.bench_channel", "bench.bench_dgram", "bench.bench_charts",
-           "bench.bench_realtime")
+           "bench.bench_realtime", "bench.bench_soak")
 
 
 def main() -> int:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
 import signal
 import sys
 import time
@@ -149,13 +150,23 @@ class Node:
                 self.flush()
                 next_flush = now + self.rt.flush_s
             if now >= next_status:
-                self._say("STAT", {"role": self.role, "t_s": self.clock.now_s(), **self.status()})
+                self._say("STAT", {"role": self.role, "t_s": self.clock.now_s(), "rss_kB": rss_kB(),
+                                   **self.status()})
                 next_status = now + self.rt.status_s
             await asyncio.sleep(min(self.rt.flush_s, self.rt.status_s) / 2)
 
     def _say(self, word: str, data: dict[str, Any]) -> None:
         sys.stdout.write(f"{word} {json.dumps(data, default=_nan_none)}\n")
         sys.stdout.flush()
+
+
+def rss_kB() -> int | None:
+    """This process's resident memory (/proc/self/statm), for the soak test's growth check."""
+    try:
+        with open("/proc/self/statm") as fh:
+            return int(fh.read().split()[1]) * (os.sysconf("SC_PAGE_SIZE") // 1024)
+    except (OSError, ValueError, IndexError):
+        return None
 
 
 def _nan_none(o: Any) -> Any:

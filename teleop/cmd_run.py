@@ -131,6 +131,7 @@ def run_realtime(scenario: str, overrides: list[str] | tuple[str, ...] = (), see
     children = {r: _Child(r, [*base, r, *common], lines) for r in ROLES}
     stats: dict[str, dict] = {}
     retired: list[_Child] = []  # netem processes that died and were replaced
+    memory: dict[str, list[tuple[float, int]]] = {}  # role -> (run time, RSS kB) from STAT lines
     restarts: list[float] = []
     interrupted = {"flag": False}
 
@@ -151,7 +152,7 @@ def run_realtime(scenario: str, overrides: list[str] | tuple[str, ...] = (), see
             c.send(f"START {t0_ns}")
         restarts = _follow(children, lines, stats, scn.duration_s, show, log, interrupted,
                            restart=lambda k: _Child("netem", [*base, "netem", *common, "--segment", str(k)], lines),
-                           t0_ns=t0_ns, retired=retired)
+                           t0_ns=t0_ns, retired=retired, memory=memory)
     finally:
         for s, h in old.items():
             signal.signal(s, h)
@@ -163,6 +164,7 @@ def run_realtime(scenario: str, overrides: list[str] | tuple[str, ...] = (), see
     summary["ready_s"] = ready_s
     summary["interrupted"] = interrupted["flag"]
     summary["netem_restarts_at_s"] = restarts
+    summary["memory"] = _memory_growth(memory, scn.duration_s)
     summary["host_rcvbuf_errors"] = None if rcv0 is None or rcv1 is None else rcv1 - rcv0
     summary["warning"] = warning
     master_json = run_dir / "master.json"
@@ -189,7 +191,8 @@ def _wait_ready(children: dict[str, _Child], lines: queue.Queue) -> None:
             c.ports = json.loads(rest).get("ports", [])
 
 
-def _follow(children, lines, stats, duration_s, show, log, interrupted, restart, t0_ns, retired) -> list[float]:
+def _follow(children, lines, stats, duration_s, show, log, interrupted, restart, t0_ns, retired,
+            memory) -> list[float]:
     """Relay STAT lines until every child is DONE. A netem that dies mid-run (a crash, a SIGKILL) is
     started again with the run's epoch: master and slave keep running through the gap, which
     their receive records show. Returns the run times at which the netem was restarted."""
@@ -226,6 +229,9 @@ def _follow(children, lines, stats, duration_s, show, log, interrupted, restart,
             continue
         if word == "STAT":
             stats[role] = json.loads(rest)
+            rss = stats[role].get("rss_kB")
+            if rss is not None:
+                memory.setdefault(role, []).append((stats[role].get("t_s", 0.0), rss))
             if show is not None:
                 show(stats)
             elif time.monotonic() - last_log > 1.0 and len(stats) == 3:
@@ -296,3 +302,17 @@ def _print_bridge(b: dict[str, Any] | None) -> None:
     print(f"bridge: device {b.get('peer') or 'never seen'}  states accepted {c.get('accepted', 0)}  "
           f"force commands {c.get('replies', 0)}  out of order {c.get('out_of_order', 0)}  stale {c.get('stale', 0)}  "
           f"watchdog trips {b.get('watchdog_trips', 0)}  refused: {refused}")
+
+
+def _memory_growth(memory: dict[str, list[tuple[float, int]]], duration_s: float) -> dict[str, Any]:
+    """Resident memory per process: after warm-up (the first quarter of the run, at least 2 s) and at
+    the end, and the growth between them in percent."""
+    out: dict[str, Any] = {}
+    warm = min(max(2.0, 0.25 * duration_s), 0.5 * duration_s)
+    for role, series in memory.items():
+        after = [kb for t, kb in series if t >= warm]
+        if len(after) < 2:
+            continue
+        out[role] = {"after_warmup_kB": after[0], "end_kB": after[-1], "max_kB": max(after),
+                     "growth_percent": 100.0 * (after[-1] - after[0]) / after[0]}
+    return out
