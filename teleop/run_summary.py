@@ -86,6 +86,7 @@ def summarise_run(run_dir: Path, scn: Scenario) -> dict[str, Any]:
     timing["cpu_total_cores"] = sum(c for c in cpu if c is not None)
     out["timing"] = timing
     out["socket_drops"] = drops
+    out["watchdog_trips"] = {r: proc.get(r, {}).get("watchdog_trips") for r in ("master", "slave")}
     return out
 
 
