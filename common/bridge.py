@@ -327,13 +327,14 @@ class BridgeDevice:
             "sent": c.get("sent", 0),
             "answered": answered,
             "window": window,
+            "echo_window": [self._first_echo, self._last_echo],
             "round_trip_lost": rt_lost,
             "round_trip_loss": rt_lost / window if window else None,
             "downlink_lost": down,
             "uplink_lost": max(0, rt_lost - down),
             "rtt_us": percentiles_us(self.rtt_ns),
             "master_hold_us": percentiles_us(self.hold_ns),
-            "network_rtt_us": percentiles_us([r - h for r, h in zip(self.rtt_ns, self.hold_ns, strict=True)]),
+            "network_rtt_us": percentiles_us([r - h for r, h in zip(self.rtt_ns, self.hold_ns, strict=False)]),
         }
 
 

@@ -1,4 +1,10 @@
-"""The master process: the master core on a precise send schedule, slave data from the netem."""
+"""The master process: the master core on a precise send schedule, slave data from the netem.
+
+With ``operator.source: device`` it also binds the device-bridge port (realtime.bridge_host:
+bridge_port): each tick drains it into the device source before the core ticks, and sends the
+force commands after (master/device_source.py, docs/bridge.md). Every run records the operator's
+trajectory in operator.csv (master/recording.py).
+"""
 
 from __future__ import annotations
 
@@ -7,11 +13,14 @@ from typing import Any
 
 from common.messages import MasterState, SlaveState
 from common.node import PeriodicNode
+from common.recorder import CsvRecorder
 from common.rng import stream
 from common.scenario import Scenario
 from common.wire import MSG_SLAVE_STATE, encode_master
 from master.core import MASTER_TRACE_COLUMNS, MasterCore
+from master.device_source import BRIDGE_TRACE_COLUMNS, BridgePort, DeviceSource
 from master.operator import make_source
+from master.recording import OPERATOR_FILE, OperatorRecorder, TappedSource, check_drive, driver_label
 
 
 class MasterNode(PeriodicNode):
@@ -21,14 +30,37 @@ class MasterNode(PeriodicNode):
 
     def __init__(self, scn: Scenario, seed: int, run_dir: Path, **kw: Any) -> None:
         super().__init__(scn, seed, run_dir, **kw)
-        source = make_source(scn.operator, scn.plant.contact_m, scn.plant.ks_N_per_m, stream(seed, "operator"))
-        self.core = MasterCore(scn.control, scn.master, source, scn.traffic.period_s)
+        check_drive(scn)
+        source = make_source(scn.operator, scn.plant.contact_m, scn.plant.ks_N_per_m, stream(seed, "operator"),
+                             master=scn.master)
+        self.device = source if isinstance(source, DeviceSource) else None
+        self.bridge: BridgePort | None = None
+        self.tap = TappedSource(source, driver_label(scn.operator))
+        self.core = MasterCore(scn.control, scn.master, self.tap, scn.traffic.period_s)
         self.peer_addr = (self.rt.host, self.rt.netem_master_port)
         self.own_port = self.rt.master_port
         self._running = [0.0, 0.0, 0.0, 0.0]  # ISE_x, IAE_x, ISE_F, IAE_F in SI, from the start
 
+    async def setup(self) -> None:
+        await super().setup()
+        self.operator_rec = OperatorRecorder(self.run_dir / OPERATOR_FILE)
+        if self.device is not None:
+            rt = self.rt
+            self.bridge = BridgePort(self.device, rt.bridge_host, rt.bridge_port, rt.rcvbuf_B)
+            self.ports.append(self.bridge.port)
+            self.bridge_rec = CsvRecorder(self.run_dir / "bridge.csv", BRIDGE_TRACE_COLUMNS)
+
     def tick(self) -> None:
+        t = self.core.next_deadline_s
+        b = self.bridge
+        if b is not None:
+            b.drain(self.clock.of_ns, t)
         super().tick()
+        if b is not None:
+            b.reply(t, self.core.f_m, self.clock.now_s())
+            self.bridge_rec.append(b.source.trace_row(t))
+        tap = self.tap
+        self.operator_rec.append((t, self.core.x_m, self.core.v_m, tap.x, tap.v, self.core.f_m, tap.driver))
         # Running ISE/IAE as the master sees them (against the slave data it holds), for the
         # dashboard only; the run's real indices come from the traces afterwards.
         c = self.core
@@ -42,11 +74,26 @@ class MasterNode(PeriodicNode):
             r[2] += ef * ef * dt
             r[3] += abs(ef) * dt
 
+    def flush(self) -> None:
+        super().flush()
+        self.operator_rec.flush()
+        if self.bridge is not None:
+            self.bridge_rec.flush()
+
+    def finish(self) -> dict[str, Any]:
+        out = super().finish()
+        self.operator_rec.close()
+        if self.bridge is not None:
+            self.bridge_rec.close()
+            self.bridge.close()
+            out["bridge"] = self.bridge.source.stats()
+        return out
+
     def encode(self, msg: MasterState, t_ns: int) -> bytes:
         return encode_master(msg, t_ns)
 
-    def deliver(self, msg: SlaveState, now_s: float) -> None:
-        self.core.on_slave_state(msg, now_s)
+    def deliver(self, msg: SlaveState, now_s: float) -> bool:
+        return self.core.on_slave_state(msg, now_s)
 
     def status(self) -> dict[str, Any]:
         c = self.core
@@ -54,8 +101,10 @@ class MasterNode(PeriodicNode):
         norm = self.scn.indices.normalise_to_s
         k = 1.0 if norm is None else norm / t
         ise_x, iae_x, ise_F, iae_F = self._running
+        extra = {} if self.device is None else {"bridge": {"driver": self.device.driver,
+                                                            "accepted": self.device.counters.get("accepted", 0)}}
         return {"sent": self.counters.get("sent", 0), "received": self.counters.get("received", 0),
-                "x_m": c.x_m, "f_m": c.f_m, "xs_rx": c.xs_rx, "fs_rx": c.fs_rx,
+                "x_m": c.x_m, "f_m": c.f_m, "xs_rx": c.xs_rx, "fs_rx": c.fs_rx, **extra,
                 "running": {"ise_x": ise_x * 1e6 * k, "iae_x": iae_x * 1e3 * k, "ise_F": ise_F * k,
                             "iae_F": iae_F * k}}
 

@@ -3,10 +3,13 @@
 Sources, chosen by name (``operator.source``):
 - ``script``: the task of Fig. 7 -- back and forth in free space and into the spring, each cycle's
   duration drawn from U[cycle_min_s, cycle_max_s] with the seeded generator;
-- ``replay``: a recorded trajectory (CSV with ``t_s`` and ``xm_m`` columns), linearly interpolated.
-Both are pure functions of time (plus the generator given at construction). Whether the master
-device follows the intention rigidly or through the hand's impedance is the master's business
-(``master.hand``), not the source's.
+- ``replay``: a recorded trajectory (CSV with ``t_s`` and ``xm_m`` columns), linearly interpolated,
+  with rate, start offset and loop (master/recording.py, docs/replay.md);
+- ``device``: a real haptic device over the UDP bridge (master/device_source.py, docs/bridge.md);
+  only the real-time master has one.
+Script and replay are pure functions of time (plus the generator given at construction). Whether
+the master device follows the intention rigidly or through the hand's impedance is the master's
+business (``master.hand``), not the source's.
 """
 
 from __future__ import annotations
@@ -16,12 +19,16 @@ import csv
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from common.errors import ConfigError, InputFileError
 from common.schema import spec
+from master.device_source import DeviceSourceParams
+
+if TYPE_CHECKING:
+    from master.device import MasterParams
 
 
 @dataclass(frozen=True)
@@ -46,15 +53,24 @@ class ScriptParams:
 
 @dataclass(frozen=True)
 class ReplayParams:
-    file: str | None = field(default=None, metadata=spec(doc="CSV with t_s and xm_m columns"))
+    file: str | None = field(default=None, metadata=spec(doc="CSV with t_s and xm_m columns, or a run directory"))
     loop: bool = False
+    mode: str = field(default="stimulus", metadata=spec(doc="stimulus (hand rigid) | operator (hand impedance)"))
+    rate: float = field(default=1.0, metadata=spec(gt=0, le=100, doc="recorded seconds played per run second"))
+    start_s: float = field(default=0.0, metadata=spec(ge=0, doc="where in the recording the run starts"))
+    column: str = field(default="xm_m", metadata=spec(doc="the recorded position column (xm_m or xint_m)"))
+
+    def check(self, path: str) -> None:
+        if self.mode not in ("stimulus", "operator"):
+            raise ConfigError(f"{path}.mode", self.mode, "expected stimulus or operator")
 
 
 @dataclass(frozen=True)
 class OperatorParams:
-    source: str = field(default="script", metadata=spec(doc="script | replay"))
+    source: str = field(default="script", metadata=spec(doc="script | replay | device"))
     script: ScriptParams = field(default_factory=ScriptParams)
     replay: ReplayParams = field(default_factory=ReplayParams)
+    device: DeviceSourceParams = field(default_factory=DeviceSourceParams)
 
     def check(self, path: str) -> None:
         if self.source not in SOURCES:
@@ -173,11 +189,21 @@ def read_trajectory_csv(path: str | Path, t_col: str = "t_s", x_col: str = "xm_m
     return np.array(ts), np.array(xs)
 
 
-SOURCES = ("script", "replay")
+SOURCES = ("script", "replay", "device")
 
 
-def make_source(p: OperatorParams, contact_m: float, ks_N_per_m: float, rng: np.random.Generator) -> OperatorSource:
+def make_source(p: OperatorParams, contact_m: float, ks_N_per_m: float, rng: np.random.Generator,
+                master: MasterParams | None = None) -> OperatorSource:
+    """The named source; ``device`` needs the master's mapping (``master``), which only the
+    real-time master passes: a device cannot drive a virtual-time trial."""
     if p.source == "script":
         return ScriptedTask(p.script, contact_m, ks_N_per_m, rng)
-    assert p.replay.file is not None  # OperatorParams.check guarantees it
-    return ReplayedTrajectory.from_csv(p.replay.file, p.replay.loop)
+    if p.source == "device":
+        if master is None:
+            raise ConfigError("operator.source", "device", "a device drives only the real-time testbed (teleop run)")
+        from master.device_source import DeviceSource
+
+        return DeviceSource(p.device, master.scale, master.offset_m)
+    from master.recording import make_replay
+
+    return make_replay(p.replay)

@@ -31,8 +31,8 @@ class SlaveNode(PeriodicNode):
     def encode(self, msg: SlaveState, t_ns: int) -> bytes:
         return encode_slave(msg, t_ns)
 
-    def deliver(self, msg: MasterState, now_s: float) -> None:
-        self.core.on_master_state(msg, now_s)
+    def deliver(self, msg: MasterState, now_s: float) -> bool:
+        return self.core.on_master_state(msg, now_s)
 
     def status(self) -> dict[str, Any]:
         s = self.core.state

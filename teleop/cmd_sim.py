@@ -14,7 +14,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_scenario_args(p, scenario_default="S3")
     add_json_arg(p)
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
-                   help="also write trace.csv, plot.png and summary.json into DIR")
+                   help="also write trace.csv, operator.csv, plot.png and summary.json into DIR")
+    from teleop.cmd_run import add_replay_args
+
+    add_replay_args(p)
     p.set_defaults(func=run)
 
 
@@ -39,19 +42,25 @@ def trial_trace(res) -> dict:
 def write_outputs(res, out: Path) -> None:
     from analysis.plots import plot_trial
     from analysis.trace_io import write_columns_csv
+    from master.recording import OPERATOR_FILE, operator_columns, write_operator_csv
 
     out.mkdir(parents=True, exist_ok=True)
     tr = trial_trace(res)
     write_columns_csv(out / "trace.csv", tr)
+    write_operator_csv(out / OPERATOR_FILE, operator_columns(res))
     plot_trial(out / "plot.png", tr, res.scenario.control.H,
                f"{res.scenario.name}: {res.scenario.channel.model}, seed {res.seed}, region {res.region}")
     (out / "summary.json").write_text(json.dumps(res.summary(), indent=2) + "\n")
 
 
 def run(args: argparse.Namespace) -> int:
+    from master.recording import check_drive
+    from teleop.cmd_run import replay_args_overrides
     from teleop.twin import run_trial
 
+    args.overrides = [*args.overrides, *replay_args_overrides(args)]
     scn = scenario_from_args(args)
+    check_drive(scn)
     res = run_trial(scn)
     if args.out is not None:
         write_outputs(res, args.out)
@@ -90,4 +99,4 @@ def print_human(res, out: Path | None) -> None:
             f"s2m {loss['s2m'] * 100:.2f} %   ({res.duration_s / res.wall_s:.0f}x real time)")
     del binding
     if out is not None:
-        c.print(f"wrote {out}/trace.csv, plot.png, summary.json")
+        c.print(f"wrote {out}/trace.csv, operator.csv, plot.png, summary.json")

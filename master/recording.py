@@ -1,0 +1,219 @@
+"""Operator trajectories: recorded by every run, replayed as a stimulus or as an operator.
+
+Recording. Every run writes ``operator.csv`` (``teleop run`` into its run directory, ``teleop sim
+--out DIR`` into DIR), one row per master tick, units in the column names:
+
+    t_s, xm_m, vm_m_per_s    the master position and velocity (slave frame) that were sent
+    xint_m, vint_m_per_s     the operator's intention (= x_m, v_m with a rigid hand)
+    fm_N                     the master force rendered at that tick (Eq. 16)
+    driver                   what drove it: script | stimulus | operator-replay | device | hold | wait
+                             (hold: the device's watchdog tripped, x_m held; wait: no device state yet)
+
+Replay (``operator.source: replay``, or ``--replay FILE`` on ``teleop run`` / ``teleop sim``): the
+recording's ``column`` (default xm_m) is read against ``t_s`` and linearly interpolated at
+``t_first + start_s + rate * t`` -- on the master's own tick instants, which are absolute deadlines
+t0 + k/rate_hz, so a late tick still gets the value of its own instant and nothing drifts.
+- ``mode: stimulus`` (master.hand = rigid): x_m *is* the recording, whatever the slave does;
+- ``mode: operator`` (master.hand = impedance): the recording is the intention of the Eq. 2 hand,
+  so the force fed back (and so the channel) changes the motion.
+At the recording's own instants the replay gives the recorded values exactly; between them the
+error of linear interpolation is at most h^2/8 * max|x''| for a recording step h (docs/replay.md).
+"""
+
+from __future__ import annotations
+
+import bisect
+import csv
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from common.errors import ConfigError, InputFileError
+from master.operator import OperatorParams, OperatorSource, ReplayedTrajectory, ReplayParams, read_trajectory_csv
+
+OPERATOR_COLUMNS = ("t_s", "xm_m", "vm_m_per_s", "xint_m", "vint_m_per_s", "fm_N", "driver")
+OPERATOR_FILE = "operator.csv"
+_ROW_FMT = "%.9g," * (len(OPERATOR_COLUMNS) - 1) + "%s\n"
+MODES = ("stimulus", "operator")
+HAND_OF_MODE = {"stimulus": "rigid", "operator": "impedance"}
+VELOCITY_OF = {"xm_m": "vm_m_per_s", "xint_m": "vint_m_per_s"}  # the recorded velocity of a position column
+
+
+# --- replay --------------------------------------------------------------------------------------
+def resolve_replay_file(file: str | Path) -> Path:
+    """A run directory means its operator.csv; a relative path is looked up in the current
+    directory, then in scenarios/ (so a shipped scenario can name ``data/...``)."""
+    from common.scenario import SCENARIO_DIR
+
+    p = Path(file)
+    for cand in (p, SCENARIO_DIR / p) if not p.is_absolute() else (p,):
+        if cand.is_dir():
+            cand = cand / OPERATOR_FILE
+        if cand.is_file():
+            return cand
+    if p.is_dir():
+        raise InputFileError(f"{p}: a run directory without {OPERATOR_FILE}")
+    raise InputFileError(f"{p}: no such trajectory file")
+
+
+class Playback:
+    """A recording on a run's clock: ``x(t) = rec(t_first + start_s + rate * t)``, v scaled by rate.
+
+    The velocity is the recorded one (``v_m``, linearly interpolated) when the file has it -- the
+    Eq. 2 hand's damping acts on it, and a finite difference lags by half a sample -- else the slope
+    of the segment.
+    """
+
+    def __init__(self, rec: ReplayedTrajectory, rate: float = 1.0, start_s: float = 0.0,
+                 v_m: np.ndarray | None = None) -> None:
+        self.rec = rec
+        self.rate = rate
+        self.t_first = float(rec.t[0]) + start_s
+        self._v = None if v_m is None else np.asarray(v_m, dtype=float).tolist()
+
+    def intention(self, t_s: float) -> tuple[float, float]:
+        tr = self.t_first + self.rate * t_s
+        x, v = self.rec.intention(tr)
+        if self._v is not None:
+            tl = self.rec._tl
+            t0, t1 = tl[0], tl[-1]
+            if self.rec.loop and t1 > t0:
+                tr = t0 + (tr - t0) % (t1 - t0)
+            if t0 <= tr <= t1:  # outside: held at an end, still
+                i = min(bisect.bisect_right(tl, tr) - 1, len(tl) - 2)
+                a = (tr - tl[i]) / (tl[i + 1] - tl[i])
+                v = self._v[i] + a * (self._v[i + 1] - self._v[i])
+        return x, v * self.rate
+
+
+def make_replay(p: ReplayParams) -> OperatorSource:
+    if not p.file:
+        raise ConfigError("operator.replay.file", p.file, "source 'replay' needs a trajectory file")
+    path = resolve_replay_file(p.file)
+    t, x = read_trajectory_csv(path, x_col=p.column)
+    if p.start_s >= t[-1] - t[0]:
+        raise ConfigError("operator.replay.start_s", p.start_s, f"{path} lasts only {t[-1] - t[0]:g} s")
+    v_col = VELOCITY_OF.get(p.column)
+    v = read_trajectory_csv(path, x_col=v_col)[1] if v_col and v_col in _header(path) else None
+    return Playback(ReplayedTrajectory(t, x, p.loop), p.rate, p.start_s, v)
+
+
+def _header(path: Path) -> list[str]:
+    with path.open(newline="") as fh:
+        return next(csv.reader(fh), [])
+
+
+def replay_overrides(file: str | Path, mode: str = "stimulus", rate: float = 1.0, loop: bool = False,
+                     start_s: float = 0.0, column: str | None = None) -> list[str]:
+    """The scenario settings behind ``--replay FILE`` (the mode decides the hand)."""
+    if mode not in MODES:
+        raise ConfigError("--replay-mode", mode, f"expected one of {', '.join(MODES)}")
+    path = str(resolve_replay_file(file).resolve()).replace("'", "''")
+    out = ["operator.source=replay", f"operator.replay.file='{path}'", f"operator.replay.mode={mode}",
+           f"operator.replay.rate={rate!r}", f"operator.replay.loop={'true' if loop else 'false'}",
+           f"operator.replay.start_s={start_s!r}", f"master.hand={HAND_OF_MODE[mode]}"]
+    if column is not None:
+        out.append(f"operator.replay.column={column}")
+    return out
+
+
+def check_drive(scn: Any) -> None:
+    """The rules that span two blocks (operator and master), one line each; call before a run."""
+    op: OperatorParams = scn.operator
+    hand = scn.master.hand
+    if op.source == "replay":
+        want = HAND_OF_MODE[op.replay.mode]
+        if hand != want:
+            raise ConfigError("master.hand", hand, f"operator.replay.mode={op.replay.mode} needs master.hand={want}")
+        make_replay(op.replay)  # the file is read here, so a bad one fails before any process starts
+    if op.source == "device":
+        if hand != "rigid":
+            raise ConfigError("master.hand", hand, "operator.source=device: the real hand holds the device, use rigid")
+        rt = scn.realtime
+        others = {"master_port": rt.master_port, "netem_master_port": rt.netem_master_port,
+                  "netem_slave_port": rt.netem_slave_port, "slave_port": rt.slave_port}
+        for name, port in others.items():
+            if rt.bridge_port and port == rt.bridge_port:
+                raise ConfigError("realtime.bridge_port", rt.bridge_port, f"same port as realtime.{name}")
+
+
+def driver_label(op: OperatorParams) -> str:
+    if op.source == "replay":
+        return "stimulus" if op.replay.mode == "stimulus" else "operator-replay"
+    return op.source
+
+
+# --- recording -----------------------------------------------------------------------------------
+class TappedSource:
+    """Passes an operator source through, keeping the last intention (and what drove it)."""
+
+    def __init__(self, inner: OperatorSource, label: str) -> None:
+        self.inner = inner
+        self.label = label
+        self.x = 0.0
+        self.v = 0.0
+
+    def intention(self, t_s: float) -> tuple[float, float]:
+        self.x, self.v = self.inner.intention(t_s)
+        return self.x, self.v
+
+    @property
+    def driver(self) -> str:
+        return getattr(self.inner, "driver", self.label)
+
+
+class OperatorRecorder:
+    """``operator.csv`` written as the run goes (the CsvRecorder contract: whole rows, flushed)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._rows: list[tuple] = []
+        self._fh = path.open("w", buffering=1 << 16)
+        self._fh.write(",".join(OPERATOR_COLUMNS) + "\n")
+        self._fh.flush()
+
+    def append(self, row: tuple) -> None:
+        self._rows.append(row)
+
+    def flush(self) -> None:
+        if self._rows:
+            fmt = _ROW_FMT
+            self._fh.write("".join(fmt % r for r in self._rows))
+            self._rows.clear()
+        self._fh.flush()
+
+    def close(self) -> None:
+        if not self._fh.closed:
+            self.flush()
+            self._fh.close()
+
+
+def operator_columns(res: Any) -> dict[str, Any]:
+    """operator.csv's columns for a twin trial: the intention is re-evaluated from a fresh source
+    with the trial's seed (every source the twin can run is a pure function of time and seed)."""
+    from common.rng import stream
+    from master.operator import make_source
+
+    scn = res.scenario
+    m = res.master
+    t = m["t_s"]
+    src = make_source(scn.operator, scn.plant.contact_m, scn.plant.ks_N_per_m, stream(res.seed, "operator"))
+    xi = np.empty_like(t)
+    vi = np.empty_like(t)
+    for k, tk in enumerate(t.tolist()):
+        xi[k], vi[k] = src.intention(tk)
+    return {"t_s": t, "xm_m": m["xm_m"], "vm_m_per_s": m["vm_m_per_s"], "xint_m": xi, "vint_m_per_s": vi,
+            "fm_N": m["fm_N"], "driver": driver_label(scn.operator)}
+
+
+def write_operator_csv(path: Path, cols: dict[str, Any]) -> None:
+    rec = OperatorRecorder(path)
+    n = len(cols["t_s"])
+    drv = cols["driver"]
+    names = OPERATOR_COLUMNS[:-1]
+    arrays = [np.asarray(cols[c], dtype=float).tolist() for c in names]
+    drivers = [drv] * n if isinstance(drv, str) else list(drv)
+    for i in range(n):
+        rec.append((*(a[i] for a in arrays), drivers[i]))
+    rec.close()
