@@ -15,7 +15,7 @@ from __future__ import annotations
 from common.control import ControlParams
 from common.errors import ConfigError
 from common.messages import MasterState, SlaveState
-from slave.plant import S_P1, S_P2, S_V, S_X, Plant, sensor_force_N, step
+from slave.plant import S_P1, S_P2, S_V, S_X, Plant, sensor_force_N, step_sense
 
 SLAVE_TRACE_COLUMNS = ("t_s", "xs_m", "vs_m_per_s", "fs_N", "u_V", "xm_rx_m", "p1_Pa", "p2_Pa", "m2s_rx", "watchdog")
 
@@ -46,6 +46,8 @@ class SlaveCore:
         self._n_sub = n_sub
         self._h = period_s / n_sub
         self._p = plant.p
+        s = self.state  # what the first tick reads; later ticks get it back from step_sense
+        self._sensed = (float(s[S_X]), float(s[S_V]), float(s[S_P1]), float(s[S_P2]), sensor_force_N(s, self._p))
 
     def on_master_state(self, msg: MasterState, now_s: float) -> bool:
         """Take a master packet; False (and no effect) for a stale or duplicate one."""
@@ -59,8 +61,7 @@ class SlaveCore:
 
     def tick(self, now_s: float) -> SlaveState:
         s = self.state
-        x = float(s[S_X])
-        f = sensor_force_N(s, self._p)
+        x, v, p1, p2, f = self._sensed
         c = self.c
         starved = now_s - self._t_rx > c.slave_watchdog_s
         if starved and not self.watchdog:
@@ -73,12 +74,11 @@ class SlaveCore:
             u = c.u_max_V if u > c.u_max_V else (-c.u_max_V if u < -c.u_max_V else u)
         self.u = u
         if self.trace is not None:
-            self.trace.append((now_s, x, float(s[S_V]), f, u, self.xm_rx, float(s[S_P1]), float(s[S_P2]), self._rx_new,
-                               1.0 if starved else 0.0))
+            self.trace.append((now_s, x, v, f, u, self.xm_rx, p1, p2, self._rx_new, 1.0 if starved else 0.0))
         self._rx_new = 0
         msg = SlaveState(self._seq, now_s, x, f)
         self._seq += 1
-        step(s, u, self._n_sub, self._h, self._p)
+        self._sensed = step_sense(s, u, self._n_sub, self._h, self._p)
         self._k += 1
         self.next_deadline_s = self.t0_s + self._k * self.period_s
         return msg

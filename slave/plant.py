@@ -254,6 +254,16 @@ def sensor_force_N(state, p):
     return p[P_KS] * (x - contact) if x > contact else 0.0
 
 
+@numba.njit(cache=True)
+def step_sense(state, u_V, n_sub, h_s, p):
+    """`step`, then what the slave reads at its next tick: (x, v, P1, P2, F_s) of the new state.
+
+    One call instead of a step, a sensor call and four array reads: the slave core's hot path.
+    """
+    step(state, u_V, n_sub, h_s, p)
+    return state[S_X], state[S_V], state[S_P1], state[S_P2], sensor_force_N(state, p)
+
+
 def initial_state(params: PlantParams) -> np.ndarray:
     """At rest at x0, both chambers at (Ps + Pr)/2, spool at null."""
     state = np.zeros(N_STATE, dtype=np.float64)
@@ -316,3 +326,4 @@ def warm_up() -> None:
         derivatives(state, 0.0, arr, out)
         step(state, 0.0, 1, params.substep_s, arr)
         sensor_force_N(state, arr)
+        step_sense(state, 0.0, 1, params.substep_s, arr)

@@ -79,16 +79,18 @@ def build_cores(scn: Scenario, seed: int, record: bool = True, record_fates: boo
     slave = SlaveCore(scn.control, Plant(scn.plant), period, t0_s=scn.traffic.slave_t0_s, record=record)
     channel = build_model(scn.channel, seed, scn.traffic.rate_hz)
     if not record_fates and isinstance(getattr(channel, "fates", None), FateLog):
-        channel.fates = NullFateLog()  # type: ignore[misc]
+        channel.fates = NullFateLog()  # type: ignore[attr-defined]
     return Cores(master, slave, channel)
 
 
 def run_cores(cores: Cores, t_end_s: float, payload_B: int, clock: VirtualClock | None = None) -> None:
-    """Step the three cores in virtual time until ``t_end_s`` (exclusive)."""
-    clock = clock or VirtualClock()
+    """Step the three cores in virtual time until ``t_end_s`` (exclusive).
+
+    This loop is the twin's whole overhead (a 10 s trial is ~30 000 passes), so it is written for
+    speed: bound methods in locals, comparisons instead of min(), the clock only if one is given.
+    """
     master, slave, channel = cores.master, cores.slave, cores.channel
     m2s, s2m = Direction.M2S, Direction.S2M
-    inf = float("inf")
 
     def deliver(dvs: list[Delivery]) -> None:
         for dv in dvs:
@@ -104,23 +106,29 @@ def run_cores(cores: Cores, t_end_s: float, payload_B: int, clock: VirtualClock 
             deliver(channel.advance(t + SIMULTANEOUS_S))
 
     eps = SIMULTANEOUS_S
+    t_stop = t_end_s - eps  # k * period can land a rounding error short of the end: not a tick
     next_deadline, advance, offer = channel.next_deadline_s, channel.advance, channel.offer
+    master_tick, slave_tick = master.tick, slave.tick
     while True:
         tm = master.next_deadline_s
         ts = slave.next_deadline_s
         tc = next_deadline()
-        t = min(tm, ts, inf if tc is None else tc)
-        if t >= t_end_s - eps:  # k * period lands a rounding error short of the end: not a tick
+        t = tm if tm < ts else ts
+        if tc is not None and tc < t:
+            t = tc
+        if t >= t_stop:
             break
-        clock.advance_to(t)
-        if tc is not None and tc <= t + eps:
-            deliver(advance(t + eps))
-        if tm <= t + eps:
-            msg = master.tick(t)
+        if clock is not None:
+            clock.advance_to(t)
+        te = t + eps
+        if tc is not None and tc <= te:
+            deliver(advance(te))
+        if tm <= te:
+            msg = master_tick(t)
             offer(Frame(m2s, msg.seq, t, payload_B, msg), t)
             pump(t)  # a zero-delay frame reaches the slave before its tick at this instant
-        if ts <= t + eps:
-            smsg = slave.tick(t)
+        if ts <= te:
+            smsg = slave_tick(t)
             offer(Frame(s2m, smsg.seq, t, payload_B, smsg), t)
             # a zero-delay reply is delivered at the top of the next pass, still at instant t
 

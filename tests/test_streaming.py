@@ -25,7 +25,7 @@ def test_histogram_percentiles_within_its_one_percent_bins():
 
 def test_samples_fold_keeps_memory_constant():
     s = Samples()
-    for k in range(50):
+    for _ in range(50):
         for i in range(1000):
             s.append(1e-5 * (1 + i % 7))
         s.fold()

@@ -33,6 +33,8 @@ class GilbertElliottChannel:
         pi_b = stationary_bad(cfg.burst)
         self.bad = {d: self._draws[d].uniform() < pi_b for d in Direction}
         self.line = DelayLine(cfg, rngs)
+        # The twin asks for the deadline on every pass: skip the delegating method's extra call.
+        self.next_deadline_s = self.line.next_deadline_s  # type: ignore[method-assign]
         self.stats = {d: DirectionStats() for d in Direction}
         self.fates = FateLog()
 

@@ -67,6 +67,8 @@ class RetryChannel:
         self._draws = {d: Draws(rngs[d]) for d in Direction}
         self._st = {d: _Station() for d in Direction}
         self.line = DelayLine(cfg, rngs)
+        # The twin asks for the deadline on every pass: skip the delegating method's extra call.
+        self.next_deadline_s = self.line.next_deadline_s  # type: ignore[method-assign]
         self.stats = {d: DirectionStats() for d in Direction}
         self.fates = FateLog()
         self._limit = mac.retry_limit()

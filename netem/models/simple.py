@@ -143,6 +143,8 @@ class BernoulliDelayChannel:
             self._ramps[d] = r
         self._draws = {d: Draws(rngs[d]) for d in Direction}
         self.line = DelayLine(cfg, rngs, delay)
+        # The twin asks for the deadline on every pass: skip the delegating method's extra call.
+        self.next_deadline_s = self.line.next_deadline_s  # type: ignore[method-assign]
         self.stats = {d: DirectionStats() for d in Direction}
         self.fates = FateLog()
 
