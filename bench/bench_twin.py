@@ -17,10 +17,19 @@ def _pin_one_core() -> None:
 
 
 def rows(repeats: int = 3) -> list[Row]:
+    before = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    _pin_one_core()
+    try:
+        return _rows(repeats)
+    finally:  # the benchmarks after this one (the testbed's processes inherit it) must not be pinned
+        if before is not None:
+            os.sched_setaffinity(0, before)
+
+
+def _rows(repeats: int) -> list[Row]:
     from common.scenario import load_scenario
     from teleop.twin import run_trial
 
-    _pin_one_core()
     out = []
     for name in ("S3", "bernoulli20"):
         scn = load_scenario(name, ["duration_s=10"])

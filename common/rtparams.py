@@ -19,6 +19,8 @@ class RealtimeParams:
     tick_spin_us: float = field(default=0.0, metadata=spec(ge=0, le=1000, doc="master/slave: busy-wait per tick"))
     rcvbuf_B: int = field(default=4 << 20, metadata=spec(ge=65536, doc="SO_RCVBUF of every socket"))
     start_delay_s: float = field(default=0.3, metadata=spec(ge=0, doc="from all-ready to the common start"))
+    placement: str = field(default="auto", metadata=spec(doc="auto | shared (all on one vCPU) | spread"))
+    shared_max_hz: float = field(default=2000.0, metadata=spec(gt=0, doc="auto: share one vCPU up to this rate"))
     flush_s: float = field(default=0.5, metadata=spec(gt=0, doc="how often traces are flushed to disk"))
     status_s: float = field(default=0.25, metadata=spec(gt=0, doc="how often processes report to the dashboard"))
     bridge_host: str = field(default="127.0.0.1", metadata=spec(doc="master binds this for the device bridge "
@@ -33,5 +35,7 @@ class RealtimeParams:
             if port and port in seen:
                 raise ConfigError(f"{path}.{name}", port, f"same port as {seen[port]}")
             seen[port] = name
+        if self.placement not in ("auto", "shared", "spread"):
+            raise ConfigError(f"{path}.placement", self.placement, "expected auto, shared or spread")
         if not self.host.startswith("127.") and self.host not in ("localhost", "::1"):
             raise ConfigError(f"{path}.host", self.host, "the testbed runs on one machine: use a loopback address")

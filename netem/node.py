@@ -67,7 +67,7 @@ class NetemNode(Node):
     def _drain(self, stamps: KernelRxStamps, handler) -> None:
         for data, addr, t_ns in stamps.recv_all():
             handler(data, addr, t_ns)
-        self.pump()
+            self.pump()  # release each before handling the next: a batch must not hold the first
 
     def _rx(self, direction: Direction, expect: int):
         src = self.addr[direction]
