@@ -8,54 +8,14 @@ ping-pong with plain blocking sockets, no event loop at all.
 from __future__ import annotations
 
 import asyncio
-import socket
-import subprocess
-import sys
 import time
 
 import numpy as np
 
+from bench.loopback import blocking_rtt_us, start_echo, stop_echo
 from bench.report import Row
 
 N = 4000
-_ECHO = r"""
-import socket
-s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.bind(("127.0.0.1", 0))
-print(s.getsockname()[1], flush=True)
-while True:
-    data, addr = s.recvfrom(64)
-    if data == b"stop": break
-    s.sendto(data, addr)
-"""
-
-
-def _echo_server() -> tuple[subprocess.Popen, int]:
-    p = subprocess.Popen([sys.executable, "-c", _ECHO], stdout=subprocess.PIPE, text=True)
-    assert p.stdout is not None
-    return p, int(p.stdout.readline())
-
-
-def _stop(p: subprocess.Popen, port: int) -> None:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.sendto(b"stop", ("127.0.0.1", port))
-    s.close()
-    p.wait(timeout=5)
-    if p.stdout:
-        p.stdout.close()
-
-
-def blocking_rtt_us(port: int) -> float:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    rtts = []
-    for _ in range(N):
-        t0 = time.perf_counter_ns()
-        s.sendto(b"x" * 32, ("127.0.0.1", port))
-        s.recvfrom(64)
-        rtts.append(time.perf_counter_ns() - t0)
-    s.close()
-    return float(np.median(rtts)) / 1e3
-
-
 async def protocol_rtt_us(port: int) -> float:
     loop = asyncio.get_running_loop()
     rtts: list[int] = []
@@ -112,9 +72,9 @@ def _run(coro_fn, port: int, use_uvloop: bool) -> float:
 
 
 def rows() -> list[Row]:
-    p, port = _echo_server()
+    p, port = start_echo()
     try:
-        base = blocking_rtt_us(port)
+        base = blocking_rtt_us(port, N)
         out = []
         variants = [("DatagramProtocol, stdlib select loop", protocol_rtt_us, False)]
         try:
@@ -133,7 +93,7 @@ def rows() -> list[Row]:
             out.append(Row(f"loopback round trip: {name}", _run(fn, port, uv), "us", "blocking sockets", base))
         return out
     finally:
-        _stop(p, port)
+        stop_echo(p, port)
 
 
 if __name__ == "__main__":

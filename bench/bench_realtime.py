@@ -7,15 +7,13 @@ the same event loop, and the one-way latency of a bare UDP hop between two proce
 
 from __future__ import annotations
 
-import socket
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+from bench.loopback import blocking_rtt_us, start_echo, stop_echo
 from bench.report import Row
 
 SPIN_S = 2.0
@@ -60,34 +58,13 @@ def timer_baseline(period_s: float = 200e-6, n: int = 5000) -> float:
     return float(np.percentile(np.array(late) * 1e6, 50))
 
 
-_ECHO = r"""
-import socket, sys
-s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.bind(("127.0.0.1", 0))
-print(s.getsockname()[1], flush=True)
-while True:
-    data, addr = s.recvfrom(64)
-    if data == b"stop": break
-    s.sendto(data, addr)
-"""
-
-
 def udp_hop_baseline(n: int = 3000) -> float:
     """p50 one-way latency (us) of a bare loopback UDP hop: half a blocking ping-pong round trip."""
-    p = subprocess.Popen([sys.executable, "-c", _ECHO], stdout=subprocess.PIPE, text=True)
-    assert p.stdout is not None
-    port = int(p.stdout.readline())
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    rtts = []
-    for _ in range(n):
-        t0 = time.perf_counter_ns()
-        s.sendto(b"x" * 32, ("127.0.0.1", port))
-        s.recvfrom(64)
-        rtts.append(time.perf_counter_ns() - t0)
-    s.sendto(b"stop", ("127.0.0.1", port))
-    p.wait(timeout=5)
-    p.stdout.close()
-    s.close()
-    return float(np.percentile(rtts, 50)) / 2e3
+    p, port = start_echo()
+    try:
+        return blocking_rtt_us(port, n) / 2
+    finally:
+        stop_echo(p, port)
 
 
 def testbed(rate_hz: float, duration_s: float, delay_s: float = 0.0) -> dict:

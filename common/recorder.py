@@ -10,10 +10,11 @@ from pathlib import Path
 
 
 class CsvRecorder:
-    def __init__(self, path: Path, columns: tuple[str, ...], fmt: str = "%.9g") -> None:
+    def __init__(self, path: Path, columns: tuple[str, ...], fmt: str = "%.9g", row_fmt: str | None = None) -> None:
+        """``fmt`` formats every column; ``row_fmt`` (a whole line, e.g. with a ``%s`` column) overrides it."""
         self.path = path
         self.columns = columns
-        self._fmt = ",".join([fmt] * len(columns)) + "\n"
+        self._fmt = row_fmt if row_fmt is not None else ",".join([fmt] * len(columns)) + "\n"
         self._rows: list[tuple] = []
         self._fh = path.open("w", buffering=1 << 16)
         self._fh.write(",".join(columns) + "\n")

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from common.errors import ConfigError, InputFileError
+from common.recorder import CsvRecorder
 from master.operator import OperatorParams, OperatorSource, ReplayedTrajectory, ReplayParams, read_trajectory_csv
 
 OPERATOR_COLUMNS = ("t_s", "xm_m", "vm_m_per_s", "xint_m", "vint_m_per_s", "fm_N", "driver")
@@ -163,30 +164,11 @@ class TappedSource:
         return getattr(self.inner, "driver", self.label)
 
 
-class OperatorRecorder:
-    """``operator.csv`` written as the run goes (the CsvRecorder contract: whole rows, flushed)."""
+class OperatorRecorder(CsvRecorder):
+    """``operator.csv`` written as the run goes; its last column (what drove x_m) is text."""
 
     def __init__(self, path: Path) -> None:
-        self.path = path
-        self._rows: list[tuple] = []
-        self._fh = path.open("w", buffering=1 << 16)
-        self._fh.write(",".join(OPERATOR_COLUMNS) + "\n")
-        self._fh.flush()
-
-    def append(self, row: tuple) -> None:
-        self._rows.append(row)
-
-    def flush(self) -> None:
-        if self._rows:
-            fmt = _ROW_FMT
-            self._fh.write("".join(fmt % r for r in self._rows))
-            self._rows.clear()
-        self._fh.flush()
-
-    def close(self) -> None:
-        if not self._fh.closed:
-            self.flush()
-            self._fh.close()
+        super().__init__(path, OPERATOR_COLUMNS, row_fmt=_ROW_FMT)
 
 
 def operator_columns(res: Any) -> dict[str, Any]:
