@@ -18,25 +18,19 @@ from __future__ import annotations
 import numpy as np
 
 from netem.config import BurstParams, ChannelConfig
-from netem.fates import DELIVERED, DROP_PHY, FateLog
-from netem.link import Delivery, Direction, DirectionStats, Frame
-from netem.models.simple import DelayLine, Draws
+from netem.link import Direction, Frame
+from netem.models.simple import PerPacketLossChannel
 
 _NAMES = ("p_gb", "p_bg", "loss_good", "loss_bad")
 
 
-class GilbertElliottChannel:
+class GilbertElliottChannel(PerPacketLossChannel):
     def __init__(self, cfg: ChannelConfig, rngs: dict[Direction, np.random.Generator]) -> None:
+        super().__init__(cfg, rngs)
         self.params = cfg.burst
         self._ramps = cfg.schedule.section("burst")
-        self._draws = {d: Draws(rngs[d]) for d in Direction}
         pi_b = stationary_bad(cfg.burst)
         self.bad = {d: self._draws[d].uniform() < pi_b for d in Direction}
-        self.line = DelayLine(cfg, rngs)
-        # The twin asks for the deadline on every pass: skip the delegating method's extra call.
-        self.next_deadline_s = self.line.next_deadline_s  # type: ignore[method-assign]
-        self.stats = {d: DirectionStats() for d in Direction}
-        self.fates = FateLog()
 
     def _at(self, t_s: float) -> tuple[float, float, float, float]:
         p = self.params
@@ -56,18 +50,7 @@ class GilbertElliottChannel:
         bad = self.bad[d]
         bad = (u_move >= p_bg) if bad else (u_move < p_gb)
         self.bad[d] = bad
-        if u_loss < (l_b if bad else l_g):
-            st.count_loss(DROP_PHY)
-            self.fates.record(d, frame.seq, now_s, DROP_PHY, attempts=1)
-            return
-        t = self.line.push(frame, now_s)
-        self.fates.record(d, frame.seq, now_s, DELIVERED, t, attempts=1)
-
-    def advance(self, now_s: float) -> list[Delivery]:
-        return self.line.pop_due(now_s, self.stats)
-
-    def next_deadline_s(self) -> float | None:
-        return self.line.next_deadline_s()
+        self._settle(frame, now_s, u_loss < (l_b if bad else l_g))
 
 
 def make_burst(

@@ -13,9 +13,8 @@ from __future__ import annotations
 import numpy as np
 
 from netem.config import ChannelConfig, RadioParams
-from netem.fates import DELIVERED, DROP_PHY, FateLog
-from netem.link import Delivery, Direction, DirectionStats, Frame
-from netem.models.simple import DelayLine, Draws
+from netem.link import Direction, Frame
+from netem.models.simple import PerPacketLossChannel
 from netem.propagation import C_M_PER_S, drop_probability, mean_rx_dbm
 from netem.schedule import Schedule
 
@@ -57,36 +56,20 @@ class RadioTimeline:
         return self.at(t_s)[4] / C_M_PER_S
 
 
-class PhyChannel:
+class PhyChannel(PerPacketLossChannel):
     """Independent Eq. 5 loss per frame, per direction; fates record the drawn power."""
 
     def __init__(self, cfg: ChannelConfig, rngs: dict[Direction, np.random.Generator]) -> None:
+        super().__init__(cfg, rngs)
         self.radio = RadioTimeline(cfg.radio, cfg.schedule)
-        self._draws = {d: Draws(rngs[d]) for d in Direction}
-        self.line = DelayLine(cfg, rngs)
-        # The twin asks for the deadline on every pass: skip the delegating method's extra call.
-        self.next_deadline_s = self.line.next_deadline_s  # type: ignore[method-assign]
-        self.stats = {d: DirectionStats() for d in Direction}
-        self.fates = FateLog()
 
     def offer(self, frame: Frame, now_s: float) -> None:
         d = frame.direction
-        st = self.stats[d]
-        st.offered += 1
+        self.stats[d].offered += 1
         mean, sigma, rx, _cs, _dist = self.radio.at(now_s)
         pr = mean + sigma * self._draws[d].normal()
-        if pr < rx:  # NS2 wireless-phy.cc: below RXThresh_ the frame is not received
-            st.count_loss(DROP_PHY)
-            self.fates.record(d, frame.seq, now_s, DROP_PHY, rx_dBm=(pr,))
-            return
-        t = self.line.push(frame, now_s)
-        self.fates.record(d, frame.seq, now_s, DELIVERED, t, (pr,))
-
-    def advance(self, now_s: float) -> list[Delivery]:
-        return self.line.pop_due(now_s, self.stats)
-
-    def next_deadline_s(self) -> float | None:
-        return self.line.next_deadline_s()
+        # NS2 wireless-phy.cc: below RXThresh_ the frame is not received
+        self._settle(frame, now_s, pr < rx, (pr,))
 
 
 def make_phy(

@@ -120,7 +120,33 @@ class DelayLine:
         return len(self._pending[d])
 
 
-class BernoulliDelayChannel:
+class PerPacketLossChannel:
+    """What every model that decides a fate per packet on arrival shares (bernoulli, burst, phy):
+    per-direction draws, the delay line, the statistics and the fate log. A subclass's ``offer``
+    decides lost-or-not and calls `_settle`."""
+
+    def __init__(self, cfg: ChannelConfig, rngs: dict[Direction, np.random.Generator], delay: bool = True) -> None:
+        self._draws = {d: Draws(rngs[d]) for d in Direction}
+        self.line = DelayLine(cfg, rngs, delay)
+        # The twin asks for the deadline on every pass: skip a delegating method's extra call.
+        self.next_deadline_s = self.line.next_deadline_s
+        self.stats = {d: DirectionStats() for d in Direction}
+        self.fates = FateLog()
+
+    def _settle(self, frame: Frame, now_s: float, lost: bool, rx_dBm: tuple[float, ...] = ()) -> None:
+        d = frame.direction
+        if lost:
+            self.stats[d].count_loss(DROP_PHY)
+            self.fates.record(d, frame.seq, now_s, DROP_PHY, rx_dBm=rx_dBm, attempts=1)
+            return
+        t = self.line.push(frame, now_s)
+        self.fates.record(d, frame.seq, now_s, DELIVERED, t, rx_dBm, attempts=1)
+
+    def advance(self, now_s: float) -> list[Delivery]:
+        return self.line.pop_due(now_s, self.stats)
+
+
+class BernoulliDelayChannel(PerPacketLossChannel):
     """Each frame is lost with probability ``loss[dir]`` (or its schedule), else delivered."""
 
     def __init__(
@@ -141,12 +167,7 @@ class BernoulliDelayChannel:
             if r is None and own is None:
                 r = sched.get("loss")
             self._ramps[d] = r
-        self._draws = {d: Draws(rngs[d]) for d in Direction}
-        self.line = DelayLine(cfg, rngs, delay)
-        # The twin asks for the deadline on every pass: skip the delegating method's extra call.
-        self.next_deadline_s = self.line.next_deadline_s  # type: ignore[method-assign]
-        self.stats = {d: DirectionStats() for d in Direction}
-        self.fates = FateLog()
+        super().__init__(cfg, rngs, delay)
 
     def loss_at(self, d: Direction, t_s: float) -> float:
         r = self._ramps[d]
@@ -158,18 +179,7 @@ class BernoulliDelayChannel:
         st.offered += 1
         p = self.loss_at(d, now_s)
         # Always draw, even at p = 0, so a scenario's fates do not shift when a loss is changed.
-        if self._draws[d].uniform() < p:
-            st.count_loss(DROP_PHY)
-            self.fates.record(d, frame.seq, now_s, DROP_PHY, attempts=1)
-            return
-        t = self.line.push(frame, now_s)
-        self.fates.record(d, frame.seq, now_s, DELIVERED, t, attempts=1)
-
-    def advance(self, now_s: float) -> list[Delivery]:
-        return self.line.pop_due(now_s, self.stats)
-
-    def next_deadline_s(self) -> float | None:
-        return self.line.next_deadline_s()
+        self._settle(frame, now_s, self._draws[d].uniform() < p)
 
 
 def _loss_per_direction(cfg: ChannelConfig) -> dict[Direction, float]:
