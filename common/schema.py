@@ -123,7 +123,7 @@ def _convert(tp: Any, value: Any, path: str, meta: Mapping[str, Any]) -> Any:
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(path, value, "expected a whole number")
-        _check_bounds(float(value), path, value, meta)
+        check_bounds(float(value), path, value, meta)
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
@@ -131,7 +131,7 @@ def _convert(tp: Any, value: Any, path: str, meta: Mapping[str, Any]) -> Any:
         x = float(value)
         if not math.isfinite(x):
             raise ConfigError(path, value, "expected a finite number")
-        _check_bounds(x, path, value, meta)
+        check_bounds(x, path, value, meta)
         return x
     if tp is str:
         if not isinstance(value, str):
@@ -142,16 +142,18 @@ def _convert(tp: Any, value: Any, path: str, meta: Mapping[str, Any]) -> Any:
     raise TypeError(f"schema: unsupported field type {tp!r} at {path}")  # a bug, not user input
 
 
-def _check_bounds(x: float, path: str, raw: Any, meta: Mapping[str, Any]) -> None:
+def check_bounds(x: float, path: str, raw: Any, meta: Mapping[str, Any], what: str = "") -> None:
+    """Raise ConfigError if ``x`` breaks the field's ``spec`` bounds (``what`` names the value)."""
     ge, gt, le, lt = (meta.get(k) for k in ("ge", "gt", "le", "lt"))
+    pre = f"{what} must be" if what else "must be"
     if ge is not None and x < ge:
-        raise ConfigError(path, raw, f"must be >= {ge:g}")
+        raise ConfigError(path, raw, f"{pre} >= {ge:g}")
     if gt is not None and x <= gt:
-        raise ConfigError(path, raw, f"must be > {gt:g}")
+        raise ConfigError(path, raw, f"{pre} > {gt:g}")
     if le is not None and x > le:
-        raise ConfigError(path, raw, f"must be <= {le:g}")
+        raise ConfigError(path, raw, f"{pre} <= {le:g}")
     if lt is not None and x >= lt:
-        raise ConfigError(path, raw, f"must be < {lt:g}")
+        raise ConfigError(path, raw, f"{pre} < {lt:g}")
 
 
 def field_docs(cls: type) -> dict[str, str]:

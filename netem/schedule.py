@@ -41,6 +41,7 @@ from typing import Any, get_type_hints
 import numpy as np
 
 from common.errors import ConfigError
+from common.schema import check_bounds
 
 SECTIONS = ("radio", "burst")  # nested blocks whose numeric settings may be scheduled
 TOP_LEVEL = ("delay_s", "jitter_s", "loss", "loss_m2s", "loss_s2m")
@@ -271,12 +272,4 @@ def _number(x: Any, key: str, what: str) -> float:
 
 
 def _check_bounds(v: float, key: str, raw: Any, meta: Mapping[str, Any]) -> None:
-    ge, gt, le, lt = (meta.get(k) for k in ("ge", "gt", "le", "lt"))
-    if ge is not None and v < ge:
-        raise ConfigError(key, raw, f"value must be >= {ge:g}")
-    if gt is not None and v <= gt:
-        raise ConfigError(key, raw, f"value must be > {gt:g}")
-    if le is not None and v > le:
-        raise ConfigError(key, raw, f"value must be <= {le:g}")
-    if lt is not None and v >= lt:
-        raise ConfigError(key, raw, f"value must be < {lt:g}")
+    check_bounds(v, key, raw, meta, what="value")
