@@ -19,7 +19,7 @@ class RealtimeParams:
     tick_spin_us: float = field(default=0.0, metadata=spec(ge=0, le=1000, doc="master/slave: busy-wait per tick"))
     rcvbuf_B: int = field(default=4 << 20, metadata=spec(ge=65536, doc="SO_RCVBUF of every socket"))
     start_delay_s: float = field(default=0.3, metadata=spec(ge=0, doc="from all-ready to the common start"))
-    placement: str = field(default="auto", metadata=spec(doc="auto | shared (all on one vCPU) | spread"))
+    placement: str = field(default="auto", metadata=spec(doc="auto | shared (one vCPU) | spread (netem apart)"))
     shared_max_hz: float = field(default=2000.0, metadata=spec(gt=0, doc="auto: share one vCPU up to this rate"))
     flush_s: float = field(default=0.5, metadata=spec(gt=0, doc="how often traces are flushed to disk"))
     status_s: float = field(default=0.25, metadata=spec(gt=0, doc="how often processes report to the dashboard"))

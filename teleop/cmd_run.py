@@ -65,15 +65,19 @@ def replay_args_overrides(args: argparse.Namespace) -> list[str]:
     return replay_overrides(args.replay, args.replay_mode, args.replay_rate, args.replay_loop, args.replay_start)
 
 
-def placement_cpus(rt, rate_hz: float) -> set[int] | None:
-    """Where the three processes run. A wake-up across vCPUs costs ~40 us here, so at low rates
-    the three share one vCPU (one-way latency 130 -> 85 us p50 at 1 kHz, measured); at 5 kHz one
-    vCPU cannot carry them, so they spread over all the cores this process may use."""
+def placement_cpus(rt, rate_hz: float) -> dict[str, set[int]] | None:
+    """Which vCPUs each process runs on. A wake-up across vCPUs costs ~40 us here, so at low rates
+    the three share one vCPU (one-way latency 130 -> 85 us p50 at 1 kHz, measured). At 5 kHz one
+    vCPU cannot carry them: the master and the slave (which wake only on their own timers) share
+    one and the netem (which wakes on every arrival) gets the other -- relay residence p99 137 ->
+    57 us against leaving the scheduler to place them (measured, 5 kHz, 10 s)."""
     if not hasattr(os, "sched_getaffinity"):
         return None
-    allowed = os.sched_getaffinity(0)
+    cpus = sorted(os.sched_getaffinity(0))  # what this process may use (respects a user's taskset)
     shared = rt.placement == "shared" or (rt.placement == "auto" and rate_hz <= rt.shared_max_hz)
-    return {max(allowed)} if shared else set(range(os.cpu_count() or 1))
+    if shared or len(cpus) < 2:
+        return {r: {cpus[-1]} for r in ROLES}
+    return {"master": {cpus[0]}, "slave": {cpus[0]}, "netem": {cpus[1]}}
 
 
 class _Child:
@@ -142,7 +146,7 @@ def run_realtime(scenario: str, overrides: list[str] | tuple[str, ...] = (), see
     lines: queue.Queue = queue.Queue()
     t_launch = time.monotonic()
     cpus = placement_cpus(scn.realtime, scn.traffic.rate_hz)
-    children = {r: _Child(r, [*base, r, *common], lines, cpus) for r in ROLES}
+    children = {r: _Child(r, [*base, r, *common], lines, cpus[r] if cpus else None) for r in ROLES}
     stats: dict[str, dict] = {}
     retired: list[_Child] = []  # netem processes that died and were replaced
     memory: dict[str, list[tuple[float, int]]] = {}  # role -> (run time, RSS kB) from STAT lines
@@ -166,7 +170,7 @@ def run_realtime(scenario: str, overrides: list[str] | tuple[str, ...] = (), see
             c.send(f"START {t0_ns}")
         restarts = _follow(children, lines, stats, scn.duration_s, show, log, interrupted,
                            restart=lambda k: _Child("netem", [*base, "netem", *common, "--segment", str(k)], lines,
-                                                    cpus),
+                                                    cpus["netem"] if cpus else None),
                            t0_ns=t0_ns, retired=retired, memory=memory)
     finally:
         for s, h in old.items():
@@ -177,7 +181,7 @@ def run_realtime(scenario: str, overrides: list[str] | tuple[str, ...] = (), see
 
     summary = summarise_run(run_dir, scn)
     summary["ready_s"] = ready_s
-    summary["cpus"] = sorted(cpus) if cpus else None
+    summary["cpus"] = {r: sorted(c) for r, c in cpus.items()} if cpus else None
     summary["interrupted"] = interrupted["flag"]
     summary["netem_restarts_at_s"] = restarts
     summary["memory"] = _memory_growth(memory, scn.duration_s)
