@@ -56,41 +56,13 @@ def test_json_reports_each_direction_with_the_documented_keys(capsys):
 
 
 def test_rate_seed_and_set_reach_the_run(capsys):
-    a, _ = run_json(
-        capsys,
-        "S3",
-        "--duration",
-        "1",
-        "--rate-hz",
-        "250",
-        "--seed",
-        "4",
-        "--set",
-        "channel.model=phy",
-        "--set",
-        "channel.radio.pmin_dBm=-70",
-        "--set",
-        "channel.radio.cs_dBm=-70",
-    )
+    args = ("S3", "--duration", "1", "--rate-hz", "250", "--seed", "4", "--set", "channel.model=phy",
+            "--set", "channel.radio.pmin_dBm=-70", "--set", "channel.radio.cs_dBm=-70")
+    a, _ = run_json(capsys, *args)
     assert a["seed"] == 4 and a["directions"]["m2s"]["offered"] == 250
     eq5 = a["directions"]["m2s"]["analytic"]["eq5_frame_loss"]
     assert eq5 == pytest.approx(0.1639, abs=1e-4)  # S3 at Pmin = -70: 16.4 % (docs/channel.md)
-    b, _ = run_json(
-        capsys,
-        "S3",
-        "--duration",
-        "1",
-        "--rate-hz",
-        "250",
-        "--seed",
-        "4",
-        "--set",
-        "channel.model=phy",
-        "--set",
-        "channel.radio.pmin_dBm=-70",
-        "--set",
-        "channel.radio.cs_dBm=-70",
-    )
+    b, _ = run_json(capsys, *args)
     assert a["directions"] == b["directions"]  # same seed, same numbers
 
 
