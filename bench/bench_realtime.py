@@ -37,7 +37,8 @@ def spin_gap_baseline() -> dict[str, float]:
 
 def timer_baseline(period_s: float = 200e-6, n: int = 5000) -> float:
     """p50 lateness (us) of the precise timer alone: what any release can do at best here."""
-    from common.rtloop import PreciseTimer, RunClock, new_event_loop
+    from common.clock import RunClock
+    from common.rtloop import PreciseTimer, new_event_loop
 
     loop = new_event_loop()
     clock = RunClock(time.monotonic_ns() + 10_000_000)

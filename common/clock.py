@@ -1,9 +1,9 @@
 """The one clock abstraction (trio's idea): cores never read time, they are handed ``now``.
 
 ``VirtualClock`` jumps straight to the next deadline, so a 10 s trial runs as fast as the CPU
-allows and tests never sleep. The wall-clock implementation used by the real-time processes lives
-beside it and exposes the same two methods, so the code that wires cores together does not care
-which one it has.
+allows and tests never sleep. ``RunClock`` is the real-time processes' clock: wall time on
+CLOCK_MONOTONIC since the run's shared epoch; they wait on it with ``common.rtloop.PreciseTimer``
+(a sub-millisecond wait needs the event loop, so it is not a method here).
 """
 
 from __future__ import annotations
@@ -15,10 +15,6 @@ from typing import Protocol
 class Clock(Protocol):
     def now_s(self) -> float:
         """Seconds since the clock's epoch (the start of the run)."""
-        ...
-
-    def advance_to(self, t_s: float) -> None:
-        """Return once ``now_s() >= t_s`` (a jump for virtual time, a wait for wall time)."""
         ...
 
 
@@ -36,20 +32,21 @@ class VirtualClock:
             self._now_s = t_s
 
 
-class WallClock:
-    """Monotonic wall time relative to construction; ``advance_to`` sleeps (coarse, ~1 ms).
+class RunClock:
+    """Run time in seconds since a shared epoch ``t0_ns`` on CLOCK_MONOTONIC (one host, one clock).
 
-    Sub-millisecond schedules in the real-time shells use their own precise timer on top of
-    ``now_s``; this class only gives them a shared epoch and the same interface as virtual time.
+    asyncio's ``loop.time()`` is ``time.monotonic()``, so run time maps onto loop time exactly.
     """
 
-    def __init__(self) -> None:
-        self._t0_ns = time.monotonic_ns()
+    def __init__(self, t0_ns: int) -> None:
+        self.t0_ns = t0_ns
+        self._t0_s = t0_ns * 1e-9
 
     def now_s(self) -> float:
-        return (time.monotonic_ns() - self._t0_ns) * 1e-9
+        return (time.monotonic_ns() - self.t0_ns) * 1e-9
 
-    def advance_to(self, t_s: float) -> None:
-        dt = t_s - self.now_s()
-        if dt > 0:
-            time.sleep(dt)
+    def of_ns(self, t_ns: int) -> float:
+        return (t_ns - self.t0_ns) * 1e-9
+
+    def loop_time(self, t_s: float) -> float:
+        return self._t0_s + t_s

@@ -21,24 +21,12 @@ import time
 from pathlib import Path
 from typing import Any
 
+from common.clock import RunClock
 from common.histogram import Samples
 from common.recorder import CsvRecorder
-from common.rtloop import KernelRxStamps, PreciseTimer, RunClock, new_event_loop, open_udp, udp_socket_drops
+from common.rtloop import KernelRxStamps, PreciseTimer, new_event_loop, open_udp, udp_socket_drops
 from common.scenario import Scenario
 from common.wire import WireError, decode
-
-
-class _Endpoint(asyncio.DatagramProtocol):
-    def __init__(self, node: Node, handler) -> None:
-        self.node = node
-        self.handler = handler
-
-    def datagram_received(self, data: bytes, addr: tuple) -> None:
-        self.handler(data, addr)
-
-    def error_received(self, exc: Exception) -> None:
-        # ICMP port unreachable when the peer is not up yet (or restarting): counted, not fatal.
-        self.node.count("send_errors")
 
 
 class Node:
@@ -88,12 +76,6 @@ class Node:
     # --- shared machinery -----------------------------------------------------------------------
     def count(self, key: str, n: int = 1) -> None:
         self.counters[key] = self.counters.get(key, 0) + n
-
-    async def udp(self, port: int, handler) -> asyncio.DatagramTransport:
-        sock = open_udp(self.rt.host, port, self.rt.rcvbuf_B)
-        self.ports.append(sock.getsockname()[1])
-        transport, _ = await self.loop.create_datagram_endpoint(lambda: _Endpoint(self, handler), sock=sock)
-        return transport
 
     def stop(self) -> None:
         self._stop.set()

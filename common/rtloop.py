@@ -20,6 +20,8 @@ import struct
 import time
 from collections.abc import Callable
 
+from common.clock import RunClock
+
 PR_SET_TIMERSLACK = 29
 
 
@@ -34,26 +36,6 @@ def set_timer_slack_ns(ns: int = 1) -> bool:
 def new_event_loop() -> asyncio.AbstractEventLoop:
     set_timer_slack_ns(1)
     return asyncio.SelectorEventLoop(selectors.SelectSelector())
-
-
-class RunClock:
-    """Run time in seconds since a shared epoch ``t0_ns`` on CLOCK_MONOTONIC (one host, one clock).
-
-    asyncio's ``loop.time()`` is ``time.monotonic()``, so run time maps onto loop time exactly.
-    """
-
-    def __init__(self, t0_ns: int) -> None:
-        self.t0_ns = t0_ns
-        self._t0_s = t0_ns * 1e-9
-
-    def now_s(self) -> float:
-        return (time.monotonic_ns() - self.t0_ns) * 1e-9
-
-    def of_ns(self, t_ns: int) -> float:
-        return (t_ns - self.t0_ns) * 1e-9
-
-    def loop_time(self, t_s: float) -> float:
-        return self._t0_s + t_s
 
 
 class PreciseTimer:
