@@ -3,8 +3,10 @@
 Time jumps from one deadline to the next (trio's MockClock idea), so a trial runs as fast as the
 CPU allows; the cores are the very objects the real-time processes run. Order of work at one
 instant t (documented because it decides a tick of latency): due deliveries, then the master's
-tick, then the slave's tick; a zero-delay packet offered at t is delivered at t, so the slave's
-tick at t already sees the master's x_m(t), while the master sees the slave's reply at t + period.
+tick, then the slave's tick; a zero-delay packet offered at t is delivered at t. The slave ticks
+``traffic.slave_phase`` (half) a period after the master, so its tick at t + P/2 uses x_m(t) and
+the master's tick at t + P the slave's reply from t + P/2 -- the same information flow as the
+real-time testbed, where a loopback packet takes ~0.1-0.2 ms.
 Instants closer than ``SIMULTANEOUS_S`` count as one: t0 + 5 ms of delay and the tick k*1 ms that
 it lands on differ only by float rounding, and must not slip a whole tick apart.
 """
