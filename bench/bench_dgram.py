@@ -1,6 +1,7 @@
-"""The datagram path: plain ``DatagramProtocol`` vs asyncio-dgram, on the stdlib loop and uvloop.
+"""The datagram path: the shells' hot loop vs ``DatagramProtocol`` and asyncio-dgram, on the stdlib
+loop and uvloop.
 
-A ping-pong over loopback between two processes, each side driven by the loop under test: the
+A ping-pong over loopback between two processes, one side driven by the loop under test: the
 round-trip time is what one hop of the testbed pays per datagram. Baseline (same run): the same
 ping-pong with plain blocking sockets, no event loop at all.
 """
@@ -55,6 +56,37 @@ async def dgram_rtt_us(port: int) -> float:
     return float(np.median(rtts)) / 1e3
 
 
+def hot_loop_rtt_us(port: int) -> float:
+    """The same ping-pong on ``common.rtloop.HotLoop``, as the netem reads its sockets."""
+    import socket
+
+    from common.clock import RunClock
+    from common.rtloop import HotLoop
+
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.connect(("127.0.0.1", port))
+    sock.setblocking(False)
+    clock = RunClock(time.monotonic_ns())
+    hot = HotLoop(clock, 0.0, 60.0, lambda: None, lambda: None)
+    rtts: list[int] = []
+    t0 = [time.perf_counter_ns()]
+
+    def read() -> None:
+        sock.recv(2048)
+        rtts.append(time.perf_counter_ns() - t0[0])
+        if len(rtts) >= N:
+            hot.stop()
+            return
+        t0[0] = time.perf_counter_ns()
+        sock.send(b"x" * 32)
+
+    hot.add_reader(sock, read)
+    sock.send(b"x" * 32)
+    hot.run()
+    sock.close()
+    return float(np.median(rtts)) / 1e3
+
+
 def _run(coro_fn, port: int, use_uvloop: bool) -> float:
     loop: asyncio.AbstractEventLoop
     if use_uvloop:
@@ -75,12 +107,13 @@ def rows() -> list[Row]:
     p, port = start_echo()
     try:
         base = blocking_rtt_us(port, N)
-        out = []
-        variants = [("DatagramProtocol, stdlib select loop", protocol_rtt_us, False)]
+        out = [Row("loopback round trip: hot loop (what the shells use)", hot_loop_rtt_us(port), "us",
+                   "blocking sockets", base)]
+        variants = [("DatagramProtocol, stdlib loop", protocol_rtt_us, False)]
         try:
             import asyncio_dgram  # noqa: F401
 
-            variants.append(("asyncio-dgram, stdlib select loop", dgram_rtt_us, False))
+            variants.append(("asyncio-dgram, stdlib loop", dgram_rtt_us, False))
         except ImportError:
             pass
         try:

@@ -36,26 +36,17 @@ def spin_gap_baseline() -> dict[str, float]:
 
 
 def timer_baseline(period_s: float = 200e-6, n: int = 5000) -> float:
-    """p50 lateness (us) of the precise timer alone: what any release can do at best here."""
+    """p50 lateness (us) of the hot loop's timer alone: what any release can do at best here."""
     from common.clock import RunClock
-    from common.rtloop import PreciseTimer, new_event_loop
+    from common.rtloop import HotLoop
 
-    loop = new_event_loop()
     clock = RunClock(time.monotonic_ns() + 10_000_000)
-    timer = PreciseTimer(loop, clock, 40e-6)
     late: list[float] = []
-    done = loop.create_future()
 
-    def fire(k: int) -> None:
-        late.append(clock.now_s() - k * period_s)
-        if k + 1 < n:
-            timer.call_at((k + 1) * period_s, lambda: fire(k + 1))
-        else:
-            done.set_result(None)
+    def fire() -> None:
+        late.append(clock.now_s() - len(late) * period_s)
 
-    timer.call_at(0.0, lambda: fire(0))
-    loop.run_until_complete(done)
-    loop.close()
+    HotLoop(clock, 40e-6, n * period_s, lambda: len(late) * period_s, fire).run()
     return float(np.percentile(np.array(late) * 1e6, 50))
 
 

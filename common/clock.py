@@ -2,8 +2,8 @@
 
 ``VirtualClock`` jumps straight to the next deadline, so a 10 s trial runs as fast as the CPU
 allows and tests never sleep. ``RunClock`` is the real-time processes' clock: wall time on
-CLOCK_MONOTONIC since the run's shared epoch; they wait on it with ``common.rtloop.PreciseTimer``
-(a sub-millisecond wait needs the event loop, so it is not a method here).
+CLOCK_MONOTONIC since the run's shared epoch; their hot loops wait on it (``common.rtloop.HotLoop``:
+a sub-millisecond wait needs select(2) and a spin, so it is not a method here).
 """
 
 from __future__ import annotations
@@ -33,20 +33,18 @@ class VirtualClock:
 
 
 class RunClock:
-    """Run time in seconds since a shared epoch ``t0_ns`` on CLOCK_MONOTONIC (one host, one clock).
-
-    asyncio's ``loop.time()`` is ``time.monotonic()``, so run time maps onto loop time exactly.
-    """
+    """Run time in seconds since a shared epoch ``t0_ns`` on CLOCK_MONOTONIC (one host, one clock)."""
 
     def __init__(self, t0_ns: int) -> None:
+        self.set_epoch(t0_ns)
+
+    def set_epoch(self, t0_ns: int) -> None:
+        """Move the epoch (a process learns the run's at START). The clock object stays the same,
+        so callbacks that bound its methods before the handshake keep reading the right time."""
         self.t0_ns = t0_ns
-        self._t0_s = t0_ns * 1e-9
 
     def now_s(self) -> float:
         return (time.monotonic_ns() - self.t0_ns) * 1e-9
 
     def of_ns(self, t_ns: int) -> float:
         return (t_ns - self.t0_ns) * 1e-9
-
-    def loop_time(self, t_s: float) -> float:
-        return self._t0_s + t_s

@@ -1,6 +1,7 @@
-"""The shell every real-time process shares: start-up handshake, run clock, periodic flush and
-status, clean stop on SIGINT/SIGTERM or at the end of the run. Roles subclass it (master/node.py,
-slave/node.py, netem/node.py) and stay thin: receive -> core -> send -> sleep until the deadline.
+"""The shell every real-time process shares: start-up handshake, run clock, status lines, clean
+stop on SIGINT/SIGTERM or at the end of the run, around one hot loop (common/rtloop.py) that owns
+the sockets, the core and the traces from START to the end. Roles subclass it (master/node.py,
+slave/node.py, netem/node.py) and stay thin: receive -> core -> send -> wait for the deadline.
 
 Handshake with ``teleop run`` (over the child's stdin/stdout, one line each):
     child  -> "READY"               sockets bound, numba warm
@@ -13,6 +14,7 @@ A process started on its own (no ``--orchestrated``) takes ``now + start_delay_s
 from __future__ import annotations
 
 import asyncio
+import gc
 import json
 import os
 import signal
@@ -24,7 +26,15 @@ from typing import Any
 from common.clock import RunClock
 from common.histogram import Samples
 from common.recorder import CsvRecorder
-from common.rtloop import KernelRxStamps, PreciseTimer, new_event_loop, open_udp, udp_socket_drops
+from common.rtloop import (
+    HotLoop,
+    KernelRxStamps,
+    check_priority,
+    new_event_loop,
+    open_udp,
+    sched_policy,
+    udp_socket_drops,
+)
 from common.scenario import Scenario
 from common.wire import WireError, decode
 
@@ -46,9 +56,12 @@ class Node:
         self.duration_s = scn.duration_s if duration_s is None else duration_s
         self.counters: dict[str, int] = {}
         self.ports: list[int] = []
+        self.readers: list[tuple[Any, Any]] = []  # (socket, callback) the hot loop waits on
         self.loop = new_event_loop()
         self.clock = RunClock(time.monotonic_ns())
-        self.timer = PreciseTimer(self.loop, self.clock, self.rt.spin_us * 1e-6)
+        self.spin_s = self.rt.spin_us * 1e-6
+        self.hot: HotLoop | None = None
+        self.sched = "normal"
         self._stop = asyncio.Event()
         self._cpu0 = 0.0
         self._wall0 = 0.0
@@ -57,14 +70,20 @@ class Node:
     async def setup(self) -> None:
         """Bind sockets, warm numba, open recorders (before READY)."""
 
-    def start(self) -> None:
-        """Schedule the first deadline; the run clock is set."""
+    def next_deadline_s(self) -> float | None:
+        """When the hot loop should next call ``on_deadline`` (run seconds); None: not before a datagram."""
+        return None
+
+    def on_deadline(self) -> None:
+        """The deadline has come (called on the hot thread)."""
 
     def status(self) -> dict[str, Any]:
+        """For the dashboard; called on the shell's thread, so it only reads plain numbers."""
         return {}
 
     def flush(self) -> None:
-        """Write buffered trace rows."""
+        """Write buffered trace rows, fold timing samples (on the hot thread during the run: the
+        recorders and cores are only ever touched by one thread)."""
 
     def finish(self) -> dict[str, Any]:
         """Close recorders; return the process's final statistics (written to <role>.json)."""
@@ -89,18 +108,26 @@ class Node:
     async def _main(self) -> int:
         for sig in (signal.SIGINT, signal.SIGTERM):
             self.loop.add_signal_handler(sig, self.stop)
+        check_priority(self.rt.priority)
         await self.setup()
+        # Everything built so far (numba, numpy, the scenario) lives for the whole run: out of the
+        # collector's sight it cannot make a full collection take milliseconds mid-run.
+        gc.collect()
+        gc.freeze()
         drops0 = udp_socket_drops(self.ports)
-        t0_ns = await self._handshake()
-        self.clock = RunClock(t0_ns)
-        self.timer.clock = self.clock
+        self.clock.set_epoch(await self._handshake())
+        hot = self.hot = HotLoop(self.clock, self.spin_s, self.end_s(), self.next_deadline_s, self.on_deadline,
+                                 sched_policy(self.role, self.rt.priority))
+        for sock, fn in self.readers:
+            hot.add_reader(sock, fn)
+        hot.every(self.rt.flush_s, self.flush)
         self._wall0, self._cpu0 = time.monotonic(), time.process_time()
-        self.start()
-        periodic = self.loop.create_task(self._periodic())
-        end = self.loop.call_at(self.clock.loop_time(self.end_s()), self.stop)
+        hot.start(on_exit=self._hot_exited)
+        status = self.loop.create_task(self._status())
         await self._stop.wait()
-        end.cancel()
-        periodic.cancel()
+        status.cancel()
+        hot.stop()
+        hot.join()  # re-raises what the hot loop died of
         self.flush()
         drops = udp_socket_drops(self.ports)
         wall = time.monotonic() - self._wall0
@@ -108,11 +135,15 @@ class Node:
         final = self.finish()  # first: it may still take datagrams, which the counters must include
         stats = {
             "role": self.role, "ran_s": self.clock.now_s(), "counters": dict(self.counters),
-            "cpu_fraction": cpu, "socket_drops": sum(drops.values()) - sum(drops0.values()), **final,
+            "cpu_fraction": cpu, "socket_drops": sum(drops.values()) - sum(drops0.values()),
+            "scheduling": hot.sched_result, **final,
         }
         (self.run_dir / f"{self.role}{self.tag}.json").write_text(json.dumps(stats, indent=2, default=_nan_none) + "\n")
         self._say("DONE", {"role": self.role})
         return 0
+
+    def _hot_exited(self) -> None:  # on the hot thread, as its last act
+        self.loop.call_soon_threadsafe(self._stop.set)
 
     async def _handshake(self) -> int:
         if not self.orchestrated:
@@ -124,18 +155,14 @@ class Node:
             raise SystemExit(f"{self.role}: expected START from the orchestrator, got {line.strip()!r}")
         return int(arg)
 
-    async def _periodic(self) -> None:
-        next_flush = next_status = time.monotonic()
-        while not self._stop.is_set():
-            now = time.monotonic()
-            if now >= next_flush:
-                self.flush()
-                next_flush = now + self.rt.flush_s
-            if now >= next_status:
-                self._say("STAT", {"role": self.role, "t_s": self.clock.now_s(), "rss_kB": rss_kB(),
-                                   **self.status()})
-                next_status = now + self.rt.status_s
-            await asyncio.sleep(min(self.rt.flush_s, self.rt.status_s) / 2)
+    async def _status(self) -> None:
+        while True:
+            try:
+                extra = self.status()
+            except RuntimeError:  # a dict the hot thread grew while we read it: next time
+                extra = {}
+            self._say("STAT", {"role": self.role, "t_s": self.clock.now_s(), "rss_kB": rss_kB(), **extra})
+            await asyncio.sleep(self.rt.status_s)
 
     def _say(self, word: str, data: dict[str, Any]) -> None:
         sys.stdout.write(f"{word} {json.dumps(data, default=_nan_none)}\n")
@@ -186,12 +213,12 @@ class PeriodicNode(Node):
         raise NotImplementedError
 
     async def setup(self) -> None:
-        self.timer.spin_s = self.rt.tick_spin_us * 1e-6  # the schedule only has to keep its rate
+        self.spin_s = self.rt.tick_spin_us * 1e-6  # the schedule only has to keep its rate
         self._late_ticks = 0
         self._send_err = Samples()
-        # Not registered with the event loop: the core only ever uses the newest datagram at its
-        # next tick, so the tick drains the socket itself. That halves the process's wake-ups (each
-        # costs ~20 us of CPU on these VMs); the kernel's receive timestamp keeps the arrival time.
+        # Not waited on by the hot loop: the core only ever uses the newest datagram at its next
+        # tick, so the tick drains the socket itself. That halves the process's wake-ups (each
+        # costs ~30 us of CPU on these VMs); the kernel's receive timestamp keeps the arrival time.
         self.sock = open_udp(self.rt.host, self.own_port, self.rt.rcvbuf_B)
         self.ports.append(self.sock.getsockname()[1])
         self.rx_stamps = KernelRxStamps(self.sock)
@@ -199,14 +226,21 @@ class PeriodicNode(Node):
         self.trace = CsvRecorder(d / f"{self.role}.csv", self.trace_columns)
         self.timing = CsvRecorder(d / f"{self.role}_timing.csv", TIMING_COLUMNS)
         self.rx = CsvRecorder(d / f"{self.role}_rx.csv", RX_COLUMNS)
+        if self.core.trace is not None:
+            self.core.trace = self.trace  # the core appends its rows straight to the recorder
 
-    def start(self) -> None:
-        self.timer.call_at(self.core.next_deadline_s, self.tick)
+    def next_deadline_s(self) -> float | None:
+        nd = self.core.next_deadline_s
+        return nd if nd < self.duration_s else None
+
+    def on_deadline(self) -> None:
+        self.tick()
 
     def drain(self) -> None:
         """Hand every datagram waiting in the socket to the core, with its kernel arrival time."""
-        for data, addr, t_ns in self.rx_stamps.recv_all():
-            self.on_datagram(data, addr, self.clock.of_ns(t_ns))
+        recv_one, of_ns = self.rx_stamps.recv_one, self.clock.of_ns
+        while (got := recv_one()) is not None:
+            self.on_datagram(got[0], got[1], of_ns(got[2]))
 
     def on_datagram(self, data: bytes, addr: tuple, now: float) -> None:
         if addr[:2] != self.peer_addr:
@@ -223,7 +257,8 @@ class PeriodicNode(Node):
         if not self.deliver(msg, now):
             self.count("stale")  # replayed, duplicated or overtaken: refused by sequence number
             return
-        self.count("received")
+        c = self.counters
+        c["received"] = c.get("received", 0) + 1
         self.rx.append((msg.seq, msg.t_s, now))
 
     def tick(self) -> None:
@@ -236,17 +271,12 @@ class PeriodicNode(Node):
         except OSError:  # the peer's port unreachable (ICMP) or a full buffer: counted, not fatal
             self.count("send_errors")
         actual = self.clock.of_ns(t_ns)
-        self.count("sent")
+        c = self.counters
+        c["sent"] = c.get("sent", 0) + 1
         self.timing.append((msg.seq, t, actual))
         self._send_err.append(actual - t)
-        nxt = self.core.next_deadline_s
-        if nxt >= self.duration_s:
-            return
-        if self.clock.now_s() >= nxt:
-            self._late_ticks += 1
-            self.loop.call_soon(self.tick)
-        else:
-            self.timer.call_at(nxt, self.tick)
+        if self.clock.now_s() >= self.core.next_deadline_s:
+            self._late_ticks += 1  # the hot loop runs the next one at once
 
     def end_s(self) -> float:
         # Stay up after the last tick until the netem has released what was in flight (it stops
@@ -263,9 +293,6 @@ class PeriodicNode(Node):
                 "intended_rate_hz": self.scn.traffic.rate_hz}
 
     def flush(self) -> None:
-        if self.core.trace:
-            self.trace.extend(self.core.trace)
-            self.core.trace.clear()
         for r in (self.trace, self.timing, self.rx):
             r.flush()
         self._send_err.fold()

@@ -1,7 +1,13 @@
-"""Traces written as the run goes: rows buffered in memory and flushed to CSV every few hundred ms.
+"""Traces written as the run goes: rows formatted as they come and flushed to CSV every few hundred ms.
 
 A run that is killed loses at most one flush interval, and every flushed file is valid CSV (rows
 are written whole, then flushed), so a SIGTERM'd run's traces stay parseable.
+
+Each row is formatted when it is appended (~1-3 us) rather than in a batch at the flush: a
+real-time process then never stops for the milliseconds half a second of 5 kHz rows takes to
+format. (Handing the batch to another thread instead was measured and is worse: that thread holds
+the GIL while it formats, and on one vCPU under SCHED_FIFO the hot thread then waits behind it --
+one-way latency p90 went from 50 us to ~1 ms.)
 """
 
 from __future__ import annotations
@@ -15,24 +21,24 @@ class CsvRecorder:
         self.path = path
         self.columns = columns
         self._fmt = row_fmt if row_fmt is not None else ",".join([fmt] * len(columns)) + "\n"
-        self._rows: list[tuple] = []
+        self._lines: list[str] = []
         self._fh = path.open("w", buffering=1 << 16)
         self._fh.write(",".join(columns) + "\n")
         self._fh.flush()
         self.rows_written = 0
 
     def append(self, row: tuple) -> None:
-        self._rows.append(row)
+        self._lines.append(self._fmt % row)
 
     def extend(self, rows: list[tuple]) -> None:
-        self._rows.extend(rows)
+        fmt = self._fmt
+        self._lines.extend([fmt % r for r in rows])
 
     def flush(self) -> None:
-        if self._rows:
-            fmt = self._fmt
-            self._fh.write("".join(fmt % r for r in self._rows))
-            self.rows_written += len(self._rows)
-            self._rows.clear()
+        if self._lines:
+            self._fh.write("".join(self._lines))
+            self.rows_written += len(self._lines)
+            self._lines.clear()
         self._fh.flush()
 
     def close(self) -> None:

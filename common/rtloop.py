@@ -1,12 +1,18 @@
-"""What the real-time shells share: the event loop, a precise timer, the run clock, UDP sockets.
+"""What the real-time shells share: the hot loop, the run clock, UDP sockets, scheduling.
 
-Why a ``SelectSelector`` loop: asyncio's default epoll selector rounds every wait up to whole
-milliseconds (``EpollSelector.select`` does ``ceil(timeout * 1e3)``), so a 200 us period is
-impossible on it; ``select(2)`` takes a microsecond ``timeval``, so the same loop on
-``SelectSelector`` wakes within tens of microseconds (measured: docs/realtime.md). With a handful
-of sockets, select's O(n) scan costs nothing. uvloop keeps a millisecond clock, so it cannot
-serve sub-millisecond deadlines at all. Timer slack is set to 1 ns so the kernel does not defer
-wake-ups by its default 50 us. The last ``spin_s`` before a deadline is busy-waited.
+Each process is an asyncio shell (handshake, signals, status lines) around one *hot loop*: a
+thread that owns the cores, the sockets and the traces for the whole run, and waits on its sockets
+and its next deadline itself, because no asyncio loop can: the stdlib's epoll selector rounds
+every wait up to whole milliseconds and uvloop keeps a millisecond clock
+(../docs/realtime.md). ``select(2)`` takes a microsecond ``timeval``; with timer slack at 1 ns
+the kernel does not defer the wake-up by its default 50 us, and the last ``spin_s`` before a
+deadline is busy-waited.
+
+Why a thread of its own and not callbacks on the asyncio loop: on these VMs a wake-up is the cost
+(~30 us of CPU each, whatever waits), and one round of asyncio's loop adds ~13 us of Python to
+every wake-up, a datagram callback ~10 us more; at 5 kHz each way that alone is a fifth of a core
+(measured: docs/realtime.md). The shell's loop wakes a few times a second and never touches
+what the hot loop owns, so the two share nothing but counters read for the dashboard.
 """
 
 from __future__ import annotations
@@ -14,18 +20,22 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import ctypes
-import selectors
+import os
+import select
 import socket
 import struct
+import threading
 import time
 from collections.abc import Callable
 
 from common.clock import RunClock
+from common.errors import ConfigError
 
 PR_SET_TIMERSLACK = 29
 
 
 def set_timer_slack_ns(ns: int = 1) -> bool:
+    """The calling thread's timer slack (Linux keeps it per thread)."""
     try:
         libc = ctypes.CDLL(None, use_errno=True)
         return libc.prctl(PR_SET_TIMERSLACK, ns, 0, 0, 0) == 0
@@ -34,27 +44,202 @@ def set_timer_slack_ns(ns: int = 1) -> bool:
 
 
 def new_event_loop() -> asyncio.AbstractEventLoop:
-    set_timer_slack_ns(1)
-    return asyncio.SelectorEventLoop(selectors.SelectSelector())
+    """The shell's loop: nothing on it is time-critical, so the default one."""
+    return asyncio.new_event_loop()
 
 
-class PreciseTimer:
-    """``call_at(t_s, fn)`` on run time: the loop's timer wakes ``spin_s`` early, then we spin."""
+SLEEP_CAP_S = 0.02  # longest uninterruptible wait of a hot loop without sockets
 
-    def __init__(self, loop: asyncio.AbstractEventLoop, clock: RunClock, spin_s: float) -> None:
-        self.loop = loop
+
+class HotLoop:
+    """One thread that waits on sockets and on its owner's next deadline, and calls back.
+
+    Sans-I/O at the edges (aioquic's shape): the owner says when it next wants to be woken
+    (``next_deadline()``, run seconds, None for "only when a datagram comes"), and is called at
+    that instant (``on_deadline()``) or when a registered socket is readable. ``every(period_s,
+    fn)`` adds housekeeping (trace flushes) on the same thread, so the recorders and the cores
+    are only ever touched by one thread. The loop ends at ``end_s`` or on ``stop()`` (which any
+    thread may call: it writes a byte to a socketpair the loop also waits on).
+    """
+
+    def __init__(self, clock: RunClock, spin_s: float, end_s: float,
+                 next_deadline: Callable[[], float | None], on_deadline: Callable[[], None],
+                 sched: Callable[[], str] | None = None) -> None:
         self.clock = clock
         self.spin_s = spin_s
+        self.end_s = end_s
+        self.next_deadline = next_deadline
+        self.on_deadline = on_deadline
+        self.sched = sched
+        self._readers: dict[int, Callable[[], None]] = {}
+        self._periodic: list[list] = []  # [next_s, period_s, fn]
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+        self._stopping = False
+        self._thread: threading.Thread | None = None
+        self.error: BaseException | None = None
+        self.sched_result = "normal"  # what ``sched`` obtained for the thread
 
-    def call_at(self, t_s: float, fn: Callable[[], None]) -> asyncio.TimerHandle:
-        target_ns = self.clock.t0_ns + int(t_s * 1e9)
+    def add_reader(self, sock: socket.socket, fn: Callable[[], None]) -> None:
+        self._readers[sock.fileno()] = fn
 
-        def fire() -> None:
-            while time.monotonic_ns() < target_ns:
-                pass
-            fn()
+    def every(self, period_s: float, fn: Callable[[], None]) -> None:
+        self._periodic.append([period_s, period_s, fn])
 
-        return self.loop.call_at(self.clock.loop_time(t_s) - self.spin_s, fire)
+    def start(self, on_exit: Callable[[], None]) -> None:
+        def main() -> None:
+            try:
+                self.run()
+            except BaseException as e:  # handed to the shell, which re-raises it after the join
+                self.error = e
+            finally:
+                on_exit()
+
+        self._thread = threading.Thread(target=main, name="hot", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stopping = True
+        with contextlib.suppress(OSError):
+            self._wake_w.send(b"x")
+
+    def join(self) -> None:
+        if self._thread is not None:
+            self._thread.join()
+        if self.error is not None:
+            raise self.error
+
+    def run(self) -> None:
+        """The loop itself (normally on the thread ``start`` makes; tests may call it directly)."""
+        try:
+            self._run()
+        finally:
+            self._wake_r.close()
+            self._wake_w.close()  # a late stop() then fails quietly: nothing is waiting
+
+    def _run(self) -> None:
+        set_timer_slack_ns(1)
+        if self.sched is not None:
+            self.sched_result = self.sched()
+        clock, spin_s, end_s = self.clock, self.spin_s, self.end_s
+        readers = self._readers
+        wake = self._wake_r.fileno()
+        fds = [*readers, wake]
+        periodic = self._periodic
+        monotonic_ns = time.monotonic_ns
+        sel = select.select
+        sleep = time.sleep
+        # With no socket to wait on (the master, the slave) a plain sleep is the cheaper wait
+        # (~4 us less CPU per wake-up than select, measured); it is cut to SLEEP_CAP_S so that a
+        # stop() is still seen promptly.
+        sockets = bool(readers)
+        while not self._stopping:
+            now = clock.now_s()
+            if now >= end_s:
+                return
+            for p in periodic:
+                if now >= p[0]:
+                    p[0] = max(p[0] + p[1], now)
+                    p[2]()
+            nd = self.next_deadline()
+            if nd is not None and now >= nd - spin_s:
+                target_ns = clock.t0_ns + int(nd * 1e9)
+                while monotonic_ns() < target_ns:
+                    pass
+                self.on_deadline()
+                continue
+            t_wake = end_s if nd is None else min(nd - spin_s, end_s)
+            for p in periodic:
+                t_wake = min(t_wake, p[0])
+            if not sockets:
+                sleep(min(max(t_wake - now, 0.0), SLEEP_CAP_S))
+                continue
+            ready, _, _ = sel(fds, (), (), max(t_wake - now, 0.0))
+            for fd in ready:
+                if fd == wake:
+                    with contextlib.suppress(OSError):
+                        self._wake_r.recv(64)
+                else:
+                    readers[fd]()
+
+
+KERNEL_TICK_LCM_NS = 20_000_000  # a multiple of every CONFIG_HZ tick (100, 250, 300, 1000 Hz)
+
+
+def quiet_tick_epoch_ns(not_before_ns: int, period_s: float, slave_phase: float) -> int:
+    """The first run epoch after ``not_before_ns`` that puts the kernel's scheduler tick in the quiet
+    part of every control period.
+
+    Linux fires its periodic tick (CONFIG_HZ; 250 Hz here) on multiples of the tick period on
+    CLOCK_MONOTONIC, and on these VMs each tick takes 15-80 us of the CPU it lands on. A master tick
+    at t0 + k*P and a slave tick at t0 + (k + slave_phase)*P keep the same phase to the kernel's tick
+    whenever P divides it (1 kHz, 5 kHz), so a random epoch either never meets it or meets it on
+    every tick-th packet: at 1 kHz relay residence p99 ranged 67-117 us from run to run, 39-50 us with
+    the kernel's tick placed mid-way through the larger gap between the two sends (measured).
+    """
+    P_ns = max(int(round(period_s * 1e9)), 1)
+    busy = 0.2  # of a period after each send: wake-up, tick, relay
+    s = slave_phase % 1.0
+    gaps = [(busy, s), (s + busy, 1.0)] if s >= busy else [(s + busy, 1.0)]
+    lo, hi = max(gaps, key=lambda g: round(g[1] - g[0], 9))  # on a tie, the gap after the master
+    quiet = (lo + hi) / 2 if hi > lo else 0.5
+    base = -(-not_before_ns // KERNEL_TICK_LCM_NS) * KERNEL_TICK_LCM_NS  # a kernel tick instant
+    return base + int((1.0 - quiet) * P_ns) % P_ns  # the tick then falls ``quiet`` into a period
+
+
+SCHED_PRIORITY = {"netem": 3, "slave": 2, "master": 2}  # SCHED_FIFO levels: the relay first
+NICE_FALLBACK = {"netem": 0, "slave": 10, "master": 10}  # without the right to real-time scheduling
+
+
+def sched_policy(role: str, priority: str) -> Callable[[], str]:
+    """What the hot thread calls on itself before its first wait, returning what it got.
+
+    On one vCPU the netem must run the moment a datagram wakes it, not after the master's tick
+    finishes (one-way latency p50 116 -> 30 us at 5 kHz, measured). ``fifo`` demands SCHED_FIFO
+    (root, CAP_SYS_NICE or an RLIMIT_RTPRIO grant), ``auto`` asks for it and otherwise lowers the
+    master's and slave's hot threads a little with nice, which anyone may do; ``normal`` leaves the
+    scheduler alone. Both calls act on the calling thread only (Linux schedules threads), so the
+    shell's thread stays an ordinary one.
+    """
+
+    def apply() -> str:
+        if priority == "normal" or not hasattr(os, "sched_setscheduler"):
+            return "normal"
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(SCHED_PRIORITY[role]))
+            return f"fifo:{SCHED_PRIORITY[role]}"
+        except OSError as e:
+            if priority == "fifo":
+                raise ConfigError("realtime.priority", priority,
+                                  f"SCHED_FIFO refused ({e.strerror}); use auto or normal, or grant rtprio") from None
+        nice = NICE_FALLBACK[role]
+        if nice:
+            with contextlib.suppress(OSError):
+                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), nice)
+        return f"nice:{nice}"
+
+    return apply
+
+
+def check_priority(priority: str) -> None:
+    """Refuse ``realtime.priority: fifo`` up front (one line, before any process starts) where
+    SCHED_FIFO will be refused."""
+    if priority == "fifo" and not fifo_permitted():
+        raise ConfigError("realtime.priority", priority, "SCHED_FIFO is not permitted here; use auto or normal, "
+                                                         "or grant rtprio (CAP_SYS_NICE or RLIMIT_RTPRIO)")
+
+
+def fifo_permitted() -> bool:
+    """Whether this process may use SCHED_FIFO (tried on the calling thread, then undone)."""
+    if not hasattr(os, "sched_setscheduler"):
+        return False
+    try:
+        old = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    except OSError:
+        return False
+    os.sched_setscheduler(0, old[0], old[1])
+    return True
 
 
 def open_udp(host: str, port: int, rcvbuf_B: int) -> socket.socket:
@@ -130,19 +315,27 @@ class KernelRxStamps:
         self._offset_ns = time.time_ns() - time.monotonic_ns()
         self._cmsg = socket.CMSG_SPACE(_TIMESPEC.size)
 
-    def recv_all(self) -> list[tuple[bytes, tuple, int]]:
-        out: list[tuple[bytes, tuple, int]] = []
-        recvmsg = self.sock.recvmsg
+    def recv_one(self) -> tuple[bytes, tuple, int] | None:
+        """The next queued datagram, or None when the socket is empty."""
         while True:
             try:
-                data, anc, _flags, addr = recvmsg(self.bufsize, self._cmsg)
+                data, anc, _flags, addr = self.sock.recvmsg(self.bufsize, self._cmsg)
             except (BlockingIOError, InterruptedError):
-                return out
+                return None
             except OSError:  # e.g. ICMP port unreachable reported on a later call: skip it
                 continue
-            t_ns = 0
-            for level, kind, payload in anc:
-                if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(payload) >= _TIMESPEC.size:
-                    sec, nsec = _TIMESPEC.unpack_from(payload)
-                    t_ns = sec * 1_000_000_000 + nsec - self._offset_ns
-            out.append((data, addr, t_ns or time.monotonic_ns()))
+            return data, addr, self._stamp(anc)
+
+    def _stamp(self, anc: list) -> int:
+        for level, kind, payload in anc:
+            if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(payload) >= _TIMESPEC.size:
+                sec, nsec = _TIMESPEC.unpack_from(payload)
+                return sec * 1_000_000_000 + nsec - self._offset_ns
+        return time.monotonic_ns()
+
+    def recv_all(self) -> list[tuple[bytes, tuple, int]]:
+        """Everything queued, oldest first."""
+        out: list[tuple[bytes, tuple, int]] = []
+        while (got := self.recv_one()) is not None:
+            out.append(got)
+        return out

@@ -20,7 +20,10 @@ class RealtimeParams:
     rcvbuf_B: int = field(default=4 << 20, metadata=spec(ge=65536, doc="SO_RCVBUF of every socket"))
     start_delay_s: float = field(default=0.3, metadata=spec(ge=0, doc="from all-ready to the common start"))
     placement: str = field(default="auto", metadata=spec(doc="auto | shared (one vCPU) | spread (netem apart)"))
-    shared_max_hz: float = field(default=2000.0, metadata=spec(gt=0, doc="auto: share one vCPU up to this rate"))
+    priority: str = field(default="auto", metadata=spec(doc="auto | fifo | normal: SCHED_FIFO for the hot threads "
+                                                            "(netem above master/slave) when allowed"))
+    shared_max_wakeups: float = field(default=20000.0, metadata=spec(gt=0, doc="auto: share one vCPU while the three "
+                                                                       "processes wake at most this often per second"))
     flush_s: float = field(default=0.5, metadata=spec(gt=0, doc="how often traces are flushed to disk"))
     status_s: float = field(default=0.25, metadata=spec(gt=0, doc="how often processes report to the dashboard"))
     bridge_host: str = field(default="127.0.0.1", metadata=spec(doc="master binds this for the device bridge "
@@ -37,5 +40,7 @@ class RealtimeParams:
             seen[port] = name
         if self.placement not in ("auto", "shared", "spread"):
             raise ConfigError(f"{path}.placement", self.placement, "expected auto, shared or spread")
+        if self.priority not in ("auto", "fifo", "normal"):
+            raise ConfigError(f"{path}.priority", self.priority, "expected auto, fifo or normal")
         if not self.host.startswith("127.") and self.host not in ("localhost", "::1"):
             raise ConfigError(f"{path}.host", self.host, "the testbed runs on one machine: use a loopback address")

@@ -76,8 +76,12 @@ def peek_header(data: bytes) -> tuple[int, int, int]:
 
 def decode(data: bytes, t_s_of_ns=None) -> tuple[int, MasterState | SlaveState, int]:
     """(type, message, t_send_ns); ``t_s_of_ns`` maps the send stamp to the receiver's run time."""
-    mtype, seq, t_ns = peek_header(data)
-    a, b = struct.unpack_from("<dd", data, _HEADER.size)
+    if len(data) == DATAGRAM_B:  # one unpack for the usual case; a bad header is classified below
+        magic, version, mtype, seq, t_ns, a, b = _STATE.unpack(data)
+        if magic != MAGIC or version != WIRE_VERSION or mtype not in LIMITS:
+            peek_header(data)
+    else:
+        peek_header(data)  # raises: only a 32-byte datagram can be a message
     if not (math.isfinite(a) and math.isfinite(b)):
         raise WireError("nonfinite", f"payload ({a}, {b})")
     lim_a, lim_b = LIMITS[mtype]

@@ -54,6 +54,15 @@ class ChannelRun:
         return 2 * len(self.t_offer_s)
 
 
+def releases_on_arrival(cfg: ChannelConfig) -> bool:
+    """Whether every frame the channel delivers leaves the moment it arrives (no delay, no jitter,
+    no MAC airtime). Such a netem wakes once per packet; any other wakes twice (arrival, release),
+    which decides whether the testbed fits on one vCPU (teleop/cmd_run.py placement)."""
+    if cfg.model in MAC_MODELS or cfg.delay_s > 0 or cfg.jitter_s > 0:
+        return False
+    return cfg.schedule.get("delay_s") is None and cfg.schedule.get("jitter_s") is None
+
+
 def build_model(cfg: ChannelConfig, seed: int, rate_hz: float) -> ChannelModel:
     rngs = {Direction.M2S: stream(seed, "channel_m2s"), Direction.S2M: stream(seed, "channel_s2m")}
     return REGISTRY[cfg.model](cfg, rngs, rate_hz)

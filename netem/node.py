@@ -3,14 +3,13 @@
 A datagram from the configured master address on the master-facing port is offered to the model
 as a master->slave frame (and vice versa); anything from another address is counted and dropped,
 so the relay never forwards strangers. Delivered frames go out at their emulated delivery times
-on a precise timer; each release records intended (emulated) vs actual time. The model decides
+on the hot loop's timer; each release records intended (emulated) vs actual time. The model decides
 fates exactly as in the twin: per-direction generators drawn in sequence order (docs/realtime.md
 says when the two can differ).
 """
 
 from __future__ import annotations
 
-import asyncio
 from pathlib import Path
 from typing import Any
 
@@ -38,9 +37,9 @@ class NetemNode(Node):
         super().__init__(scn, seed, run_dir, **kw)
         self.model = build_model(scn.channel, seed, scn.traffic.rate_hz)
         rt = self.rt
+        # addr[d]: where frames travelling in direction d come from; _dest[d]: where they go
         self.addr = {Direction.M2S: (rt.host, rt.master_port), Direction.S2M: (rt.host, rt.slave_port)}
-        self._handle: asyncio.TimerHandle | None = None
-        self._handle_t = float("inf")
+        self._dest = (self.addr[Direction.S2M], self.addr[Direction.M2S])
         self._release_err = Samples()
         self._residence = Samples()
         self._kernel_residence = Samples()
@@ -52,33 +51,41 @@ class NetemNode(Node):
         return self.duration_s + DRAIN_S
 
     async def setup(self) -> None:
-        # Raw sockets read with add_reader, each wake-up draining everything queued (asyncio's
-        # datagram transport reads one datagram per select() round); the kernel's receive stamp
-        # gives each datagram's true arrival, so residence includes time spent in the socket.
-        self.out = {}  # out[d]: the socket a frame travelling in direction d leaves by
+        # The hot loop waits on both sockets and reads one datagram per readiness (select says so
+        # again at once if more are queued), so a release due meanwhile is never held back by a
+        # batch; the kernel's receive stamp gives each datagram's true arrival, so residence
+        # includes time spent in the socket.
+        self.out: list = [None, None]  # out[d]: the socket a frame travelling in direction d leaves by
         for d, port, expect in ((Direction.M2S, self.rt.netem_master_port, MSG_MASTER_STATE),
                                 (Direction.S2M, self.rt.netem_slave_port, MSG_SLAVE_STATE)):
             sock = open_udp(self.rt.host, port, self.rt.rcvbuf_B)
             self.ports.append(sock.getsockname()[1])
-            self.out[Direction(1 - d)] = sock
-            self.loop.add_reader(sock, self._drain, KernelRxStamps(sock), self._rx(d, expect))
+            self.out[1 - d] = sock
+            self.readers.append((sock, self._reader(d, expect, KernelRxStamps(sock))))
         self.releases = CsvRecorder(self.run_dir / f"netem_releases{self.tag}.csv", RELEASE_COLUMNS)
 
-    def _drain(self, stamps: KernelRxStamps, handler) -> None:
-        for data, addr, t_ns in stamps.recv_all():
-            handler(data, addr, t_ns)
-            self.pump()  # release each before handling the next: a batch must not hold the first
+    def _reader(self, direction: Direction, expect: int, stamps: KernelRxStamps):
+        """The callback for one socket: one datagram in, checked, offered, and whatever is due out.
 
-    def _rx(self, direction: Direction, expect: int):
+        Flat on purpose: this runs 10 000 times a second at 5 kHz, each time just after a wake-up
+        when every Python call costs ~3x what it does in a tight loop (docs/realtime.md)."""
         src = self.addr[direction]
         label = direction.label
         payload_B = self.scn.traffic.payload_B
         arrival = self._arrival
+        counters = self.counters
+        k_received, k_foreign, k_type = f"received_{label}", f"foreign_{label}", f"bad_type_{label}"
+        recv_one, of_ns, now_s = stamps.recv_one, self.clock.of_ns, self.clock.now_s
+        model = self.model
 
-        def handler(data: bytes, addr: tuple, t_ns: int) -> None:
-            now = self.clock.now_s()  # model time must not run backwards across the two sockets
+        def read() -> None:
+            got = recv_one()
+            if got is None:
+                return
+            data, addr, t_ns = got
+            now = now_s()  # model time must not run backwards across the two sockets
             if addr[:2] != src:
-                self.count(f"foreign_{label}")
+                counters[k_foreign] = counters.get(k_foreign, 0) + 1
                 return
             try:
                 mtype, seq, _ = peek_header(data)
@@ -86,48 +93,43 @@ class NetemNode(Node):
                 self.count(f"bad_{e.kind}_{label}")
                 return
             if mtype != expect:
-                self.count(f"bad_type_{label}")
+                counters[k_type] = counters.get(k_type, 0) + 1
                 return
-            self.count(f"received_{label}")
-            arrival[(direction, seq)] = self.clock.of_ns(t_ns)
-            self.model.offer(Frame(direction, seq, now, payload_B, data), now)
+            counters[k_received] = counters.get(k_received, 0) + 1
+            arrival[(direction, seq)] = of_ns(t_ns)
+            model.offer(Frame(direction, seq, now, payload_B, data), now)
+            self.pump()  # a zero-delay frame leaves before the next datagram is read
 
-        return handler
+        return read
+
+    def next_deadline_s(self) -> float | None:
+        return self.model.next_deadline_s()
+
+    def on_deadline(self) -> None:
+        self.pump()
 
     def pump(self) -> None:
-        clock, spin_s = self.clock, self.timer.spin_s
-        while True:
-            for dv in self.model.advance(clock.now_s()):
-                f = dv.frame
-                d = f.direction
-                try:
-                    self.out[d].sendto(f.payload, self.addr[Direction(1 - d)])  # type: ignore[call-overload]
-                except OSError:  # far side not up (ICMP) or buffer full: counted, the run goes on
-                    self.count(f"send_errors_{d.label}")
-                actual = clock.now_s()
-                arrived = self._arrival.pop((d, f.seq), f.t_offer_s)
-                self.releases.append((int(d), f.seq, f.t_offer_s, dv.t_s, actual))
-                self._release_err.append(actual - dv.t_s)
-                if dv.t_s <= f.t_offer_s:  # zero delay: how long the relay held the datagram
-                    self._residence.append(actual - f.t_offer_s)  # read by the process -> sent
-                    self._kernel_residence.append(actual - arrived)  # in the kernel's queue too
-            nd = self.model.next_deadline_s()
-            # A release due within the spin window is waited for here: a trip round the event
-            # loop costs more than the wait, and at 5 kHz each way releases come 100 us apart.
-            if nd is None or nd - clock.now_s() > spin_s:
-                break
-            while clock.now_s() < nd:
-                pass
-        if nd is not None and nd < self._handle_t:
-            if self._handle is not None:
-                self._handle.cancel()
-            self._handle_t = nd
-            self._handle = self.timer.call_at(nd, self._on_timer)
-
-    def _on_timer(self) -> None:
-        self._handle = None
-        self._handle_t = float("inf")
-        self.pump()
+        """Send every frame the model has delivered by now."""
+        now_s = self.clock.now_s
+        due = self.model.advance(now_s())
+        if not due:
+            return
+        out, dest, arrival = self.out, self._dest, self._arrival
+        release, release_err = self.releases.append, self._release_err.append
+        for dv in due:
+            f = dv.frame
+            d = f.direction
+            try:
+                out[d].sendto(f.payload, dest[d])
+            except OSError:  # far side not up (ICMP) or buffer full: counted, the run goes on
+                self.count(f"send_errors_{d.label}")
+            actual = now_s()
+            arrived = arrival.pop((d, f.seq), f.t_offer_s)
+            release((d, f.seq, f.t_offer_s, dv.t_s, actual))
+            release_err(actual - dv.t_s)
+            if dv.t_s <= f.t_offer_s:  # zero delay: how long the relay held the datagram
+                self._residence.append(actual - f.t_offer_s)  # read by the process -> sent
+                self._kernel_residence.append(actual - arrived)  # in the kernel's queue too
 
     def status(self) -> dict[str, Any]:
         out = {}
@@ -163,8 +165,7 @@ class NetemNode(Node):
     def finish(self) -> dict[str, Any]:
         self.flush()
         self.releases.close()
-        for sock in self.out.values():
-            self.loop.remove_reader(sock)
+        for sock in self.out:
             sock.close()
         fates = getattr(self.model, "fates", None)
         if fates is not None:

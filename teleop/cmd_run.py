@@ -65,16 +65,29 @@ def replay_args_overrides(args: argparse.Namespace) -> list[str]:
     return replay_overrides(args.replay, args.replay_mode, args.replay_rate, args.replay_loop, args.replay_start)
 
 
-def placement_cpus(rt, rate_hz: float) -> dict[str, set[int]] | None:
-    """Which vCPUs each process runs on. A wake-up across vCPUs costs ~40 us here, so at low rates
-    the three share one vCPU (one-way latency 130 -> 85 us p50 at 1 kHz, measured). At 5 kHz one
-    vCPU cannot carry them: the master and the slave (which wake only on their own timers) share
-    one and the netem (which wakes on every arrival) gets the other -- relay residence p99 137 ->
-    57 us against leaving the scheduler to place them (measured, 5 kHz, 10 s)."""
+def wakeups_per_s(rate_hz: float, on_arrival: bool) -> float:
+    """How often the three processes wake: the master and the slave once per tick each, the netem
+    once per datagram (each way), and once more per release when the channel holds frames."""
+    return 2 * rate_hz + 2 * rate_hz * (1 if on_arrival else 2)
+
+
+def placement_cpus(rt, rate_hz: float, on_arrival: bool = True) -> dict[str, set[int]] | None:
+    """Which vCPUs each process runs on.
+
+    On these VMs a wake-up is what costs (~30 us of CPU, ~40 us more when it crosses vCPUs), so the
+    three share one vCPU while it can carry them: every hand-off is then a context switch instead
+    of a cross-vCPU wake-up, and with the netem's hot thread above the others (SCHED_FIFO, or nice
+    without the right to it) a datagram is relayed the moment it is sent. Measured at 5 kHz each
+    way through a zero-delay channel (20 000 wake-ups/s): 0.91 core, latency p50 29 us, residence
+    p99 44 us, against 1.05 cores, 59 us and 56 us spread over two. A channel that holds frames
+    makes the netem wake twice per packet (30 000/s at 5 kHz), which one vCPU cannot carry: then
+    the master and the slave (which wake only on their own timers) share one and the netem gets the
+    other. ``realtime.placement`` overrides; a user's taskset is respected."""
     if not hasattr(os, "sched_getaffinity"):
         return None
-    cpus = sorted(os.sched_getaffinity(0))  # what this process may use (respects a user's taskset)
-    shared = rt.placement == "shared" or (rt.placement == "auto" and rate_hz <= rt.shared_max_hz)
+    cpus = sorted(os.sched_getaffinity(0))
+    fits = wakeups_per_s(rate_hz, on_arrival) <= rt.shared_max_wakeups
+    shared = rt.placement == "shared" or (rt.placement == "auto" and fits)
     if shared or len(cpus) < 2:
         return {r: {cpus[-1]} for r in ROLES}
     return {"master": {cpus[0]}, "slave": {cpus[0]}, "netem": {cpus[1]}}
@@ -120,10 +133,10 @@ def run_realtime(scenario: str, overrides: list[str] | tuple[str, ...] = (), see
                  duration_s: float | None = None, out_dir: Path | None = None, quiet: bool = True,
                  show=None) -> dict[str, Any]:
     """Run the testbed once and return its summary (also written to ``<run dir>/summary.json``)."""
-    from common.rtloop import rcvbuf_errors
+    from common.rtloop import check_priority, quiet_tick_epoch_ns, rcvbuf_errors
     from common.scenario import load_scenario
     from common.schema import to_plain
-    from netem.channel_sim import saturation_warning
+    from netem.channel_sim import releases_on_arrival, saturation_warning
 
     overrides = list(overrides)
     if duration_s is not None:
@@ -132,6 +145,7 @@ def run_realtime(scenario: str, overrides: list[str] | tuple[str, ...] = (), see
     from master.recording import check_drive
 
     check_drive(scn)
+    check_priority(scn.realtime.priority)
     run_dir = out_dir or Path("runs") / f"{scn.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "scenario.json").write_text(json.dumps(to_plain(scn), indent=2) + "\n")
@@ -145,7 +159,7 @@ def run_realtime(scenario: str, overrides: list[str] | tuple[str, ...] = (), see
               "--run-dir", str(run_dir), "--orchestrated"]
     lines: queue.Queue = queue.Queue()
     t_launch = time.monotonic()
-    cpus = placement_cpus(scn.realtime, scn.traffic.rate_hz)
+    cpus = placement_cpus(scn.realtime, scn.traffic.rate_hz, releases_on_arrival(scn.channel))
     children = {r: _Child(r, [*base, r, *common], lines, cpus[r] if cpus else None) for r in ROLES}
     stats: dict[str, dict] = {}
     retired: list[_Child] = []  # netem processes that died and were replaced
@@ -165,7 +179,8 @@ def run_realtime(scenario: str, overrides: list[str] | tuple[str, ...] = (), see
         _wait_ready(children, lines)
         ready_s = time.monotonic() - t_launch
         log(f"ready after {ready_s:.2f} s: {', '.join(f'{r} {c.ports}' for r, c in children.items())}")
-        t0_ns = time.monotonic_ns() + int(scn.realtime.start_delay_s * 1e9)
+        t0_ns = quiet_tick_epoch_ns(time.monotonic_ns() + int(scn.realtime.start_delay_s * 1e9),
+                                    scn.traffic.period_s, scn.traffic.slave_phase)
         for c in children.values():
             c.send(f"START {t0_ns}")
         restarts = _follow(children, lines, stats, scn.duration_s, show, log, interrupted,

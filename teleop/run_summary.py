@@ -84,6 +84,7 @@ def summarise_run(run_dir: Path, scn: Scenario) -> dict[str, Any]:
                        "kernel_residence_us": net.get("kernel_residence_us"), "cpu_fraction": net.get("cpu_fraction")}
     cpu = [proc.get(r, {}).get("cpu_fraction") for r in ROLES]
     timing["cpu_total_cores"] = sum(c for c in cpu if c is not None)
+    timing["scheduling"] = {r: proc.get(r, {}).get("scheduling") for r in ROLES}
     out["timing"] = timing
     out["socket_drops"] = drops
     out["watchdog_trips"] = {r: proc.get(r, {}).get("watchdog_trips") for r in ("master", "slave")}
@@ -112,6 +113,10 @@ def print_summary(s: dict[str, Any]) -> None:
             f"slave rate {t['slave']['achieved_rate_fraction'] * 100:.2f} %  "
             f"netem release error p50 {rel.get('p50') or 0:.0f} us p99 {rel.get('p99') or 0:.0f} us  "
             f"cpu {t['cpu_total_cores'] * 100:.0f} % of a core")
+    cpus = s.get("cpus") or {}
+    sched = t.get("scheduling") or {}
+    c.print("placement: " + "  ".join(f"{r} vCPU {','.join(map(str, cpus.get(r, []))) or '-'} {sched.get(r) or '-'}"
+                                      for r in ("master", "netem", "slave")))
 
 
 def _merge_netem(first: list[dict], segment_files: list[Path]) -> dict[str, Any]:
