@@ -120,7 +120,9 @@ class Node:
                                  sched_policy(self.role, self.rt.priority))
         for sock, fn in self.readers:
             hot.add_reader(sock, fn)
-        hot.every(self.rt.flush_s, self.flush)
+        # The three flush at different instants: on one vCPU their flushes would otherwise stack up
+        # (each ~0.3 ms at 1 kHz) and make the ticks after them late.
+        hot.every(self.rt.flush_s, self.flush, phase_s=FLUSH_PHASE[self.role] * self.rt.flush_s)
         self._wall0, self._cpu0 = time.monotonic(), time.process_time()
         hot.start(on_exit=self._hot_exited)
         status = self.loop.create_task(self._status())
@@ -184,6 +186,7 @@ def _nan_none(o: Any) -> Any:
     return None
 
 
+FLUSH_PHASE = {"master": 0.0, "slave": 1 / 3, "netem": 2 / 3, "node": 0.0}  # of realtime.flush_s
 TIMING_COLUMNS = ("seq", "intended_s", "actual_s")
 DRAIN_S = 0.25  # the netem keeps releasing this long after the traffic stops
 RX_COLUMNS = ("seq", "sent_s", "received_s")

@@ -83,8 +83,9 @@ class HotLoop:
     def add_reader(self, sock: socket.socket, fn: Callable[[], None]) -> None:
         self._readers[sock.fileno()] = fn
 
-    def every(self, period_s: float, fn: Callable[[], None]) -> None:
-        self._periodic.append([period_s, period_s, fn])
+    def every(self, period_s: float, fn: Callable[[], None], phase_s: float = 0.0) -> None:
+        """Call ``fn`` at phase_s + k * period_s (k >= 1), after any deadline due at the same time."""
+        self._periodic.append([phase_s + period_s, period_s, fn])
 
     def start(self, on_exit: Callable[[], None]) -> None:
         def main() -> None:
@@ -137,17 +138,21 @@ class HotLoop:
             now = clock.now_s()
             if now >= end_s:
                 return
-            for p in periodic:
-                if now >= p[0]:
-                    p[0] = max(p[0] + p[1], now)
-                    p[2]()
             nd = self.next_deadline()
-            if nd is not None and now >= nd - spin_s:
+            if nd is not None and now >= nd - spin_s:  # deadlines first: housekeeping can wait
                 target_ns = clock.t0_ns + int(nd * 1e9)
                 while monotonic_ns() < target_ns:
                     pass
                 self.on_deadline()
                 continue
+            housekept = False
+            for p in periodic:
+                if now >= p[0]:
+                    p[0] = max(p[0] + p[1], now)
+                    p[2]()
+                    housekept = True
+            if housekept:
+                continue  # it may have taken a while: look at the clock and the deadline again
             t_wake = end_s if nd is None else min(nd - spin_s, end_s)
             for p in periodic:
                 t_wake = min(t_wake, p[0])

@@ -24,7 +24,7 @@ class RealtimeParams:
                                                             "(netem above master/slave) when allowed"))
     shared_max_wakeups: float = field(default=20000.0, metadata=spec(gt=0, doc="auto: share one vCPU while the three "
                                                                        "processes wake at most this often per second"))
-    flush_s: float = field(default=0.5, metadata=spec(gt=0, doc="how often traces are flushed to disk"))
+    flush_s: float = field(default=0.1, metadata=spec(gt=0, doc="how often traces are flushed to disk"))
     status_s: float = field(default=0.25, metadata=spec(gt=0, doc="how often processes report to the dashboard"))
     bridge_host: str = field(default="127.0.0.1", metadata=spec(doc="master binds this for the device bridge "
                                                                     "(operator.source=device); 0.0.0.0: any host"))

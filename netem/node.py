@@ -10,6 +10,7 @@ says when the two can differ).
 
 from __future__ import annotations
 
+from collections import deque
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +47,10 @@ class NetemNode(Node):
         self._delay = {d: LogHistogram() for d in Direction}  # the model's delays, folded at each flush
         self._fate_parts: list[Path] = []
         self._arrival: dict[tuple[Direction, int], float] = {}  # kernel arrival of frames in the model
+        # Per direction, the (seq, arrival) of frames offered and not yet released, oldest first. No
+        # model here reorders a direction, so a release also settles every older frame still
+        # listed: the channel dropped it. Memory stays bounded by what is in flight.
+        self._unreleased: tuple[deque[tuple[int, float]], deque[tuple[int, float]]] = (deque(), deque())
 
     def end_s(self) -> float:
         return self.duration_s + DRAIN_S
@@ -73,6 +78,7 @@ class NetemNode(Node):
         label = direction.label
         payload_B = self.scn.traffic.payload_B
         arrival = self._arrival
+        unreleased = self._unreleased[direction].append
         counters = self.counters
         k_received, k_foreign, k_type = f"received_{label}", f"foreign_{label}", f"bad_type_{label}"
         recv_one, of_ns, now_s = stamps.recv_one, self.clock.of_ns, self.clock.now_s
@@ -96,7 +102,8 @@ class NetemNode(Node):
                 counters[k_type] = counters.get(k_type, 0) + 1
                 return
             counters[k_received] = counters.get(k_received, 0) + 1
-            arrival[(direction, seq)] = of_ns(t_ns)
+            arrival[(direction, seq)] = t_arrival = of_ns(t_ns)
+            unreleased((seq, t_arrival))
             model.offer(Frame(direction, seq, now, payload_B, data), now)
             self.pump()  # a zero-delay frame leaves before the next datagram is read
 
@@ -114,7 +121,7 @@ class NetemNode(Node):
         due = self.model.advance(now_s())
         if not due:
             return
-        out, dest, arrival = self.out, self._dest, self._arrival
+        out, dest, arrival, unreleased = self.out, self._dest, self._arrival, self._unreleased
         release, release_err = self.releases.append, self._release_err.append
         for dv in due:
             f = dv.frame
@@ -124,6 +131,11 @@ class NetemNode(Node):
             except OSError:  # far side not up (ICMP) or buffer full: counted, the run goes on
                 self.count(f"send_errors_{d.label}")
             actual = now_s()
+            q = unreleased[d]
+            while q and q[0][0] < f.seq:
+                arrival.pop((d, q.popleft()[0]), None)  # dropped by the channel
+            if q and q[0][0] == f.seq:
+                q.popleft()
             arrived = arrival.pop((d, f.seq), f.t_offer_s)
             release((d, f.seq, f.t_offer_s, dv.t_s, actual))
             release_err(actual - dv.t_s)
@@ -152,10 +164,10 @@ class NetemNode(Node):
         fates = getattr(self.model, "fates", None)
         if fates is not None and len(fates) >= FATE_CHUNK:
             self._write_fate_part(fates)
-        horizon = self.clock.now_s() - ARRIVAL_HORIZON_S
-        stale = [k for k, t in self._arrival.items() if t < horizon]
-        for k in stale:
-            del self._arrival[k]
+        horizon = self.clock.now_s() - ARRIVAL_HORIZON_S  # a long blackout releases nothing
+        for d, q in zip(Direction, self._unreleased, strict=True):
+            while q and q[0][1] < horizon:
+                self._arrival.pop((d, q.popleft()[0]), None)
 
     def _write_fate_part(self, fates) -> None:
         part = self.run_dir / f"fates{self.tag}.part{len(self._fate_parts):04d}.npz"
