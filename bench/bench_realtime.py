@@ -97,6 +97,13 @@ def rows(duration_s: float = 30.0) -> list[Row]:
                        target="<= 100"))
         out.append(Row(f"{tag}: CPU of the three processes", t["cpu_total_cores"], "cores", "one core", 1.0,
                        target="<= 1"))
+        # No target in the issue, but what a saturated vCPU costs shows here first: ticks sent late
+        # (the cores still compute at the intended instants; the packets leave late).
+        err = t["master"]["send_error_us"]
+        period_us = 1e6 / rate
+        out.append(Row(f"{tag}: master send lateness p99", err["p99"], "us", "one period", period_us))
+        late = t["master"]["late_ticks"] / (rate * duration_s) * 100
+        out.append(Row(f"{tag}: master ticks a period late or more", late, "%", "none", 0.0))
         out.append(Row(f"{tag}: ready after launch", s["ready_s"], "s", "2 s target", 2.0, target="<= 2"))
     # Releases on the precise timer: every packet held 2 ms by the channel, 5 kHz each way.
     s = testbed(5000.0, min(duration_s, 10.0), delay_s=2e-3)

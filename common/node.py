@@ -78,7 +78,7 @@ class Node:
         """The deadline has come (called on the hot thread)."""
 
     def status(self) -> dict[str, Any]:
-        """For the dashboard; called on the shell's thread, so it only reads plain numbers."""
+        """For the dashboard (called on the hot thread, every realtime.status_s)."""
         return {}
 
     def flush(self) -> None:
@@ -122,12 +122,16 @@ class Node:
             hot.add_reader(sock, fn)
         # The three flush at different instants: on one vCPU their flushes would otherwise stack up
         # (each ~0.3 ms at 1 kHz) and make the ticks after them late.
-        hot.every(self.rt.flush_s, self.flush, phase_s=FLUSH_PHASE[self.role] * self.rt.flush_s)
+        phase = FLUSH_PHASE[self.role]
+        hot.every(self.rt.flush_s, self.flush, phase_s=phase * self.rt.flush_s)
+        # The status lines come from the hot thread too. Not from this one: under SCHED_FIFO on a
+        # busy vCPU an ordinary thread holding the GIL is preempted for milliseconds at a time,
+        # and its own hot thread waits for the GIL all along (5 kHz: tick send error p99 was 35 ms,
+        # a third of the ticks late). During the run this thread only waits for the end.
+        hot.every(self.rt.status_s, self._report, phase_s=(phase + 1 / 6) * self.rt.flush_s)
         self._wall0, self._cpu0 = time.monotonic(), time.process_time()
         hot.start(on_exit=self._hot_exited)
-        status = self.loop.create_task(self._status())
         await self._stop.wait()
-        status.cancel()
         hot.stop()
         hot.join()  # re-raises what the hot loop died of
         self.flush()
@@ -157,14 +161,8 @@ class Node:
             raise SystemExit(f"{self.role}: expected START from the orchestrator, got {line.strip()!r}")
         return int(arg)
 
-    async def _status(self) -> None:
-        while True:
-            try:
-                extra = self.status()
-            except RuntimeError:  # a dict the hot thread grew while we read it: next time
-                extra = {}
-            self._say("STAT", {"role": self.role, "t_s": self.clock.now_s(), "rss_kB": rss_kB(), **extra})
-            await asyncio.sleep(self.rt.status_s)
+    def _report(self) -> None:
+        self._say("STAT", {"role": self.role, "t_s": self.clock.now_s(), "rss_kB": rss_kB(), **self.status()})
 
     def _say(self, word: str, data: dict[str, Any]) -> None:
         sys.stdout.write(f"{word} {json.dumps(data, default=_nan_none)}\n")

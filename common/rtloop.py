@@ -192,35 +192,41 @@ def quiet_tick_epoch_ns(not_before_ns: int, period_s: float, slave_phase: float)
     return base + int((1.0 - quiet) * P_ns) % P_ns  # the tick then falls ``quiet`` into a period
 
 
-SCHED_PRIORITY = {"netem": 3, "slave": 2, "master": 2}  # SCHED_FIFO levels: the relay first
+NETEM_FIFO_PRIORITY = 3
 NICE_FALLBACK = {"netem": 0, "slave": 10, "master": 10}  # without the right to real-time scheduling
 
 
 def sched_policy(role: str, priority: str) -> Callable[[], str]:
     """What the hot thread calls on itself before its first wait, returning what it got.
 
-    On one vCPU the netem must run the moment a datagram wakes it, not after the master's tick
-    finishes (one-way latency p50 116 -> 30 us at 5 kHz, measured). ``fifo`` demands SCHED_FIFO
-    (root, CAP_SYS_NICE or an RLIMIT_RTPRIO grant), ``auto`` asks for it and otherwise lowers the
-    master's and slave's hot threads a little with nice, which anyone may do; ``normal`` leaves the
-    scheduler alone. Both calls act on the calling thread only (Linux schedules threads), so the
-    shell's thread stays an ordinary one.
+    On one vCPU the netem must run the moment a datagram wakes it, not after the sender's tick
+    finishes (one-way latency p50 75 -> 29 us at 5 kHz, measured), so its hot thread asks for
+    SCHED_FIFO (root, CAP_SYS_NICE or an RLIMIT_RTPRIO grant). Only the netem's: with the master's
+    and slave's under SCHED_FIFO too, the three used 95 % of their vCPU at 5 kHz, which is the
+    kernel's real-time budget (sched_rt_runtime_us), and the kernel then stopped all three for the
+    remaining 50 ms of every second (measured: tick send error p99 35 ms). Where SCHED_FIFO is
+    refused, ``auto`` lowers the master's and slave's hot threads with nice instead, which anyone
+    may do; ``fifo`` refuses to run; ``normal`` leaves the scheduler alone. Both calls act on the
+    calling thread only (Linux schedules threads), so the shell's thread stays an ordinary one.
     """
 
     def apply() -> str:
         if priority == "normal" or not hasattr(os, "sched_setscheduler"):
             return "normal"
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(SCHED_PRIORITY[role]))
-            return f"fifo:{SCHED_PRIORITY[role]}"
-        except OSError as e:
-            if priority == "fifo":
-                raise ConfigError("realtime.priority", priority,
-                                  f"SCHED_FIFO refused ({e.strerror}); use auto or normal, or grant rtprio") from None
+        if role == "netem":
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(NETEM_FIFO_PRIORITY))
+                return f"fifo:{NETEM_FIFO_PRIORITY}"
+            except OSError as e:
+                if priority == "fifo":
+                    raise ConfigError("realtime.priority", priority, f"SCHED_FIFO refused ({e.strerror}); use "
+                                                                     "auto or normal, or grant rtprio") from None
+                return "normal"
+        if fifo_permitted():
+            return "normal"  # the netem has SCHED_FIFO: it is already ahead of us
         nice = NICE_FALLBACK[role]
-        if nice:
-            with contextlib.suppress(OSError):
-                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), nice)
+        with contextlib.suppress(OSError):
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), nice)
         return f"nice:{nice}"
 
     return apply

@@ -87,7 +87,26 @@ def test_auto_without_fifo_lowers_master_and_slave_only(monkeypatch):
     monkeypatch.setattr(os, "setpriority", lambda which, who, prio: niced.append((who, prio)))
     assert sched_policy("master", "auto")() == f"nice:{NICE_FALLBACK['master']}"
     assert niced == [(threading.get_native_id(), NICE_FALLBACK["master"])]  # this thread, not the process
-    assert sched_policy("netem", "auto")() == "nice:0" and len(niced) == 1
+    assert sched_policy("netem", "auto")() == "normal" and len(niced) == 1
+
+
+def test_with_fifo_only_the_netem_takes_it(monkeypatch):
+    # Master and slave under SCHED_FIFO too would put 95 % of a vCPU in the real-time class at
+    # 5 kHz, and the kernel throttles that: 50 ms of every second with all three stopped.
+    calls: list[tuple[int, int]] = []
+
+    def setscheduler(pid, policy, param):
+        calls.append((policy, param.sched_priority))
+
+    monkeypatch.setattr(os, "sched_setscheduler", setscheduler)
+    monkeypatch.setattr(os, "sched_getscheduler", lambda pid: os.SCHED_OTHER)
+    monkeypatch.setattr(os, "sched_getparam", lambda pid: os.sched_param(0))
+    monkeypatch.setattr(os, "setpriority", lambda *a: pytest.fail("no nice when SCHED_FIFO is there"))
+    assert sched_policy("netem", "auto")() == "fifo:3"
+    assert calls == [(os.SCHED_FIFO, 3)]
+    calls.clear()
+    assert sched_policy("master", "auto")() == "normal" and sched_policy("slave", "fifo")() == "normal"
+    assert all(policy != os.SCHED_FIFO or prio == 1 for policy, prio in calls)  # only the permission probe
 
 
 def test_normal_leaves_the_scheduler_alone(monkeypatch):
