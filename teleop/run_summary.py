@@ -111,12 +111,20 @@ def print_summary(s: dict[str, Any]) -> None:
     rel = n.get("release_error_us") or {}
     c.print(f"timing: master rate {t['master']['achieved_rate_fraction'] * 100:.2f} %  "
             f"slave rate {t['slave']['achieved_rate_fraction'] * 100:.2f} %  "
+            f"ticks a period late {_late_percent(s, 'master'):.1f} % / {_late_percent(s, 'slave'):.1f} %  "
             f"netem release error p50 {rel.get('p50') or 0:.0f} us p99 {rel.get('p99') or 0:.0f} us  "
             f"cpu {t['cpu_total_cores'] * 100:.0f} % of a core")
     cpus = s.get("cpus") or {}
     sched = t.get("scheduling") or {}
     c.print("placement: " + "  ".join(f"{r} vCPU {','.join(map(str, cpus.get(r, []))) or '-'} {sched.get(r) or '-'}"
                                       for r in ("master", "netem", "slave")))
+
+
+def _late_percent(s: dict[str, Any], role: str) -> float:
+    """Share of a side's ticks that found themselves a whole period late (host stalls, or a vCPU
+    that cannot carry the rate: docs/realtime.md)."""
+    t = s["timing"][role]
+    return 100.0 * (t.get("late_ticks") or 0) / max(t.get("sent") or 1, 1)
 
 
 def _merge_netem(first: list[dict], segment_files: list[Path]) -> dict[str, Any]:
