@@ -94,9 +94,7 @@ def _run(coro_fn, port: int, use_uvloop: bool) -> float:
 
         loop = uvloop.new_event_loop()
     else:
-        from common.rtloop import new_event_loop
-
-        loop = new_event_loop()
+        loop = asyncio.new_event_loop()
     try:
         return loop.run_until_complete(coro_fn(port))
     finally:

@@ -30,7 +30,6 @@ from common.rtloop import (
     HotLoop,
     KernelRxStamps,
     check_priority,
-    new_event_loop,
     open_udp,
     sched_policy,
     udp_socket_drops,
@@ -57,7 +56,7 @@ class Node:
         self.counters: dict[str, int] = {}
         self.ports: list[int] = []
         self.readers: list[tuple[Any, Any]] = []  # (socket, callback) the hot loop waits on
-        self.loop = new_event_loop()
+        self.loop = asyncio.new_event_loop()  # the shell's: nothing on it is time-critical
         self.clock = RunClock(time.monotonic_ns())
         self.spin_s = self.rt.spin_us * 1e-6
         self.hot: HotLoop | None = None
@@ -124,10 +123,9 @@ class Node:
         # (each ~0.3 ms at 1 kHz) and make the ticks after them late.
         phase = FLUSH_PHASE[self.role]
         hot.every(self.rt.flush_s, self.flush, phase_s=phase * self.rt.flush_s)
-        # The status lines come from the hot thread too. Not from this one: under SCHED_FIFO on a
-        # busy vCPU an ordinary thread holding the GIL is preempted for milliseconds at a time,
-        # and its own hot thread waits for the GIL all along (5 kHz: tick send error p99 was 35 ms,
-        # a third of the ticks late). During the run this thread only waits for the end.
+        # The status lines come from the hot thread too: it reads what it owns without locks, and
+        # this ordinary-priority thread never holds the GIL while the hot thread wants it (on a
+        # busy vCPU it could be preempted holding it). During the run this thread only waits.
         hot.every(self.rt.status_s, self._report, phase_s=(phase + 1 / 6) * self.rt.flush_s)
         self._wall0, self._cpu0 = time.monotonic(), time.process_time()
         hot.start(on_exit=self._hot_exited)

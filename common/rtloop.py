@@ -17,7 +17,6 @@ what the hot loop owns, so the two share nothing but counters read for the dashb
 
 from __future__ import annotations
 
-import asyncio
 import contextlib
 import ctypes
 import os
@@ -41,11 +40,6 @@ def set_timer_slack_ns(ns: int = 1) -> bool:
         return libc.prctl(PR_SET_TIMERSLACK, ns, 0, 0, 0) == 0
     except (OSError, AttributeError):
         return False
-
-
-def new_event_loop() -> asyncio.AbstractEventLoop:
-    """The shell's loop: nothing on it is time-critical, so the default one."""
-    return asyncio.new_event_loop()
 
 
 SLEEP_CAP_S = 0.02  # longest uninterruptible wait of a hot loop without sockets
