@@ -23,6 +23,7 @@ def run(args: argparse.Namespace) -> int:
     from analysis.sweep import aggregate, markdown_table, run_specs, sweep_specs
     from common.errors import ConfigError
     from common.scenario import load_scenario
+    from master.recording import check_drive
 
     values = [v.strip() for v in args.values.split(",") if v.strip()]
     if not values:
@@ -32,8 +33,8 @@ def run(args: argparse.Namespace) -> int:
     base = list(args.overrides)
     if args.duration is not None:
         base.append(f"duration_s={args.duration}")
-    for v in values:  # fail fast, in this process, on a bad key or value
-        load_scenario(args.scenario, [*base, f"{args.param}={v}"])
+    for v in values:  # fail fast, in this process, on a bad key or value (or replay file)
+        check_drive(load_scenario(args.scenario, [*base, f"{args.param}={v}"]))
     seeds = range(1, args.seeds + 1) if args.seed is None else range(args.seed, args.seed + args.seeds)
     specs = sweep_specs(args.scenario, base, args.param, values, list(seeds))
     if args.json or args.markdown:

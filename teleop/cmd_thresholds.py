@@ -130,6 +130,9 @@ def plan_from_args(args: argparse.Namespace):
         raise ConfigError("--confidence", args.confidence, "expected a level in [0.5, 1)")
     overrides = [*args.overrides, *threshold_overrides(args.index_thresholds)]
     scn = load_scenario(args.scenario, overrides)  # one-line errors here, before any worker starts
+    from master.recording import check_drive
+
+    check_drive(scn)
     loss = LossApplication(args.loss_model, args.burst_len, scn.channel.radio)
     top = loss.max_level()
     if args.levels is None:

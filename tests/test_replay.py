@@ -171,3 +171,14 @@ def test_export_errors_are_one_line(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "mcap.writer", None)  # as if the optional package were missing
     with pytest.raises(TeleopError, match=r"pip install 'teleop-emulator\[mcap\]'"):
         export_mcap(tmp_path, tmp_path / "x.mcap")
+
+
+@pytest.mark.parametrize("cmd", [("sweep", "defaults", "--param", "duration_s", "--values", "1"),
+                                 ("thresholds", "defaults", "--trials", "1")])
+def test_sweep_and_thresholds_check_the_drive_before_any_worker(cmd):
+    bad = ["--set", "operator.source=replay", "--set", "operator.replay.file=data/bridge-sim-strokes.csv",
+           "--set", "master.hand=impedance"]
+    r = subprocess.run([sys.executable, "-m", "teleop", *cmd, *bad], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert r.stderr.strip().splitlines() == [f"teleop {cmd[0]}: error: master.hand = 'impedance': "
+                                             "operator.replay.mode=stimulus needs master.hand=rigid"]
