@@ -38,6 +38,12 @@ def test_three_processes_run_a_lossy_trial_and_leave_a_complete_run_dir(tmp_path
         assert p["lost_in_channel"] + p["received"] + p["lost_outside_channel"] == p["sent"]
     assert set(s["indices"]) == {"ise_x", "iae_x", "mmo_x", "ise_F", "iae_F", "mmo_F"}
     assert s["region"] in ("acceptable", "marginal", "unacceptable")
+    # 1 kHz through a zero-delay channel is well within one vCPU's wake-up budget: all three share one.
+    if s["cpus"] is not None:
+        assert len({tuple(c) for c in s["cpus"].values()}) == 1
+    sched = s["timing"]["scheduling"]
+    assert sched["netem"] in ("fifo:3", "normal") and sched["master"] in ("normal", "nice:10")
+    assert (sched["netem"] == "fifo:3") == (sched["master"] == "normal")  # the fallback is one or the other
     # The traces are parseable and cover the run.
     m = read_columns_csv(tmp_path / "master.csv")
     assert len(m["t_s"]) == 2000 and m["t_s"][-1] == pytest.approx(1.999)
