@@ -11,8 +11,8 @@ deadline is busy-waited.
 Why a thread of its own and not callbacks on the asyncio loop: on these VMs a wake-up is the cost
 (~30 us of CPU each, whatever waits), and one round of asyncio's loop adds ~13 us of Python to
 every wake-up, a datagram callback ~10 us more; at 5 kHz each way that alone is a fifth of a core
-(measured: docs/realtime.md). The shell's loop wakes a few times a second and never touches
-what the hot loop owns, so the two share nothing but counters read for the dashboard.
+(measured: docs/realtime.md). The hot loop also writes the traces and the status lines, so during
+the run the shell's thread only waits for the end and the two share nothing.
 """
 
 from __future__ import annotations
@@ -173,8 +173,8 @@ def quiet_tick_epoch_ns(not_before_ns: int, period_s: float, slave_phase: float)
     CLOCK_MONOTONIC, and on these VMs each tick takes 15-80 us of the CPU it lands on. A master tick
     at t0 + k*P and a slave tick at t0 + (k + slave_phase)*P keep the same phase to the kernel's tick
     whenever P divides it (1 kHz, 5 kHz), so a random epoch either never meets it or meets it on
-    every tick-th packet: at 1 kHz relay residence p99 ranged 67-117 us from run to run, 39-50 us with
-    the kernel's tick placed mid-way through the larger gap between the two sends (measured).
+    every tick-th packet: at 1 kHz relay residence p99 ranged 67-117 us from run to run, mostly 39-54 us
+    with the kernel's tick placed mid-way through the larger gap between the two sends (measured).
     """
     P_ns = max(int(round(period_s * 1e9)), 1)
     busy = 0.2  # of a period after each send: wake-up, tick, relay
@@ -187,7 +187,7 @@ def quiet_tick_epoch_ns(not_before_ns: int, period_s: float, slave_phase: float)
 
 
 NETEM_FIFO_PRIORITY = 3
-NICE_FALLBACK = {"netem": 0, "slave": 10, "master": 10}  # without the right to real-time scheduling
+NICE_FALLBACK = 10  # the master's and slave's hot threads, without the right to real-time scheduling
 
 
 def sched_policy(role: str, priority: str) -> Callable[[], str]:
@@ -218,10 +218,9 @@ def sched_policy(role: str, priority: str) -> Callable[[], str]:
                 return "normal"
         if fifo_permitted():
             return "normal"  # the netem has SCHED_FIFO: it is already ahead of us
-        nice = NICE_FALLBACK[role]
         with contextlib.suppress(OSError):
-            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), nice)
-        return f"nice:{nice}"
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), NICE_FALLBACK)
+        return f"nice:{NICE_FALLBACK}"
 
     return apply
 

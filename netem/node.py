@@ -46,10 +46,11 @@ class NetemNode(Node):
         self._kernel_residence = Samples()
         self._delay = {d: LogHistogram() for d in Direction}  # the model's delays, folded at each flush
         self._fate_parts: list[Path] = []
-        self._arrival: dict[tuple[Direction, int], float] = {}  # kernel arrival of frames in the model
-        # Per direction, the (seq, arrival) of frames offered and not yet released, oldest first. No
-        # model here reorders a direction, so a release also settles every older frame still
-        # listed: the channel dropped it. Memory stays bounded by what is in flight.
+        # Per direction, the (seq, kernel arrival) of frames offered and not yet released, oldest
+        # first. No model here reorders a direction, so a release also settles every older frame
+        # still listed: the channel dropped it. Memory stays bounded by what is in flight (and a
+        # long blackout by ARRIVAL_HORIZON_S); where nothing matches (the seq wrapped) the
+        # read time stands in for the arrival.
         self._unreleased: tuple[deque[tuple[int, float]], deque[tuple[int, float]]] = (deque(), deque())
 
     def end_s(self) -> float:
@@ -77,7 +78,6 @@ class NetemNode(Node):
         src = self.addr[direction]
         label = direction.label
         payload_B = self.scn.traffic.payload_B
-        arrival = self._arrival
         unreleased = self._unreleased[direction].append
         counters = self.counters
         k_received, k_foreign, k_type = f"received_{label}", f"foreign_{label}", f"bad_type_{label}"
@@ -102,8 +102,7 @@ class NetemNode(Node):
                 counters[k_type] = counters.get(k_type, 0) + 1
                 return
             counters[k_received] = counters.get(k_received, 0) + 1
-            arrival[(direction, seq)] = t_arrival = of_ns(t_ns)
-            unreleased((seq, t_arrival))
+            unreleased((seq, of_ns(t_ns)))
             model.offer(Frame(direction, seq, now, payload_B, data), now)
             self.pump()  # a zero-delay frame leaves before the next datagram is read
 
@@ -121,7 +120,7 @@ class NetemNode(Node):
         due = self.model.advance(now_s())
         if not due:
             return
-        out, dest, arrival, unreleased = self.out, self._dest, self._arrival, self._unreleased
+        out, dest, unreleased = self.out, self._dest, self._unreleased
         release, release_err = self.releases.append, self._release_err.append
         for dv in due:
             f = dv.frame
@@ -131,12 +130,11 @@ class NetemNode(Node):
             except OSError:  # far side not up (ICMP) or buffer full: counted, the run goes on
                 self.count(f"send_errors_{d.label}")
             actual = now_s()
-            q = unreleased[d]
+            q, arrived = unreleased[d], f.t_offer_s
             while q and q[0][0] < f.seq:
-                arrival.pop((d, q.popleft()[0]), None)  # dropped by the channel
+                q.popleft()  # dropped by the channel
             if q and q[0][0] == f.seq:
-                q.popleft()
-            arrived = arrival.pop((d, f.seq), f.t_offer_s)
+                arrived = q.popleft()[1]
             release((d, f.seq, f.t_offer_s, dv.t_s, actual))
             release_err(actual - dv.t_s)
             if dv.t_s <= f.t_offer_s:  # zero delay: how long the relay held the datagram
@@ -165,9 +163,9 @@ class NetemNode(Node):
         if fates is not None and len(fates) >= FATE_CHUNK:
             self._write_fate_part(fates)
         horizon = self.clock.now_s() - ARRIVAL_HORIZON_S  # a long blackout releases nothing
-        for d, q in zip(Direction, self._unreleased, strict=True):
+        for q in self._unreleased:
             while q and q[0][1] < horizon:
-                self._arrival.pop((d, q.popleft()[0]), None)
+                q.popleft()
 
     def _write_fate_part(self, fates) -> None:
         part = self.run_dir / f"fates{self.tag}.part{len(self._fate_parts):04d}.npz"

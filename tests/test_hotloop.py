@@ -85,8 +85,8 @@ def test_auto_without_fifo_lowers_master_and_slave_only(monkeypatch):
     monkeypatch.setattr(os, "sched_setscheduler", _refuse)
     niced: list[tuple[int, int]] = []
     monkeypatch.setattr(os, "setpriority", lambda which, who, prio: niced.append((who, prio)))
-    assert sched_policy("master", "auto")() == f"nice:{NICE_FALLBACK['master']}"
-    assert niced == [(threading.get_native_id(), NICE_FALLBACK["master"])]  # this thread, not the process
+    assert sched_policy("master", "auto")() == f"nice:{NICE_FALLBACK}"
+    assert niced == [(threading.get_native_id(), NICE_FALLBACK)]  # this thread, not the process
     assert sched_policy("netem", "auto")() == "normal" and len(niced) == 1
 
 
