@@ -43,6 +43,7 @@ def set_timer_slack_ns(ns: int = 1) -> bool:
 
 
 SLEEP_CAP_S = 0.02  # longest uninterruptible wait of a hot loop without sockets
+STUCK_DEADLINE_CALLS = 1000  # one deadline served this many times over is a bug, not a burst
 
 
 class HotLoop:
@@ -128,12 +129,20 @@ class HotLoop:
         # (~4 us less CPU per wake-up than select, measured); it is cut to SLEEP_CAP_S so that a
         # stop() is still seen promptly.
         sockets = bool(readers)
+        last_nd, repeats = None, 0
         while not self._stopping:
             now = clock.now_s()
             if now >= end_s:
                 return
             nd = self.next_deadline()
             if nd is not None and now >= nd - spin_s:  # deadlines first: housekeeping can wait
+                # A core whose deadline does not move after it was served would spin this thread
+                # forever, under SCHED_FIFO starving its vCPU: fail loudly instead.
+                repeats = repeats + 1 if nd == last_nd else 0
+                if repeats > STUCK_DEADLINE_CALLS:
+                    raise RuntimeError(f"hot loop: the deadline at {nd:.6f} s stays due after "
+                                       f"{STUCK_DEADLINE_CALLS} calls (a core that does not advance)")
+                last_nd = nd
                 target_ns = clock.t0_ns + int(nd * 1e9)
                 while monotonic_ns() < target_ns:
                     pass

@@ -173,8 +173,7 @@ class NetemNode(Node):
         self._fate_parts.append(part)
 
     def finish(self) -> dict[str, Any]:
-        self.flush()
-        self.releases.close()
+        self.releases.close()  # the shell has flushed everything just before
         for sock in self.out:
             sock.close()
         fates = getattr(self.model, "fates", None)

@@ -93,6 +93,18 @@ def placement_cpus(rt, rate_hz: float, on_arrival: bool = True) -> dict[str, set
     return {"master": {cpus[0]}, "slave": {cpus[0]}, "netem": {cpus[1]}}
 
 
+def placement_warning(scn) -> str | None:
+    """A forced ``shared`` placement beyond the wake-up budget: the one vCPU will not keep up."""
+    from netem.channel_sim import releases_on_arrival
+
+    rt = scn.realtime
+    wakeups = wakeups_per_s(scn.traffic.rate_hz, releases_on_arrival(scn.channel))
+    if rt.placement == "shared" and wakeups > rt.shared_max_wakeups:
+        return (f"realtime.placement=shared: {wakeups:.0f} wake-ups/s on one vCPU, more than "
+                f"realtime.shared_max_wakeups={rt.shared_max_wakeups:.0f}; expect ticks to fall behind")
+    return None
+
+
 class _Child:
     def __init__(self, role: str, argv: list[str], lines: queue.Queue, cpus: set[int] | None = None) -> None:
         self.role = role
@@ -149,7 +161,7 @@ def run_realtime(scenario: str, overrides: list[str] | tuple[str, ...] = (), see
     run_dir = out_dir or Path("runs") / f"{scn.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "scenario.json").write_text(json.dumps(to_plain(scn), indent=2) + "\n")
-    warning = saturation_warning(scn.channel, scn.traffic.rate_hz)
+    warning = saturation_warning(scn.channel, scn.traffic.rate_hz) or placement_warning(scn)
     log = (lambda msg: None) if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
     if warning:
         log(f"warning: {warning}")

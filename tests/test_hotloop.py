@@ -16,7 +16,7 @@ from common.rtloop import KERNEL_TICK_LCM_NS, NICE_FALLBACK, HotLoop, quiet_tick
 from common.rtparams import RealtimeParams
 from common.scenario import load_scenario
 from netem.channel_sim import releases_on_arrival
-from teleop.cmd_run import placement_cpus, wakeups_per_s
+from teleop.cmd_run import placement_cpus, placement_warning, wakeups_per_s
 
 
 def _tick_phase(t0_ns: int, period_s: float) -> float:
@@ -173,3 +173,21 @@ def test_what_the_hot_thread_dies_of_is_raised_by_join():
     assert done.wait(5)
     with pytest.raises(RuntimeError, match="core bug"):
         hot.join()
+
+
+def test_a_deadline_that_never_moves_fails_instead_of_spinning():
+    clock = RunClock(time.monotonic_ns())
+    calls: list[int] = []
+    hot = HotLoop(clock, 0.0, 5.0, lambda: 0.0, lambda: calls.append(1))  # served, but still due
+    with pytest.raises(RuntimeError, match="stays due"):
+        hot.run()
+    assert len(calls) == 1001
+
+
+def test_forcing_one_vcpu_past_the_budget_is_warned_about():
+    over = load_scenario("S3", ["traffic.rate_hz=5000", "channel.model=delay", "channel.delay_s=0.002",
+                                "realtime.placement=shared"])
+    assert "30000 wake-ups/s" in placement_warning(over)
+    assert placement_warning(load_scenario("S3", ["traffic.rate_hz=5000", "realtime.placement=shared"])) is None
+    assert placement_warning(load_scenario("S3", ["traffic.rate_hz=5000", "channel.model=delay",
+                                                  "channel.delay_s=0.002"])) is None  # auto spreads instead
