@@ -319,10 +319,10 @@ def configured_loss(cfg: Any, t_s: np.ndarray) -> np.ndarray:
         return out / 2.0
     if cfg.model in ("phy", "retry"):
         from netem.models.phy import RadioTimeline
+        from netem.models.retry import app_loss
 
-        radio = RadioTimeline(cfg.radio, cfg.schedule)
-        p = np.full_like(t_s, float(radio.frame_loss(0.0))) if radio.static else np.asarray(radio.frame_loss(t_s))
-        return p ** cfg.mac.retry_limit() if cfg.model == "retry" else p
+        p = np.asarray(RadioTimeline(cfg.radio, cfg.schedule).frame_loss(t_s))
+        return np.asarray(app_loss(p, cfg.mac)) if cfg.model == "retry" else p
     if cfg.model == "burst":
         sched = cfg.schedule
         b = cfg.burst

@@ -175,13 +175,12 @@ def analytic(cfg: ChannelConfig, t_offer_s: np.ndarray) -> dict[str, float]:
         from netem.models.phy import RadioTimeline
 
         radio = RadioTimeline(cfg.radio, cfg.schedule)
-        if radio.static or len(t_offer_s) == 0:
-            p = np.full(max(len(t_offer_s), 1), float(radio.frame_loss(0.0)))
-        else:
-            p = np.asarray(radio.frame_loss(t_offer_s))
+        p = np.asarray(radio.frame_loss(t_offer_s if len(t_offer_s) else np.zeros(1)))
         out["eq5_frame_loss"] = float(p.mean())
         if cfg.model in MAC_MODELS:
-            out["eq5_after_retries"] = float((p ** cfg.mac.retry_limit()).mean())
+            from netem.models.retry import app_loss
+
+            out["eq5_after_retries"] = float(np.mean(app_loss(p, cfg.mac)))
     elif cfg.model == "burst":
         from netem.models.burst import mean_burst_length, stationary_loss
 

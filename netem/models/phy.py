@@ -15,7 +15,7 @@ import numpy as np
 from netem.config import ChannelConfig, RadioParams
 from netem.link import Direction, Frame
 from netem.models.simple import PerPacketLossChannel
-from netem.propagation import C_M_PER_S, drop_probability, mean_rx_dbm
+from netem.propagation import drop_probability, mean_rx_dbm
 from netem.schedule import Schedule
 
 
@@ -46,14 +46,14 @@ class RadioTimeline:
         return mean, v("sigma_dB"), v("pmin_dBm"), v("cs_dBm"), d
 
     def frame_loss(self, t_s: float | np.ndarray) -> float | np.ndarray:
-        """Eq. 5 per-frame drop probability at time(s) ``t_s``."""
+        """Eq. 5 per-frame drop probability at time(s) ``t_s`` (an array gives an array)."""
         if np.ndim(t_s) == 0:
             mean, sigma, rx, _cs, _d = self.at(float(t_s))
             return float(drop_probability(mean, rx, sigma))
-        return np.array([self.frame_loss(float(t)) for t in np.asarray(t_s)])
-
-    def propagation_s(self, t_s: float) -> float:
-        return self.at(t_s)[4] / C_M_PER_S
+        t = np.asarray(t_s, dtype=float)
+        if self.static:  # one value for every instant: no per-element evaluation
+            return np.full(t.shape, self.frame_loss(0.0))
+        return np.array([self.frame_loss(float(x)) for x in t])
 
 
 class PhyChannel(PerPacketLossChannel):

@@ -201,6 +201,6 @@ def mean_service_s(mac: MacParams, d_m: float, p_frame: float) -> float:
     return total
 
 
-def app_loss(p_frame: float, mac: MacParams) -> float:
+def app_loss(p_frame: float | np.ndarray, mac: MacParams) -> float | np.ndarray:
     """Loss the application sees without queue drops: every one of the R DATA copies lost."""
     return p_frame ** mac.retry_limit()
