@@ -93,12 +93,9 @@ def placement_cpus(rt, rate_hz: float, on_arrival: bool = True) -> dict[str, set
     return {"master": {cpus[0]}, "slave": {cpus[0]}, "netem": {cpus[1]}}
 
 
-def placement_warning(scn) -> str | None:
+def placement_warning(rt, rate_hz: float, on_arrival: bool) -> str | None:
     """A forced ``shared`` placement beyond the wake-up budget: the one vCPU will not keep up."""
-    from netem.channel_sim import releases_on_arrival
-
-    rt = scn.realtime
-    wakeups = wakeups_per_s(scn.traffic.rate_hz, releases_on_arrival(scn.channel))
+    wakeups = wakeups_per_s(rate_hz, on_arrival)
     if rt.placement == "shared" and wakeups > rt.shared_max_wakeups:
         return (f"realtime.placement=shared: {wakeups:.0f} wake-ups/s on one vCPU, more than "
                 f"realtime.shared_max_wakeups={rt.shared_max_wakeups:.0f}; expect ticks to fall behind")
@@ -161,7 +158,9 @@ def run_realtime(scenario: str, overrides: list[str] | tuple[str, ...] = (), see
     run_dir = out_dir or Path("runs") / f"{scn.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "scenario.json").write_text(json.dumps(to_plain(scn), indent=2) + "\n")
-    warning = saturation_warning(scn.channel, scn.traffic.rate_hz) or placement_warning(scn)
+    on_arrival = releases_on_arrival(scn.channel)  # how often the netem wakes: decides placement
+    warning = (saturation_warning(scn.channel, scn.traffic.rate_hz)
+               or placement_warning(scn.realtime, scn.traffic.rate_hz, on_arrival))
     log = (lambda msg: None) if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
     if warning:
         log(f"warning: {warning}")
@@ -171,7 +170,7 @@ def run_realtime(scenario: str, overrides: list[str] | tuple[str, ...] = (), see
               "--run-dir", str(run_dir), "--orchestrated"]
     lines: queue.Queue = queue.Queue()
     t_launch = time.monotonic()
-    cpus = placement_cpus(scn.realtime, scn.traffic.rate_hz, releases_on_arrival(scn.channel))
+    cpus = placement_cpus(scn.realtime, scn.traffic.rate_hz, on_arrival)
     children = {r: _Child(r, [*base, r, *common], lines, cpus[r] if cpus else None) for r in ROLES}
     stats: dict[str, dict] = {}
     retired: list[_Child] = []  # netem processes that died and were replaced

@@ -185,9 +185,11 @@ def test_a_deadline_that_never_moves_fails_instead_of_spinning():
 
 
 def test_forcing_one_vcpu_past_the_budget_is_warned_about():
-    over = load_scenario("S3", ["traffic.rate_hz=5000", "channel.model=delay", "channel.delay_s=0.002",
-                                "realtime.placement=shared"])
-    assert "30000 wake-ups/s" in placement_warning(over)
-    assert placement_warning(load_scenario("S3", ["traffic.rate_hz=5000", "realtime.placement=shared"])) is None
-    assert placement_warning(load_scenario("S3", ["traffic.rate_hz=5000", "channel.model=delay",
-                                                  "channel.delay_s=0.002"])) is None  # auto spreads instead
+    def warning(overrides: list[str]) -> str | None:
+        scn = load_scenario("S3", overrides)
+        return placement_warning(scn.realtime, scn.traffic.rate_hz, releases_on_arrival(scn.channel))
+
+    assert "30000 wake-ups/s" in warning(["traffic.rate_hz=5000", "channel.model=delay", "channel.delay_s=0.002",
+                                          "realtime.placement=shared"])
+    assert warning(["traffic.rate_hz=5000", "realtime.placement=shared"]) is None
+    assert warning(["traffic.rate_hz=5000", "channel.model=delay", "channel.delay_s=0.002"]) is None  # auto spreads
