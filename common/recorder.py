@@ -30,10 +30,6 @@ class CsvRecorder:
     def append(self, row: tuple) -> None:
         self._lines.append(self._fmt % row)
 
-    def extend(self, rows: list[tuple]) -> None:
-        fmt = self._fmt
-        self._lines.extend([fmt % r for r in rows])
-
     def flush(self) -> None:
         if self._lines:
             self._fh.write("".join(self._lines))
