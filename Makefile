@@ -3,6 +3,7 @@ PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
+KERNEL := $(VENV)/.dcf-kernel-stamp
 SCENARIO ?= S3
 ARGS ?=
 
@@ -12,45 +13,54 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e '.[dev]'
+	@# an editable install leaves the checkout's modules uncompiled; where PYTHONDONTWRITEBYTECODE
+	@# is set, every command would compile them again (~50 ms of each start-up)
+	$(BIN)/python -m compileall -q common master slave netem testbed analysis teleop >/dev/null
 	touch $(STAMP)
 
-venv: $(STAMP)
+# The dcf kernel built ahead of time (netem/models/dcf_kernel.py says why), again whenever its
+# source changes; without a C compiler it says so and the JIT runs.
+$(KERNEL): $(STAMP) netem/models/dcf_core.py
+	$(BIN)/python -m netem.models.dcf_build
+	touch $(KERNEL)
+
+venv: $(KERNEL)
 
 ## run: the real-time testbed (three UDP processes) on one scenario, default S3
-run: $(STAMP)
+run: $(KERNEL)
 	$(BIN)/teleop run $(SCENARIO) $(ARGS)
 
 ## sim: the same scenario in virtual time (faster than real time)
-sim: $(STAMP)
+sim: $(KERNEL)
 	$(BIN)/teleop sim $(SCENARIO) $(ARGS)
 
 ## test: the fast suite (what CI runs)
-test: $(STAMP)
+test: $(KERNEL)
 	$(BIN)/pytest -q -m "not slow"
 
 ## test-all: everything, slow tests included
-test-all: $(STAMP)
+test-all: $(KERNEL)
 	$(BIN)/pytest -q
 
-lint: $(STAMP)
+lint: $(KERNEL)
 	$(BIN)/ruff check .
 	$(BIN)/mypy common master slave netem testbed analysis teleop bench tools
 
 ## bench: every benchmark, as ratios against baselines measured in the same run (~15 min: the
 ## soak runs 10 min; `make bench SOAK_S=60` for a shorter one)
-bench: $(STAMP)
+bench: $(KERNEL)
 	$(BIN)/pip install --quiet -e '.[dev,bench]'
 	$(BIN)/python -m bench
 
 ## validate-ns2: cross-validate the dcf model against NS2 2.35 (installs the Debian ns2 package if
 ## `ns` is missing) and write the comparison table into docs/ns2-validation.md
 .PHONY: validate-ns2
-validate-ns2: $(STAMP)
+validate-ns2: $(KERNEL)
 	@command -v ns >/dev/null 2>&1 || (apt-get update && apt-get install -y ns2)
 	$(BIN)/teleop ns2 validate --doc docs/ns2-validation.md
 
 ## paper: the report that puts every number the paper quotes next to the tool's (docs/paper-report.md)
-paper: $(STAMP)
+paper: $(KERNEL)
 	$(BIN)/teleop paper --out docs
 
 clean:

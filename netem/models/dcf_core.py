@@ -51,7 +51,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from netem.models.dcf_kernel import AOT, jit_decorator
+
+njit = jit_decorator()  # numba's, or as written when the ahead-of-time build runs (dcf_kernel)
 
 # --- the layout helper --------------------------------------------------------------------------
 
@@ -371,7 +374,7 @@ class DcfState:
         self.gf[GF_LB] = INF
 
     def run(self, t_end: float, t_radio: float, n_in: int) -> int:
-        return run(t_end, t_radio, n_in, self.fbuf, self.ibuf, self.in_t, self.in_i)
+        return _KERNEL(t_end, t_radio, n_in, self.fbuf, self.ibuf, self.in_t, self.in_i)
 
 
 # --- small helpers (NS2 inline functions) -------------------------------------------------------
@@ -987,3 +990,6 @@ def _recv_ack(s, I, F):
     _frame_done(s, OC_DELIVERED if I[SI + s * N_SI + S_TX_DELIVERED] else OC_COLLISION, I, F)
     _backoff_start(s, 0.0, I, F)  # backoff before sending again
     _tx_resume(s, I, F)
+
+
+_KERNEL = AOT.run if AOT is not None else run  # `DcfState.run` calls this one

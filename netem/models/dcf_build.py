@@ -1,0 +1,61 @@
+"""Build the ``dcf`` kernel ahead of time: ``python -m netem.models.dcf_build [--out DIR]``.
+
+``make`` runs this once after installing (netem/models/dcf_kernel.py says why). It exports
+``dcf_core.run`` with the argument types `DcfState.run` passes, and the source digest that
+`dcf_kernel` checks before using the build. Without numba's AOT compiler or a C compiler it says so
+in one line and exits 0: the JIT then runs, slower to start and otherwise the same.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+from netem.models import dcf_kernel
+
+# F, I, in_t, in_i as DcfState allocates them (C-contiguous); the status code back
+RUN_SIGNATURE = "i8(f8, f8, i8, f8[::1], i8[::1], f8[::1], i8[:, ::1])"
+
+
+def build(out_dir: Path) -> Path:
+    os.environ[dcf_kernel.FORCE_JIT_ENV] = "jit"  # compile from the njit functions, never a stale build
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # numba.pycc announces its own future deprecation
+        from numba.pycc import CC
+    from netem.models import dcf_core
+
+    digest = dcf_kernel.source_digest()
+    cc = CC(dcf_kernel.MODULE)
+    cc.output_dir = str(out_dir)
+    cc.target_cpu = "host"  # what the JIT compiles for, so both builds do the same arithmetic
+    cc.export("run", RUN_SIGNATURE)(dcf_core.run.py_func)
+
+    def source_digest() -> int:
+        return digest  # a closure constant: numba freezes it into the module
+
+    cc.export("source_digest", "i8()")(source_digest)
+    cc.compile()
+    return out_dir
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m netem.models.dcf_build", description=__doc__.splitlines()[0])
+    p.add_argument("--out", type=Path, default=dcf_kernel.SOURCE.parent, help="where the extension goes")
+    args = p.parse_args(argv)
+    t0 = time.perf_counter()
+    try:
+        build(args.out)
+    except Exception as e:  # no pycc in this numba, no C compiler, ...: the JIT still works
+        print(f"dcf kernel: no ahead-of-time build ({type(e).__name__}: {e}); the JIT will run", file=sys.stderr)
+        return 0
+    print(f"dcf kernel: built ahead of time in {time.perf_counter() - t0:.1f} s ({args.out})", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
