@@ -24,26 +24,31 @@ from typing import Any, NoReturn
 from common.errors import TeleopError
 
 # Each module defines register(subparsers) -> None, adding a parser with set_defaults(func=...).
-COMMAND_MODULES = (
-    "teleop.cmd_sim",
-    "teleop.cmd_scenarios",
-    "teleop.cmd_sweep",
-    "teleop.cmd_nodes",
-    "teleop.cmd_run",
-    "teleop.cmd_channel",
-    "teleop.cmd_ns2",
-    "teleop.cmd_thresholds",
-    "teleop.cmd_charts",
-    "teleop.cmd_advise",
-    "teleop.cmd_validate",
-    "teleop.cmd_fit",
-    "teleop.cmd_paper",
-    "teleop.cmd_bridge_sim",
-    "teleop.cmd_export",
-    "teleop.cmd_plot",
-    "teleop.cmd_compare",
-    "teleop.cmd_config",
-)
+# Keyed by the command it registers, so that `teleop NAME ...` imports only NAME's module: the
+# others' imports are start-up a user waits for (issue 12: `teleop channel` against `ns`).
+COMMANDS = {
+    "sim": "teleop.cmd_sim",
+    "scenarios": "teleop.cmd_scenarios",
+    "sweep": "teleop.cmd_sweep",
+    "master": "teleop.cmd_nodes",
+    "netem": "teleop.cmd_nodes",
+    "slave": "teleop.cmd_nodes",
+    "run": "teleop.cmd_run",
+    "channel": "teleop.cmd_channel",
+    "ns2": "teleop.cmd_ns2",
+    "thresholds": "teleop.cmd_thresholds",
+    "charts": "teleop.cmd_charts",
+    "advise": "teleop.cmd_advise",
+    "validate": "teleop.cmd_validate",
+    "fit": "teleop.cmd_fit",
+    "paper": "teleop.cmd_paper",
+    "bridge-sim": "teleop.cmd_bridge_sim",
+    "export": "teleop.cmd_export",
+    "plot": "teleop.cmd_plot",
+    "compare": "teleop.cmd_compare",
+    "config": "teleop.cmd_config",
+}
+COMMAND_MODULES = tuple(dict.fromkeys(COMMANDS.values()))
 
 #: an example for every subcommand's --help (those that define their own epilog keep it)
 EXAMPLES = {
@@ -195,12 +200,13 @@ class OneLineParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The whole parser, or (``command`` given) the one with only that command's module imported."""
     parser = OneLineParser(prog="teleop", description="Wireless bilateral teleoperation emulator")
     parser.add_argument("--version", action=_VersionAction)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=OneLineParser)
     sub.required = True
-    for name in COMMAND_MODULES:
+    for name in (COMMANDS[command],) if command in COMMANDS else COMMAND_MODULES:
         importlib.import_module(name).register(sub)
     for name, p in sub.choices.items():
         if not p.epilog and name in EXAMPLES:
@@ -214,8 +220,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _command_named(argv: Sequence[str]) -> str | None:
+    """The command a command line names (its first word), when it is one; else None."""
+    return argv[0] if argv and argv[0] in COMMANDS else None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    completing = argv is None and "_ARGCOMPLETE" in os.environ
+    words = sys.argv[1:] if argv is None else argv
+    parser = build_parser(None if completing else _command_named(words))
     if argv is None:
         _complete(parser)
     args = parser.parse_args(argv)
