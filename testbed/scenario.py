@@ -34,9 +34,11 @@ from netem.schedule import model_reads, reads_list
 from slave.params import PlantParams
 from testbed.indices import IndexParams
 
+_SafeLoader: type = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml's when built with it: ~5x faster
 
-class _Loader(yaml.SafeLoader):
-    """SafeLoader that reads ``17.2e6`` as a number: YAML 1.2 floats (PyYAML is YAML 1.1)."""
+
+class _Loader(_SafeLoader):
+    """A safe loader that reads ``17.2e6`` as a number: YAML 1.2 floats (PyYAML is YAML 1.1)."""
 
 
 _Loader.add_implicit_resolver(
