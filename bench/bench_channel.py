@@ -4,8 +4,8 @@ Each configuration is a netem.ns2 validation case (a list of ``teleop channel`` 
 traffic, seed 1). Three times per configuration, best of ``repeats``:
 
 - NS2: the ``ns`` process on the generated script, start-up included (trace parsing not counted);
-- the whole command: ``python -m teleop channel <options> --json`` as a new process, start-up,
-  imports and numba's cache load included -- what a user waits for;
+- the whole command: ``teleop channel <options> --json`` as a new process, start-up, imports and
+  the kernel's load included -- what a user waits for;
 - the model alone: the command's own ``run_s`` (the offers and the drain, the kernel loaded), run
   in this process through the command's function.
 
@@ -19,6 +19,7 @@ import json
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 from bench.report import Row
 
@@ -26,10 +27,16 @@ CASES = ("paper-2w-1k-25m", "paper-2w-5k-30m", "paper-1w-1k-50m")
 DURATION_S = 10.0
 
 
+def _teleop() -> list[str]:
+    """The ``teleop`` script a user types (beside this interpreter), else ``python -m teleop``
+    (~30 ms slower: runpy)."""
+    script = Path(sys.executable).with_name("teleop")
+    return [str(script)] if script.exists() else [sys.executable, "-m", "teleop"]
+
+
 def _whole_command(argv: list[str]) -> tuple[float, dict]:
     t0 = time.perf_counter()
-    p = subprocess.run([sys.executable, "-m", "teleop", "channel", *argv, "--json"], capture_output=True,
-                       text=True, check=True)
+    p = subprocess.run([*_teleop(), "channel", *argv, "--json"], capture_output=True, text=True, check=True)
     return time.perf_counter() - t0, json.loads(p.stdout)
 
 
@@ -49,18 +56,20 @@ def measure(repeats: int = 3, duration_s: float = DURATION_S) -> list[dict]:
         setup = case.setup(cmd, 1, duration_s)
         ns_w, whole, load, model = [], [], [], []
         packets = 0
+        kernel = None
         for _ in range(repeats):
             if have_ns:
                 ns_w.append(run_ns2(setup).wall_s)
             w, s = _whole_command(argv)
             whole.append(w)
             load.append(s["load_s"])
+            kernel = s.get("kernel")
             r = compare.run_command(case, cmd, 1, duration_s)
             model.append(r.run_s)
             packets = sum(d.sent for d in r.dirs.values())
         out.append({"case": name, "command": case.command, "packets": packets,
                     "ns2_s": min(ns_w) if ns_w else None, "command_s": min(whole), "load_s": min(load),
-                    "model_s": min(model)})
+                    "model_s": min(model), "kernel": kernel})
     return out
 
 
