@@ -10,18 +10,25 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import sys
+import tempfile
 import time
 from pathlib import Path
 
-from netem.models import dcf_kernel
+# Before dcf_kernel is imported: the build compiles the njit functions, so they must be numba's,
+# not the as-written ones an existing build would leave (dcf_kernel.jit_decorator).
+os.environ["TELEOP_DCF_KERNEL"] = "jit"
+
+from netem.models import dcf_kernel  # noqa: E402
 
 # F, I, in_t, in_i as DcfState allocates them (C-contiguous); the status code back
 RUN_SIGNATURE = "i8(f8, f8, i8, f8[::1], i8[::1], f8[::1], i8[:, ::1])"
 
 
 def build(out_dir: Path) -> Path:
-    os.environ[dcf_kernel.FORCE_JIT_ENV] = "jit"  # compile from the njit functions, never a stale build
+    if dcf_kernel.AOT is not None:
+        raise RuntimeError("dcf_core was imported with the ahead-of-time build in use; run this module alone")
     import warnings
 
     with warnings.catch_warnings():
@@ -31,7 +38,8 @@ def build(out_dir: Path) -> Path:
 
     digest = dcf_kernel.source_digest()
     cc = CC(dcf_kernel.MODULE)
-    cc.output_dir = str(out_dir)
+    tmp = Path(tempfile.mkdtemp(prefix=".dcf-build-", dir=out_dir))
+    cc.output_dir = str(tmp)
     cc.target_cpu = "host"  # what the JIT compiles for, so both builds do the same arithmetic
     cc.export("run", RUN_SIGNATURE)(dcf_core.run.py_func)
 
@@ -39,7 +47,12 @@ def build(out_dir: Path) -> Path:
         return digest  # a closure constant: numba freezes it into the module
 
     cc.export("source_digest", "i8()")(source_digest)
-    cc.compile()
+    try:
+        cc.compile()
+        for built in tmp.iterdir():  # renamed into place: a process using the old build keeps its file
+            os.replace(built, out_dir / built.name)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
     return out_dir
 
 
