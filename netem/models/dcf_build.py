@@ -3,7 +3,8 @@
 ``make`` runs this once after installing (netem/models/dcf_kernel.py says why). It exports
 ``dcf_core.run`` with the argument types `DcfState.run` passes, and the source digest that
 `dcf_kernel` checks before using the build. Without numba's AOT compiler or a C compiler it says so
-in one line and exits 0: the JIT then runs, slower to start and otherwise the same.
+in one line and exits 0: the JIT then runs, slower to start and otherwise the same. Any other
+failure is a bug and exits non-zero, so that ``make`` stops on it.
 """
 
 from __future__ import annotations
@@ -56,16 +57,31 @@ def build(out_dir: Path) -> Path:
     return out_dir
 
 
+def _missing_tool() -> str | None:
+    """What the build needs and this machine lacks (None: nothing)."""
+    import warnings
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            import numba.pycc  # noqa: F401
+    except ImportError:
+        return "this numba has no numba.pycc"
+    if not any(shutil.which(c) for c in (os.environ.get("CC", "cc"), "cc", "gcc")):
+        return "no C compiler (cc, gcc)"
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m netem.models.dcf_build", description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=dcf_kernel.SOURCE.parent, help="where the extension goes")
     args = p.parse_args(argv)
     t0 = time.perf_counter()
-    try:
-        build(args.out)
-    except Exception as e:  # no pycc in this numba, no C compiler, ...: the JIT still works
-        print(f"dcf kernel: no ahead-of-time build ({type(e).__name__}: {e}); the JIT will run", file=sys.stderr)
+    missing = _missing_tool()
+    if missing:  # the JIT still works: slower to start, the same fates
+        print(f"dcf kernel: no ahead-of-time build ({missing}); the JIT will run", file=sys.stderr)
         return 0
+    build(args.out)  # anything else is a bug, and make stops on it
     print(f"dcf kernel: built ahead of time in {time.perf_counter() - t0:.1f} s ({args.out})", file=sys.stderr)
     return 0
 
