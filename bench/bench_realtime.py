@@ -59,12 +59,12 @@ def udp_hop_baseline(n: int = 3000) -> float:
         stop_echo(p, port)
 
 
-def testbed(rate_hz: float, duration_s: float, delay_s: float = 0.0) -> dict:
+def testbed(rate_hz: float, duration_s: float, delay_s: float = 0.0, extra: tuple[str, ...] = ()) -> dict:
     from testbed.realtime import run_realtime
 
     model = ["channel.model=delay", f"channel.delay_s={delay_s}"] if delay_s else ["channel.model=ideal"]
     with tempfile.TemporaryDirectory() as d:
-        return run_realtime("S3", [*model, f"traffic.rate_hz={rate_hz}",
+        return run_realtime("S3", [*model, *extra, f"traffic.rate_hz={rate_hz}",
                                    "realtime.master_port=47301", "realtime.netem_master_port=47302",
                                    "realtime.netem_slave_port=47303", "realtime.slave_port=47304"],
                             duration_s=duration_s, out_dir=Path(d))
@@ -76,10 +76,12 @@ def rows(duration_s: float = 30.0) -> list[Row]:
     hop_p50 = udp_hop_baseline()
     out = [Row("host noise: time lost by a spinning thread", noise["lost_fraction"] * 100, "%", "none", 0.0),
            Row("host noise: stalls > 1 ms", noise["gaps_over_1ms_per_s"], "/s", "none", 0.0)]
-    for rate in (1000.0, 5000.0):
-        s = testbed(rate, duration_s)
+    # The default (receivers wait for packet fates: the run may fall behind the clock, never away
+    # from the twin), and at 5 kHz the transport alone (no waits), to show which one costs the time.
+    for rate, extra in ((1000.0, ()), (5000.0, ()), (5000.0, ("realtime.wait_budget_ms=0",))):
+        s = testbed(rate, duration_s, extra=extra)
         t = s["timing"]
-        tag = f"{rate / 1000:g} kHz"
+        tag = f"{rate / 1000:g} kHz" + (", no fate waits" if extra else "")
         rate_frac = min(t["master"]["achieved_rate_fraction"], t["slave"]["achieved_rate_fraction"])
         out.append(Row(f"{tag}: achieved send rate (worse side)", rate_frac * 100, "%", "target rate", 100.0,
                        target=">= 99.8"))
@@ -103,7 +105,8 @@ def rows(duration_s: float = 30.0) -> list[Row]:
         period_us = 1e6 / rate
         out.append(Row(f"{tag}: master send lateness p99", err["p99"], "us", "one period", period_us))
         late = t["master"]["late_ticks"] / (rate * duration_s) * 100
-        out.append(Row(f"{tag}: master ticks a period late or more", late, "%", "none", 0.0))
+        out.append(Row(f"{tag}: master ticks a period late or more", late, "%", "none", 0.0,
+                       target="< 1" if rate == 5000.0 else ""))
         out.append(Row(f"{tag}: ready after launch", s["ready_s"], "s", "2 s target", 2.0, target="<= 2"))
     # Releases on the precise timer: every packet held 2 ms by the channel, 5 kHz each way.
     s = testbed(5000.0, min(duration_s, 10.0), delay_s=2e-3)

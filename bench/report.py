@@ -17,7 +17,7 @@ class Row:
     unit: str
     baseline_name: str
     baseline: float
-    target: str = ""  # on the measured value, in its unit: ">= 100", "<= 50"
+    target: str = ""  # on the measured value, in its unit: ">= 100", "<= 50", "< 1"
     ratio: float | None = None  # measured / baseline unless given
     ok: bool | None = None
 
@@ -27,7 +27,7 @@ class Row:
         if self.ok is None and self.target:
             op, _, num = self.target.partition(" ")
             x = float(num)
-            self.ok = {">=": self.measured >= x, "<=": self.measured <= x}.get(op)
+            self.ok = {">=": self.measured >= x, "<=": self.measured <= x, "<": self.measured < x}.get(op)
 
 
 def print_table(rows: list[Row]) -> None:
