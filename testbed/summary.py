@@ -236,7 +236,7 @@ def validity(s: dict[str, Any], scn: Scenario) -> dict[str, Any]:
             ms, at = w["duration_s"] * 1e3, w["start_s"]
             if w["role"] == "netem":
                 reasons.append(f"the netem released frames up to {ms:.0f} ms late from {at:.2f} s")
-            elif w["entries"] * period <= 1.5 * w["duration_s"]:  # one stall, then a quick catch-up
+            elif _descheduled(w, period):
                 reasons.append(f"the {w['role']} was descheduled for {ms:.0f} ms at {at:.2f} s")
             else:  # the host could not carry the rate: the schedule slipped over many ticks
                 reasons.append(f"the {w['role']} fell up to {ms:.0f} ms behind its schedule over "
@@ -286,16 +286,32 @@ def _host_late(run_dir: Path) -> dict[str, Any]:
     return out
 
 
+def _descheduled(w: dict[str, Any], period_s: float) -> bool:
+    """Whether a stall window is one long pause (then a catch-up), not a schedule slipping tick by
+    tick. Summaries written before ``gap_s`` existed: a window spanning few ticks for its lateness."""
+    if "gap_s" in w:
+        return w["gap_s"] >= 0.5 * w["duration_s"]
+    return w["entries"] * period_s <= 1.5 * w["duration_s"]
+
+
 def _windows(late: np.ndarray, start: np.ndarray, role: str) -> list[dict[str, Any]]:
-    """Maximal runs of consecutive entries at least STALL_S late."""
+    """Maximal runs of consecutive entries at least STALL_S late.
+
+    ``gap_s`` is the longest time between two consecutive entries' actual instants in the window
+    (from the one before it): a process that was descheduled shows one gap about as long as its
+    worst lateness; one that could not carry the rate ran all along, with small gaps, and slipped.
+    """
     m = late >= STALL_S
     if not m.any():
         return []
+    actual = start + late
     edges = np.flatnonzero(np.diff(np.concatenate(([0], m.astype(np.int8), [0]))))
     out = []
     for a, b in zip(edges[::2], edges[1::2], strict=True):
+        span = actual[max(a - 1, 0):b]
+        gap = float(np.diff(span).max()) if len(span) > 1 else float(late[a])
         out.append({"role": role, "start_s": float(start[a]), "duration_s": float(late[a:b].max()),
-                    "entries": int(b - a)})
+                    "entries": int(b - a), "gap_s": gap})
     return out
 
 

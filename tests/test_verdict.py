@@ -48,6 +48,20 @@ def test_an_index_beyond_its_tolerance_makes_the_run_host_limited(scn, name, fac
     assert d["source"] == "reference" and d["host_limited"] and d["indices"] == REF
 
 
+def test_a_schedule_that_slipped_is_not_called_a_deschedule(scn):
+    """At 5 kHz on a saturated vCPU the ticks ran all along, each a little later than the last:
+    the longest gap between two ticks is 1 ms while they fell 15 s behind (a real run's numbers)."""
+    s = _summary(ise_x=REF["ise_x"] * 1.5)
+    s["stall_windows"]["longest"] = [{"role": "slave", "start_s": 0.0, "duration_s": 14.999, "entries": 26762,
+                                      "gap_s": 0.001}]
+    s["rate_hz"] = 5000.0
+    reasons = validity(s, scn)["reasons"]
+    assert not any("descheduled" in r for r in reasons)
+    assert "the slave fell up to 14999 ms behind its schedule over" in " ".join(reasons)
+    s["stall_windows"]["longest"][0].update(duration_s=0.052, entries=80, gap_s=0.051)  # one pause of 51 ms
+    assert "the slave was descheduled for 52 ms at 0.00 s" in validity(s, scn)["reasons"]
+
+
 def test_a_different_region_is_never_valid_even_within_tolerance(scn):
     s = _summary()
     s["region"] = "marginal"
