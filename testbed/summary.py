@@ -121,6 +121,8 @@ def _direction_accounting(d: str, proc: dict[str, Any], ticks: dict[str, Any], s
     netem_end = net.get("hot_end_s") or scn.duration_s + DRAIN_S  # it relays longer while senders are behind
     late_out = int((src["actual_s"] > netem_end).sum()) if len(src.get("seq", [])) else 0
     gap = _longest_gap_s(run_dir / f"{far}_rx.csv")
+    far_end = proc.get(far, {}).get("hot_end_s")
+    late_in = 0 if segments or far_end is None else _released_after_stop(run_dir, d, far, far_end)
     return {
         "sent": sent[d], "received": received[d], "longest_gap_s": gap,
         "modelled": ch.get("loss"), "measured": 1 - received[d] / sent[d] if sent[d] else None,
@@ -133,7 +135,8 @@ def _direction_accounting(d: str, proc: dict[str, Any], ticks: dict[str, Any], s
         # whose fates died with it) are lost outside any surviving channel record.
         "lost_while_netem_down": lost_outside if segments else 0,
         "sent_after_netem_stopped": late_out,
-        "unexplained": 0 if segments else max(0, lost_outside - drops["netem"] - drops[far] - late_out
+        "released_after_receiver_stopped": late_in,
+        "unexplained": 0 if segments else max(0, lost_outside - drops["netem"] - drops[far] - late_out - late_in
                                               - sum(refused_far.values())),
         "channel_delay_us": ch.get("delay_us"),
     }
@@ -429,6 +432,24 @@ def _merge_netem(first: list[dict], segment_files: list[Path]) -> dict[str, Any]
     merged["directions"] = dirs
     merged["socket_drops"] = sum(p.get("socket_drops", 0) or 0 for p in parts)
     return merged
+
+
+def _released_after_stop(run_dir: Path, d: str, far: str, far_end_s: float) -> int:
+    """Frames of direction ``d`` the netem released after the receiver had stopped serving its
+    socket and that it never took: a receiver that ended its grace while its sender, behind the
+    clock, still sent (they went to a closed port). Exact: released seqs minus received seqs."""
+    rel, rx = run_dir / "netem_releases.csv", run_dir / f"{far}_rx.csv"
+    if not rel.exists() or not rx.exists():
+        return 0
+    r = read_columns_csv(rel)
+    if not len(r.get("seq", [])):
+        return 0
+    mine = r["direction"] == (0 if d == "m2s" else 1)
+    after = mine & (r["actual_s"] > far_end_s)
+    if not after.any():
+        return 0
+    taken = read_columns_csv(rx).get("seq", np.zeros(0))
+    return int((~np.isin(r["seq"][after], taken)).sum())
 
 
 def _longest_gap_s(rx_csv: Path) -> float | None:

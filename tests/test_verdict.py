@@ -94,3 +94,21 @@ def test_ise_F_has_a_wider_tolerance_above_1_kHz(scn):
     fast = load_scenario("S3", ["traffic.rate_hz=5000"])
     assert validity(_summary(ise_F=53.0 * 1.14), fast)["valid"]
     assert not validity(_summary(ise_F=53.0 * 1.14), scn)["valid"]
+
+
+def test_frames_released_after_the_receiver_stopped_are_counted_exactly(tmp_path):
+    """A run that fell behind the clock: the slave ended its grace at 6.5 s while the netem still
+    released master frames; those it never took are explained, those it took at its final drain
+    are not lost at all."""
+    import numpy as np
+
+    from common.records import write_columns_csv
+    from testbed.summary import _released_after_stop
+
+    seq = np.arange(10.0)
+    write_columns_csv(tmp_path / "netem_releases.csv", {
+        "direction": np.r_[np.zeros(10), np.ones(10)], "seq": np.r_[seq, seq], "offered_s": np.r_[seq, seq],
+        "emulated_s": np.r_[seq, seq], "read_s": np.r_[seq, seq], "actual_s": np.r_[seq, seq] + 0.01})
+    write_columns_csv(tmp_path / "slave_rx.csv", {"seq": np.r_[seq[:7], 8.0]})  # 8 taken at the final drain
+    assert _released_after_stop(tmp_path, "m2s", "slave", 6.5) == 2  # 7 and 9
+    assert _released_after_stop(tmp_path, "m2s", "slave", 20.0) == 0  # nothing released after the end
