@@ -3,7 +3,7 @@ PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
-KERNEL := $(VENV)/.dcf-kernel-stamp
+KERNEL := $(VENV)/.kernels-stamp
 SCENARIO ?= S3
 ARGS ?=
 
@@ -18,10 +18,10 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m compileall -q common master slave netem testbed analysis teleop >/dev/null
 	touch $(STAMP)
 
-# The dcf kernel built ahead of time (netem/models/dcf_kernel.py says why), again whenever its
-# source changes; without a C compiler it says so and the JIT runs.
-$(KERNEL): $(STAMP) netem/models/dcf_core.py
-	$(BIN)/python -m netem.models.dcf_build
+# The numba kernels built ahead of time (common/aot.py says why), again whenever a kernel's source
+# changes; without a C compiler it says so and the JIT runs.
+$(KERNEL): $(STAMP) netem/models/dcf_core.py slave/plant.py common/aot.py testbed/build_kernels.py
+	$(BIN)/python -m testbed.build_kernels
 	touch $(KERNEL)
 
 venv: $(KERNEL)

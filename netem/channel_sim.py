@@ -166,10 +166,10 @@ def run_channel(
 
 
 def _dcf_kernel_kind() -> str:
-    """"aot" or "jit": which build of the dcf kernel ran (netem/models/dcf_kernel.py)."""
-    from netem.models.dcf_kernel import KIND
+    """"aot" or "jit": which build of the dcf kernel ran (common/aot.py)."""
+    from netem.models.dcf_core import KERNELS
 
-    return KIND
+    return KERNELS.kind
 
 
 def medium_load(cfg: ChannelConfig, rate_hz: float, directions: int = 2) -> dict[str, float]:

@@ -30,10 +30,20 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
+from common.aot import Kernels
 from slave.params import PlantParams
+
+# Built ahead of time by `make` (common/aot.py): a slave then starts without numba, and each call
+# costs ~0.3 us less than through numba's dispatcher. ``p`` may be read-only (Plant makes it so).
+KERNELS = Kernels(__file__, "slave._plant_aot", {
+    "step": "void(f8[::1], f8, i8, f8, f8[::1])",
+    "step_sense": "UniTuple(f8, 5)(f8[::1], f8, i8, f8, f8[::1])",
+    "sensor_force_N": "f8(f8[::1], f8[::1])",
+    "derivatives": "void(f8[::1], f8, f8[::1], f8[::1])",
+})
+njit = KERNELS.njit()  # numba's, or as written when the build runs
 
 # State indices.
 S_X = 0  # piston position from the cap end, m (0..L)
@@ -90,13 +100,13 @@ MAX_EVENTS = 4
 _INSIDE = 1e-12
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def _orifice(dp, p_cr):
     """sqrt(|dp|)*sign(dp), regularised to a straight line for |dp| << p_cr (finite slope)."""
     return dp / math.sqrt(math.sqrt(dp * dp + p_cr * p_cr))
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def _band(v, p):
     """Which branch of Eq. 13 the velocity is on: -1, 0 (stick band) or +1."""
     if v >= p[P_VTH]:
@@ -106,7 +116,7 @@ def _band(v, p):
     return 0
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def _friction_N(v, f_u, band, p):
     """Eq. 13 as Karnopp on branch ``band`` (see `_band`): the walls' force, positive against +x.
 
@@ -130,7 +140,7 @@ def _friction_N(v, f_u, band, p):
     return min(max(f_hold, -p[P_FS_NEG]), p[P_FS_POS])
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def _rhs(x, v, p1, p2, xv, vv, u, band, p):
     """Time derivatives of the six states on friction branch ``band``, with the constraints."""
     ps = p[P_PS]
@@ -177,7 +187,7 @@ def _rhs(x, v, p1, p2, xv, vv, u, band, p):
     return v, acc, dp1, dp2, vv, dvv
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def derivatives(state, u_V, p, out):
     """Write d(state)/dt into ``out``: the right-hand side ``step`` integrates."""
     v = state[S_V]
@@ -186,7 +196,7 @@ def derivatives(state, u_V, p, out):
         out[i] = d[i]
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def _rk4(x, v, p1, p2, xv, vv, u, band, h, p):
     """One classical RK4 step of ``_rhs`` on friction branch ``band``, without projection."""
     h2 = 0.5 * h
@@ -213,7 +223,7 @@ def _rk4(x, v, p1, p2, xv, vv, u, band, h, p):
     )
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def _project(x, v, p1, p2, p):
     """Back onto the admissible set: x in [0, L] (no velocity into a stop), P in [Pr, Ps]."""
     if x <= 0.0:
@@ -227,7 +237,7 @@ def _project(x, v, p1, p2, p):
     return x, v, min(max(p1, pr), ps), min(max(p2, pr), ps)
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def _crossing(v0, a0, v1, a1, edge):
     """Where in [0, 1] of a substep the cubic Hermite of (v0, a0) -> (v1, a1) meets ``edge``.
 
@@ -255,7 +265,7 @@ def _crossing(v0, a0, v1, a1, edge):
     return 0.5 * (lo + hi)
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def step(state, u_V, n_sub, h_s, p):
     """Advance ``state`` in place by ``n_sub`` RK4 substeps of ``h_s``, holding ``u_V``.
 
@@ -307,7 +317,7 @@ def step(state, u_V, n_sub, h_s, p):
     state[S_VV] = vv
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def sensor_force_N(state, p):
     """F_s (Eq. 12): the spring's push-back, ks*(x - contact) beyond contact, else 0."""
     x = state[S_X]
@@ -315,7 +325,7 @@ def sensor_force_N(state, p):
     return p[P_KS] * (x - contact) if x > contact else 0.0
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def step_sense(state, u_V, n_sub, h_s, p):
     """`step`, then what the slave reads at its next tick: (x, v, P1, P2, F_s) of the new state.
 
@@ -388,3 +398,6 @@ def warm_up() -> None:
         step(state, 0.0, 1, params.substep_s, arr)
         sensor_force_N(state, arr)
         step_sense(state, 0.0, 1, params.substep_s, arr)
+
+
+KERNELS.rebind(globals())  # the exported kernels are the built ones, when there is a current build

@@ -367,8 +367,16 @@ JITTED = ["_orifice", "_friction_N", "_rhs", "_rk4", "_project", "_band", "_cros
           "derivatives"]
 
 
+def _as_written(name: str) -> Callable:
+    """The Python function behind a kernel: numba's ``py_func``, or (with the ahead-of-time build
+    in use, common/aot.py) the function as written, which the build replaced."""
+    f = pl.KERNELS.as_written.get(name, getattr(pl, name))
+    return getattr(f, "py_func", f)
+
+
 def test_jitted_step_equals_pure_python(monkeypatch: pytest.MonkeyPatch) -> None:
-    """step vs step.py_func with every helper it calls also swapped for its py_func.
+    """step (compiled: JIT or ahead of time) vs the Python it was compiled from, with every helper
+    it calls also swapped for its Python.
 
     From rest into the spring, then reversing: breakaway, band crossings (located inside the
     substeps) and contact are all exercised.
@@ -385,11 +393,12 @@ def test_jitted_step_equals_pure_python(monkeypatch: pytest.MonkeyPatch) -> None
     pl.derivatives(s, 3.0, p, d_jit)
 
     for name in JITTED:
-        monkeypatch.setattr(pl, name, getattr(pl, name).py_func)
+        monkeypatch.setattr(pl, name, _as_written(name))
     py_states = []
     s = s0.copy()
+    step_py = _as_written("step")
     for u in inputs:
-        pl.step.py_func(s, u, 10, 1e-4, p)
+        step_py(s, u, 10, 1e-4, p)
         py_states.append(s.copy())
     d_py = np.empty(pl.N_STATE)
     pl.derivatives(s, 3.0, p, d_py)

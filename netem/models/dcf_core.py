@@ -52,9 +52,12 @@ import math
 
 import numpy as np
 
-from netem.models.dcf_kernel import AOT, jit_decorator
+from common.aot import Kernels
 
-njit = jit_decorator()  # numba's, or as written when the ahead-of-time build runs (dcf_kernel)
+# Built ahead of time by `make` (common/aot.py): `teleop channel` then never imports numba. F, I,
+# in_t, in_i as DcfState allocates them (C-contiguous); the status code back.
+KERNELS = Kernels(__file__, "netem.models._dcf_aot", {"run": "i8(f8, f8, i8, f8[::1], i8[::1], f8[::1], i8[:, ::1])"})
+njit = KERNELS.njit()  # numba's, or as written when the build runs
 
 # --- the layout helper --------------------------------------------------------------------------
 
@@ -374,7 +377,7 @@ class DcfState:
         self.gf[GF_LB] = INF
 
     def run(self, t_end: float, t_radio: float, n_in: int) -> int:
-        return _KERNEL(t_end, t_radio, n_in, self.fbuf, self.ibuf, self.in_t, self.in_i)
+        return run(t_end, t_radio, n_in, self.fbuf, self.ibuf, self.in_t, self.in_i)
 
 
 # --- small helpers (NS2 inline functions) -------------------------------------------------------
@@ -992,4 +995,4 @@ def _recv_ack(s, I, F):
     _tx_resume(s, I, F)
 
 
-_KERNEL = AOT.run if AOT is not None else run  # `DcfState.run` calls this one
+KERNELS.rebind(globals())  # `run` is the built one, when there is a current build

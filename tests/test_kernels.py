@@ -1,0 +1,84 @@
+"""The two builds of each numba kernel (common/aot.py): the ahead-of-time one runs only when built
+from the current source, and gives what the JIT gives."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from common import aot
+from netem.models import dcf_core
+from slave import plant
+
+BUILT = [k for k in (dcf_core.KERNELS, plant.KERNELS) if k.module is not None]
+NEED_BUILD = pytest.mark.skipif(len(BUILT) < 2, reason="no ahead-of-time build here (make builds it)")
+
+
+@NEED_BUILD
+@pytest.mark.parametrize("kernels", BUILT, ids=lambda k: k.extension)
+def test_a_build_from_another_source_is_not_run(monkeypatch, kernels):
+    assert kernels.load() is kernels.module
+    digest = kernels.module.source_digest()
+    monkeypatch.setattr(kernels, "digest", lambda: digest + 1)  # the source was edited since the build
+    assert kernels.load() is None
+    monkeypatch.setattr(kernels, "digest", lambda: digest)
+    monkeypatch.setenv(aot.FORCE_JIT_ENV, "jit")
+    assert kernels.load() is None
+
+
+@NEED_BUILD
+def test_the_exported_names_are_the_built_functions():
+    assert dcf_core.run is dcf_core.KERNELS.module.run
+    assert plant.step_sense is plant.KERNELS.module.step_sense
+    from slave import core
+
+    assert core.step_sense is plant.KERNELS.module.step_sense  # what the slave core calls per tick
+
+
+def test_the_decorator_leaves_functions_as_written_for_the_built_module(monkeypatch):
+    k = aot.Kernels(plant.__file__, "slave._no_such_build", {})
+    assert k.module is None and k.kind == "jit"
+    monkeypatch.setattr(k, "module", object())
+
+    def f(x):
+        return x + 1
+
+    assert k.njit()(f) is f
+    assert k.njit()(cache=True, inline="always")(f) is f
+
+
+def _run(env_kernels: str | None, argv: list[str]) -> dict:
+    env = dict(os.environ)
+    env.pop(aot.FORCE_JIT_ENV, None)
+    if env_kernels:
+        env[aot.FORCE_JIT_ENV] = env_kernels
+    p = subprocess.run([sys.executable, "-m", "teleop", *argv, "--json"], env=env, capture_output=True, text=True,
+                       check=True, timeout=300)
+    return json.loads(p.stdout)
+
+
+TIMING = ("load_s", "run_s", "wall_s", "packets_per_wall_s", "kernel", "realtime_factor")
+
+
+@pytest.mark.slow  # the JIT compiles the kernels (~30 s) unless numba's cache is warm
+@pytest.mark.parametrize("argv", [
+    ["channel", "S5", "--set", "channel.model=dcf", "--duration", "3", "--set", "channel.radio.d_m=25",
+     "--rate-hz", "1000"],  # saturated, two way
+    ["channel", "S5", "--set", "channel.model=dcf", "--duration", "3", "--set", "channel.radio.d_m=130",
+     "--set", "traffic.directions=m2s"],
+    ["sim", "S3", "--duration", "5", "--seed", "7"],  # the plant, through the twin
+    ["sim", "S6", "--duration", "5", "--seed", "2"],
+])
+def test_aot_and_jit_give_the_same_results(argv):
+    if len(BUILT) < 2:
+        pytest.skip("no ahead-of-time build here (make builds it)")
+    built, jit = _run(None, argv), _run("jit", argv)
+    if "kernel" in built:
+        assert (built["kernel"], jit["kernel"]) == ("aot", "jit")
+    for k in TIMING:
+        built.pop(k, None), jit.pop(k, None)
+    assert built == jit
