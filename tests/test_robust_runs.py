@@ -200,7 +200,7 @@ def test_a_netem_that_dies_after_the_traffic_stopped_is_accounted_and_the_summar
         pid = None
         while time.monotonic() < deadline and pid is None:
             m = tmp_path / "master.csv"
-            if m.exists() and m.stat().st_size > 60_000:
+            if m.exists() and m.stat().st_size > 20_000:  # ~0.5 s into the 3 s of traffic: well before its end
                 pid = pid_of("netem", tmp_path)
             time.sleep(0.02)
         assert pid is not None
