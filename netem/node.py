@@ -19,6 +19,7 @@ The model decides fates exactly as in the twin: per-direction generators drawn i
 
 from __future__ import annotations
 
+import socket
 import struct
 import time
 from collections import deque
@@ -307,10 +308,26 @@ class NetemNode(Node):
         np.savez(part, **fates.take_arrays())
         self._fate_parts.append(part)
 
+    def _count_unread(self) -> None:
+        """Count what the senders sent that was still in the sockets when the netem stopped (a
+        sender behind the clock): lost outside the channel, and said so (``unread_at_stop_<dir>``)."""
+        for (sock, _), d in zip(self.readers, (Direction.M2S, Direction.S2M), strict=True):
+            n = 0
+            while True:
+                try:
+                    _, addr = sock.recvfrom(65536, socket.MSG_DONTWAIT)
+                except OSError:  # empty (EAGAIN), or an ICMP error queued on the socket
+                    break
+                n += addr[:2] == self.addr[d]
+            if n:
+                self.counters[f"unread_at_stop_{d.label}"] = n
+
     def finish(self) -> dict[str, Any]:
         self.releases.close()  # the shell has flushed everything just before
         for r in self.inputs.values():
             r.close()
+        self._count_unread()
+        closed_s = self.clock.now_s()  # from here, what a sender sends goes to a closed port
         for sock in self.out:
             sock.close()
         fates = getattr(self.model, "fates", None)
@@ -329,7 +346,7 @@ class NetemNode(Node):
         for d, st in self.model.stats.items():
             dirs[d.label] = {"offered": st.offered, "delivered": st.delivered, "lost": dict(st.lost),
                              "loss": st.loss_ratio, "delay_us": self._delay[d].summary_us()}
-        return {"directions": dirs, "release_error_us": self._release_err.summary_us(),
+        return {"directions": dirs, "closed_s": closed_s, "release_error_us": self._release_err.summary_us(),
                 "residence_us": self._residence.summary_us(),
                 "kernel_residence_us": self._kernel_residence.summary_us()}
 

@@ -115,11 +115,13 @@ def _direction_accounting(d: str, proc: dict[str, Any], ticks: dict[str, Any], s
     far_counters = proc.get(far, {}).get("counters", {})
     refused_far = {k: v for k, v in far_counters.items()
                    if (k.startswith("bad_") and "notice" not in k) or k == "stale"}
-    # A sender still owing ticks when the netem's time is up (it fell behind the clock) sends
-    # into a closed port: lost outside the channel, and explained.
+    # A sender still owing ticks when the netem's time is up (it fell behind the clock): what it
+    # sent before the netem closed its sockets was left unread there (counted by the netem), what
+    # it sent after went to a closed port. Both lost outside the channel, and explained.
     src = ticks["master" if d == "m2s" else "slave"]
-    netem_end = net.get("hot_end_s") or scn.duration_s + DRAIN_S  # it relays longer while senders are behind
-    late_out = int((src["actual_s"] > netem_end).sum()) if len(src.get("seq", [])) else 0
+    netem_closed = net.get("closed_s") or net.get("hot_end_s") or scn.duration_s + DRAIN_S
+    late_out = int((src["actual_s"] > netem_closed).sum()) if len(src.get("seq", [])) else 0
+    unread = counters.get(f"unread_at_stop_{d}", 0)
     gap = _longest_gap_s(run_dir / f"{far}_rx.csv")
     far_end = proc.get(far, {}).get("hot_end_s")
     late_in = 0 if segments or far_end is None else _released_after_stop(run_dir, d, far, far_end)
@@ -134,10 +136,11 @@ def _direction_accounting(d: str, proc: dict[str, Any], ticks: dict[str, Any], s
         # With a netem restart, packets sent while it was down (and those it held when it died,
         # whose fates died with it) are lost outside any surviving channel record.
         "lost_while_netem_down": lost_outside if segments else 0,
+        "unread_at_netem_stop": unread,
         "sent_after_netem_stopped": late_out,
         "released_after_receiver_stopped": late_in,
-        "unexplained": 0 if segments else max(0, lost_outside - drops["netem"] - drops[far] - late_out - late_in
-                                              - sum(refused_far.values())),
+        "unexplained": 0 if segments else max(0, lost_outside - drops["netem"] - drops[far] - unread - late_out
+                                              - late_in - sum(refused_far.values())),
         "channel_delay_us": ch.get("delay_us"),
     }
 

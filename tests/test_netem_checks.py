@@ -88,3 +88,33 @@ def test_loss_outside_the_channel_is_never_negative_and_refusals_reach_the_summa
     assert p["m2s"]["refused_at_netem"] == {"bad_replay_m2s": 7}
     assert p["m2s"]["refused_at_receiver"] == {"bad_range": 2, "stale": 1}
     assert p["s2m"]["lost_outside_channel"] == 0 and p["s2m"]["arrived_beyond_sent"] == 0
+
+
+def test_the_netem_counts_what_its_senders_left_unread_in_its_sockets_at_its_stop():
+    """A sender behind the clock sends after the netem's last read: those datagrams are counted per
+    direction (testbed/summary.py then explains them), a stranger's are not."""
+    import socket
+
+    from netem.link import Direction
+    from netem.node import NetemNode
+
+    def udp() -> socket.socket:
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        return s
+
+    rx_m, rx_s, master, slave, stranger = (udp() for _ in range(5))
+    try:
+        node = object.__new__(NetemNode)  # only what _count_unread reads
+        node.readers = [(rx_m, None), (rx_s, None)]
+        node.addr = {Direction.M2S: master.getsockname(), Direction.S2M: slave.getsockname()}
+        node.counters = {}
+        for _ in range(3):
+            master.sendto(b"\0" * 50, rx_m.getsockname())
+        stranger.sendto(b"\0" * 50, rx_m.getsockname())
+        slave.sendto(b"\0" * 50, rx_s.getsockname())
+        node._count_unread()
+        assert node.counters == {"unread_at_stop_m2s": 3, "unread_at_stop_s2m": 1}
+    finally:
+        for s in (rx_m, rx_s, master, slave, stranger):
+            s.close()
