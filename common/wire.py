@@ -1,5 +1,12 @@
 """The one wire protocol between master, netem and slave: fixed little-endian binary layout.
 
+A state datagram (MASTER_STATE, SLAVE_STATE) is the 48-byte message below followed by zero bytes up
+to the run's packet size, ``traffic.payload_B`` (common/traffic.py): the datagrams on the sockets
+have the size the channel models charge airtime for. The padding carries nothing and receivers do
+not read it (not even to check it is zero); a state datagram of any other length is refused
+(``short`` / ``oversized``). A FATE_NOTICE is outside the emulated link (netem -> receiver, no
+airtime) and stays the bare 48 bytes whatever the run's size.
+
     offset size  field
     0      2     magic   b"TE"
     2      1     version (WIRE_VERSION)
@@ -12,7 +19,8 @@
                             with the channel's emulated delivery time
     32     8     float64  MASTER_STATE: x_m (m, slave frame)   SLAVE_STATE: x_s (m)      FATE_NOTICE: 1 dropped, 0 held
     40     8     float64  MASTER_STATE: v_m (m/s)              SLAVE_STATE: F_s (N)      FATE_NOTICE: 0
-    total 48 bytes
+    48     n     zero     state datagrams only: padding to payload_B (n = payload_B - 48)
+    total payload_B bytes (a state), 48 bytes (a fate notice)
 
 A FATE_NOTICE goes from the netem to a receiver, outside the emulated link, for a frame the
 channel dropped or holds (delay): its seq and t_tick_s are the frame's, t_due_s the emulated
@@ -56,8 +64,17 @@ _HEADER = struct.Struct("<2sBBIqdd")  # through t_due_s: what the netem reads
 _STATE = struct.Struct("<2sBBIqdddd")
 _DUE = struct.Struct("<d")
 DUE_OFFSET = 24
-DATAGRAM_B = _STATE.size  # 48
+MESSAGE_B = _STATE.size  # 48: a fate notice, and the smallest state datagram (payload_B = 48, no padding)
 MAX_DATAGRAM_B = 2048  # receive buffer per datagram: anything longer is oversized by definition
+#: the largest UDP payload IPv4 carries (65535 - 8 UDP - 20 IP): the largest payload_B a run can send
+MAX_UDP_PAYLOAD_B = 65507
+
+
+def rx_buffer_B(size_B: int) -> int:
+    """The receive buffer for a run whose state datagrams are ``size_B`` bytes: longer than any
+    datagram it accepts, so a longer one arrives truncated to more than ``size_B`` and is refused as
+    oversized, never cut down to the accepted length."""
+    return max(MAX_DATAGRAM_B, size_B + 1)
 
 #: every reason a datagram is refused, for the statistics
 ERROR_KINDS = ("short", "oversized", "magic", "version", "type", "time", "nonfinite", "range")
@@ -152,25 +169,41 @@ class WireError(RemoteProtocolError):
         super().__init__(f"bad datagram ({kind}): {detail}")
 
 
-def encode_master(msg: MasterState, t_send_ns: int) -> bytes:
-    """``msg.t_s`` is the master's intended tick instant; it goes out as both t_tick_s and t_due_s."""
-    t = msg.t_s
-    return _STATE.pack(MAGIC, WIRE_VERSION, MSG_MASTER_STATE, msg.seq & 0xFFFFFFFF, t_send_ns, t, t,
-                       msg.xm_m, msg.vm_m_per_s)
+def _state(size_B: int) -> struct.Struct:
+    """The layout of a state datagram of ``size_B`` bytes: the message, then pad bytes (``x``, packed
+    as zeros and skipped on unpacking), so encoding stays one ``pack``."""
+    if not MESSAGE_B <= size_B <= MAX_UDP_PAYLOAD_B:  # a run refuses such sizes (testbed/nodes.py)
+        raise ValueError(f"a state datagram is {MESSAGE_B} to {MAX_UDP_PAYLOAD_B} bytes, not {size_B}")
+    st = _STATES[size_B] = struct.Struct(f"{_STATE.format}{size_B - MESSAGE_B}x")
+    return st
 
 
-def encode_slave(msg: SlaveState, t_send_ns: int) -> bytes:
+_STATES: dict[int, struct.Struct] = {MESSAGE_B: _STATE}
+
+
+def encode_master(msg: MasterState, t_send_ns: int, size_B: int = MESSAGE_B) -> bytes:
+    """``msg.t_s`` is the master's intended tick instant; it goes out as both t_tick_s and t_due_s.
+    ``size_B``: the run's ``traffic.payload_B``, the datagram's length (zero padding after 48 bytes)."""
     t = msg.t_s
-    return _STATE.pack(MAGIC, WIRE_VERSION, MSG_SLAVE_STATE, msg.seq & 0xFFFFFFFF, t_send_ns, t, t, msg.xs_m, msg.fs_N)
+    return (_STATES.get(size_B) or _state(size_B)).pack(
+        MAGIC, WIRE_VERSION, MSG_MASTER_STATE, msg.seq & 0xFFFFFFFF, t_send_ns, t, t, msg.xm_m, msg.vm_m_per_s)
+
+
+def encode_slave(msg: SlaveState, t_send_ns: int, size_B: int = MESSAGE_B) -> bytes:
+    t = msg.t_s
+    return (_STATES.get(size_B) or _state(size_B)).pack(
+        MAGIC, WIRE_VERSION, MSG_SLAVE_STATE, msg.seq & 0xFFFFFFFF, t_send_ns, t, t, msg.xs_m, msg.fs_N)
 
 
 def encode_notice(seq: int, t_tick_s: float, t_due_s: float, dropped: bool, t_send_ns: int) -> bytes:
+    """Always 48 bytes: a notice is not on the emulated link, whatever the run's payload_B."""
     return _STATE.pack(MAGIC, WIRE_VERSION, MSG_FATE_NOTICE, seq & 0xFFFFFFFF, t_send_ns, t_tick_s,
                        t_tick_s if dropped else t_due_s, 1.0 if dropped else 0.0, 0.0)
 
 
 def with_due(data: bytes, t_due_s: float) -> bytes:
-    """The datagram with its intended arrival replaced (the netem, at release)."""
+    """The datagram with its intended arrival replaced (the netem, at release); its padding, as
+    every byte but those eight, goes out as it came."""
     return data[:DUE_OFFSET] + _DUE.pack(t_due_s) + data[DUE_OFFSET + 8:]
 
 
@@ -181,14 +214,15 @@ def _check_times(t_tick: float, t_due: float) -> None:
         raise WireError("time", f"due {t_due:.9f} s before its tick {t_tick:.9f} s")
 
 
-def peek_header(data: bytes) -> tuple[int, int, int, float]:
+def peek_header(data: bytes, size_B: int = MESSAGE_B) -> tuple[int, int, int, float]:
     """(type, seq, t_send_ns, t_tick_s) after checking length, magic, version and times: what the
-    netem needs (it relays the payload as bytes)."""
+    netem needs (it relays the payload as bytes). ``size_B``: the run's state datagram length (a
+    fate notice is 48 bytes whatever it is)."""
     n = len(data)
     if n < _HEADER.size:
         raise WireError("short", f"{n} bytes, header needs {_HEADER.size}")
-    if n > DATAGRAM_B:
-        raise WireError("oversized", f"{n} bytes, a message is {DATAGRAM_B}")
+    if n > size_B:
+        raise WireError("oversized", f"{n} bytes, a state datagram of this run is {size_B}")
     magic, version, mtype, seq, t_ns, t_tick, t_due = _HEADER.unpack_from(data)
     if magic != MAGIC:
         raise WireError("magic", f"{magic!r} is not {MAGIC!r}")
@@ -196,22 +230,29 @@ def peek_header(data: bytes) -> tuple[int, int, int, float]:
         raise WireError("version", f"version {version}, this build speaks {WIRE_VERSION}")
     if mtype not in LIMITS:
         raise WireError("type", f"unknown message type {mtype}")
-    if n != DATAGRAM_B:
-        raise WireError("short", f"{n} bytes, a message is {DATAGRAM_B}")
+    if mtype == MSG_FATE_NOTICE:
+        # Only a notice shorter than its 48 bytes is refused here: the netem refuses any notice by its
+        # type, whatever its length, and ``decode`` one longer than 48 (oversized) for the receivers.
+        if n < MESSAGE_B:
+            raise WireError("short", f"{n} bytes, a fate notice is {MESSAGE_B}")
+    elif n != size_B:
+        raise WireError("short" if n < size_B else "oversized", f"{n} bytes, a state datagram of this run is {size_B}")
     _check_times(t_tick, t_due)
     return mtype, seq, t_ns, t_tick
 
 
-def decode(data: bytes, limits: Mapping[int, tuple[float, float]] = LIMITS,
+def decode(data: bytes, limits: Mapping[int, tuple[float, float]] = LIMITS, size_B: int = MESSAGE_B,
            ) -> tuple[int, MasterState | SlaveState | FateNotice, int, float]:
     """(type, message, t_send_ns, t_due_s); the message's ``t_s`` is the sender's intended tick.
-    ``limits``: per type, the largest magnitudes of the two payload fields (``WireLimits.table``)."""
-    if len(data) == DATAGRAM_B:  # one unpack for the usual case; a bad header is classified below
-        magic, version, mtype, seq, t_ns, t_tick, t_due, a, b = _STATE.unpack(data)
+    ``limits``: per type, the largest magnitudes of the two payload fields (``WireLimits.table``).
+    ``size_B``: the run's state datagram length (``traffic.payload_B``); the padding is not read."""
+    if len(data) == size_B:  # one comparison and one unpack for the usual case; a bad header is classified below
+        magic, version, mtype, seq, t_ns, t_tick, t_due, a, b = _STATE.unpack_from(data)
         if magic != MAGIC or version != WIRE_VERSION or mtype not in LIMITS:
-            peek_header(data)
+            peek_header(data, size_B)
     else:
-        peek_header(data)  # raises: only a 48-byte datagram can be a message
+        peek_header(data, size_B)  # raises, unless it is a (48-byte) fate notice
+        magic, version, mtype, seq, t_ns, t_tick, t_due, a, b = _STATE.unpack_from(data)
     _check_times(t_tick, t_due)
     if not (math.isfinite(a) and math.isfinite(b)):
         raise WireError("nonfinite", f"payload ({a}, {b})")
@@ -224,6 +265,8 @@ def decode(data: bytes, limits: Mapping[int, tuple[float, float]] = LIMITS,
     elif mtype == MSG_SLAVE_STATE:
         msg = SlaveState(seq, t_tick, a, b)
     else:
+        if len(data) != MESSAGE_B:  # a notice of the run's state length (payload_B > 48)
+            raise WireError("oversized", f"{len(data)} bytes, a fate notice is {MESSAGE_B}")
         if a not in (0.0, 1.0):
             raise WireError("range", f"fate notice outcome {a:g}, expected 0 or 1")
         msg = FateNotice(seq, t_tick, t_due, a == 1.0)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from common.errors import InputFileError
-from common.wire import DATAGRAM_B
+from common.wire import MESSAGE_B
 from netem.channel_sim import run_channel
 from netem.fates import OUTCOMES
 from netem.trace import read_pcap, read_trace, write_pcap, write_trace
@@ -105,7 +105,7 @@ def test_pcap_holds_every_attempt_with_the_delivered_ones_at_their_emulated_time
     assert len(pkts) == n
     t = np.array([x["t_ns"] for x in pkts])
     assert np.all(np.diff(t) >= 0)
-    assert all(x["wire_B"] == DATAGRAM_B and x["version"] == 1 for x in pkts)  # pseudo-header v1, wire v2
+    assert all(x["wire_B"] == MESSAGE_B and x["version"] == 1 for x in pkts)  # pseudo-header v1, wire v2
     by_key = {
         (int(d), int(s)): float(td)
         for d, s, td in zip(a["direction"][ok], a["seq"][ok], a["t_deliver_s"][ok], strict=True)
@@ -133,4 +133,4 @@ def test_tshark_reads_the_pcap(tmp_path):
     assert len(rows) == n
     got = np.array([float(r[0]) for r in rows])
     assert np.allclose(got, np.array([x["t_ns"] for x in read_pcap(p)]) * 1e-9, atol=1e-9)
-    assert {r[1] for r in rows} == {str(24 + DATAGRAM_B)}  # 24-byte pseudo-header + the datagram
+    assert {r[1] for r in rows} == {str(24 + MESSAGE_B)}  # 24-byte pseudo-header + the datagram

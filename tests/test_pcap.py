@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from common.wire import DATAGRAM_B, MSG_MASTER_STATE, MSG_SLAVE_STATE, decode
+from common.wire import MESSAGE_B, MSG_MASTER_STATE, MSG_SLAVE_STATE, decode
 from netem.fates import OUTCOMES
 from netem.trace import LINKTYPE_USER0, PSEUDO_HEADER, read_pcap, read_trace
 from teleop.cli import main
@@ -51,7 +51,7 @@ def test_dpkt_reads_every_attempt_and_the_drops_equal_the_fate_trace(capture, ca
     for _, buf in frames:
         ver, d, fate, flags, attempt, total, rx, ack, t_enq = PSEUDO_HEADER.unpack_from(buf, 0)
         wire = buf[PSEUDO_HEADER.size:]
-        assert ver == 1 and len(wire) == DATAGRAM_B and wire[:2] == b"TE"
+        assert ver == 1 and len(wire) == MESSAGE_B and wire[:2] == b"TE"
         mtype, msg, t_send, _t_due = decode(wire)  # the emulator's own decoder accepts every datagram
         assert mtype == (MSG_MASTER_STATE if d == 0 else MSG_SLAVE_STATE) and t_send == t_enq
         per_packet.setdefault((d, msg.seq), []).append((attempt, total, fate, flags, rx))
@@ -78,7 +78,7 @@ def test_scapy_reads_it_too(capture):
     pkts = scapy_all.rdpcap(str(p))
     assert len(pkts) == len(read_pcap(p))
     first = bytes(pkts[0])
-    assert len(first) == PSEUDO_HEADER.size + DATAGRAM_B and first[PSEUDO_HEADER.size:][:2] == b"TE"
+    assert len(first) == PSEUDO_HEADER.size + MESSAGE_B and first[PSEUDO_HEADER.size:][:2] == b"TE"
 
 
 def test_our_reader_and_the_channel_summary_agree(capture, tmp_path, capsys):

@@ -11,8 +11,8 @@ from hypothesis import strategies as st
 
 from common.messages import MasterState, SlaveState
 from common.wire import (
-    DATAGRAM_B,
     ERROR_KINDS,
+    MESSAGE_B,
     MSG_MASTER_STATE,
     MSG_SLAVE_STATE,
     WireError,
@@ -26,7 +26,7 @@ from common.wire import (
 
 def test_layout_is_the_documented_48_bytes():
     data = encode_master(MasterState(7, 1.25, 0.3125, -0.5), 123456789)
-    assert DATAGRAM_B == 48 and len(data) == 48
+    assert MESSAGE_B == 48 and len(data) == 48
     assert data[:4] == b"TE\x02\x01"
     # the intended tick goes out twice: as t_tick_s, and as t_due_s for a zero-delay link
     assert struct.unpack("<Iqdddd", data[4:]) == (7, 123456789, 1.25, 1.25, 0.3125, -0.5)
@@ -44,7 +44,7 @@ def test_round_trip_both_types_keeps_the_intended_times_exactly():
 def test_the_netem_rewrites_only_the_due_time():
     data = encode_master(MasterState(9, 2.0, 0.3, 0.1), 77)
     out = with_due(data, 2.0051)
-    assert len(out) == DATAGRAM_B and out[:24] == data[:24] and out[32:] == data[32:]
+    assert len(out) == MESSAGE_B and out[:24] == data[:24] and out[32:] == data[32:]
     _, msg, t_ns, due = decode(out)
     assert (msg.seq, msg.t_s, t_ns, due, msg.xm_m) == (9, 2.0, 77, 2.0051, 0.3)
     assert peek_header(out) == (MSG_MASTER_STATE, 9, 77, 2.0)
@@ -106,3 +106,59 @@ def test_a_fate_notice_round_trips_and_the_netem_refuses_one():
     assert ei.value.kind == "range"
     # only receivers take notices: peek_header passes the header, the netem refuses it by type
     assert peek_header(encode_notice(1, 0.0, 0.0, True, 0))[0] == MSG_FATE_NOTICE
+
+
+# --- the datagram is the run's packet size (traffic.payload_B): the message, then zero padding ----
+
+def test_a_state_datagram_is_payload_B_bytes_of_message_and_zeros():
+    plain = encode_master(MasterState(7, 1.25, 0.3125, -0.5), 123456789)
+    for size in (48, 49, 50, 120, 1500):
+        m = encode_master(MasterState(7, 1.25, 0.3125, -0.5), 123456789, size)
+        s = encode_slave(SlaveState(7, 1.25, 0.4, 2100.0), 5, size)
+        assert len(m) == len(s) == size
+        assert m[:48] == plain and m[48:] == bytes(size - 48)  # the 48 bytes unchanged, then zeros
+        _, msg, t_ns, due = decode(m, size_B=size)
+        assert (msg.seq, msg.t_s, msg.xm_m, msg.vm_m_per_s, t_ns, due) == (7, 1.25, 0.3125, -0.5, 123456789, 1.25)
+        _, msg, _, _ = decode(s, size_B=size)
+        assert (msg.xs_m, msg.fs_N) == (0.4, 2100.0)
+    with pytest.raises(ValueError):
+        encode_master(MasterState(0, 0.0, 0.0, 0.0), 0, 40)  # the state does not fit
+
+
+@pytest.mark.parametrize(("length", "kind"), [(48, "short"), (119, "short"), (121, "oversized"), (2047, "oversized"),
+                                              (50, "short"), (20, "short")])
+def test_a_state_datagram_of_another_length_than_the_runs_is_refused(length, kind):
+    good = encode_master(MasterState(1, 0.5, 0.3, 0.0), 1, 120)
+    data = (good + bytes(length))[:length]  # a valid header and message, only the length is wrong
+    for check in (lambda d: decode(d, size_B=120), lambda d: peek_header(d, 120)):
+        with pytest.raises(WireError) as ei:
+            check(data)
+        assert ei.value.kind == kind
+    assert decode(good, size_B=120)[1].seq == 1
+
+
+def test_the_padding_is_not_read_and_the_netem_keeps_it():
+    data = bytearray(encode_slave(SlaveState(9, 2.0, 0.3, 10.0), 77, 64))
+    data[48:] = b"\xff" * 16  # not zero: still taken (receivers do not read the padding)
+    _, msg, _, _ = decode(bytes(data), size_B=64)
+    assert (msg.seq, msg.xs_m, msg.fs_N) == (9, 0.3, 10.0)
+    out = with_due(bytes(data), 2.0051)
+    assert len(out) == 64 and out[48:] == data[48:] and out[:24] == data[:24]
+    assert decode(out, size_B=64)[3] == 2.0051
+
+
+def test_fate_notices_stay_48_bytes_whatever_the_runs_size():
+    from common.wire import MSG_FATE_NOTICE, encode_notice
+
+    n = encode_notice(41, 3.5, 3.505, False, 9)
+    assert len(n) == 48
+    mtype, got, _, due = decode(n, size_B=120)  # a receiver of a 120-byte run takes the 48-byte notice
+    assert mtype == MSG_FATE_NOTICE and (got.seq, due) == (41, 3.505)
+    assert peek_header(n, 120)[0] == MSG_FATE_NOTICE  # the netem then refuses it by type
+    # a notice of the state length, one between the two, one cut short: refused by length
+    for data, size, kind in ((n + bytes(72), 120, "oversized"), (n + bytes(1), 120, "oversized"),
+                             (n[:47], 120, "short"), (n + bytes(2), 50, "oversized")):
+        with pytest.raises(WireError) as ei:
+            decode(data, size_B=size)
+        assert ei.value.kind == kind
+    assert peek_header(n + bytes(72), 120)[0] == MSG_FATE_NOTICE  # the netem: refused by type, as any notice
