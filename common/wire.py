@@ -26,7 +26,12 @@ A FATE_NOTICE goes from the netem to a receiver, outside the emulated link, for 
 channel dropped or holds (delay): its seq and t_tick_s are the frame's, t_due_s the emulated
 delivery (= t_tick_s when dropped). Only receivers take it; the netem refuses it as a ``type``.
 
-Why two intended times (version 2): a process that runs late sends late, and a receiver that runs
+Why version 3: the datagram's length became the run's ``payload_B`` (version 2 was always 48 bytes).
+The layout of the 48 bytes is version 2's, but a peer written for version 2 sends and expects 48
+bytes, so every datagram would be refused both ways after a successful start; the version word of
+the external roles' HELLO (docs/wire.md) turns that into one refusal at the start.
+
+Why two intended times (since version 2): a process that runs late sends late, and a receiver that runs
 late drains many packets at once, so arrival order in wall time is not the twin's information
 flow. With ``t_tick_s`` the netem offers each frame to the channel model at the instant the twin
 would (so its decisions and delivery times are the twin's), and with ``t_due_s`` a receiver applies
@@ -55,7 +60,7 @@ from common.errors import RemoteProtocolError
 from common.messages import FateNotice, MasterState, SlaveState
 
 MAGIC = b"TE"
-WIRE_VERSION = 2
+WIRE_VERSION = 3
 MSG_MASTER_STATE = 1
 MSG_SLAVE_STATE = 2
 MSG_FATE_NOTICE = 3

@@ -110,7 +110,7 @@ class MasterNode(PeriodicNode):
         return out
 
     def encode(self, msg: MasterState, t_ns: int) -> bytes:
-        return encode_master(msg, t_ns)
+        return encode_master(msg, t_ns, self.size_B)
 
     def deliver(self, msg: SlaveState, now_s: float) -> bool:
         return self.core.on_slave_state(msg, now_s)

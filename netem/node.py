@@ -3,7 +3,8 @@
 A datagram from the configured master address on the master-facing port is offered to the model
 as a master->slave frame (and vice versa); anything from another address is counted and dropped,
 so the relay never forwards strangers. Nor does it forward what the receiver would refuse: each
-datagram is decoded in full and checked as the receivers check it (values within the run's limits,
+datagram is decoded in full and checked as the receivers check it (its length the run's
+``traffic.payload_B``, the size the model charges airtime for; values within the run's limits,
 a sequence number newer than the last and within the forward window: docs/realtime.md, "What a
 receiver accepts"), so only the sender's real stream reaches the model and its random draws are
 the twin's whatever else arrives; each refusal is counted (``bad_<kind>_<direction>``).
@@ -34,6 +35,7 @@ from common.rt.node import LATE_GRACE_S, Node, NodeRun
 from common.traffic import DRAIN_S
 from common.wire import (
     LIMITS,
+    MESSAGE_B,
     MSG_MASTER_STATE,
     MSG_SLAVE_STATE,
     SEQ_JUMP,
@@ -43,6 +45,7 @@ from common.wire import (
     decode,
     encode_notice,
     peek_header,
+    rx_buffer_B,
     with_due,
 )
 from netem.channel_sim import build_model, causal
@@ -106,6 +109,9 @@ class NetemNode(Node):
         # includes time spent in the socket.
         self.out: list = [None, None]  # out[d]: the socket a frame travelling in direction d leaves by
         self.inputs: dict[str, CsvRecorder] = {}
+        # A sender's datagram is exactly the run's payload_B (common/wire.py): a longer one must
+        # arrive longer, not cut to that length by the receive buffer.
+        rx_B = rx_buffer_B(self.traffic.payload_B)
         ext = EXTERNAL_SENDS.get(getattr(self.rt, "external", "none"))
         if ext is not None:
             self.inputs[ext] = CsvRecorder(self.run_dir / f"netem_in_{ext}{self.tag}.csv", INPUT_COLUMNS[ext])
@@ -115,7 +121,7 @@ class NetemNode(Node):
             sock = open_udp(self.rt.host, port, self.rt.rcvbuf_B, fds[d] if fds else None)
             self.ports.append(sock.getsockname()[1])
             self.out[1 - d] = sock
-            self.readers.append((sock, self._reader(d, expect, KernelRxStamps(sock))))
+            self.readers.append((sock, self._reader(d, expect, KernelRxStamps(sock, rx_B))))
         self.releases = CsvRecorder(self.run_dir / f"netem_releases{self.tag}.csv", RELEASE_COLUMNS)
 
     def _reader(self, direction: Direction, expect: int, stamps: KernelRxStamps):
@@ -154,10 +160,10 @@ class NetemNode(Node):
                 return
             try:
                 # the header first: a message of another type is refused as such, whatever it carries
-                if peek_header(data)[0] != expect:
+                if peek_header(data, payload_B)[0] != expect:
                     counters[k_type] = counters.get(k_type, 0) + 1
                     return
-                _, msg, t_sent_ns, _ = decode(data, limits)
+                _, msg, t_sent_ns, _ = decode(data, limits, payload_B)
             except WireError as e:
                 self.count(f"bad_{e.kind}_{label}")
                 return
@@ -329,7 +335,10 @@ class NetemNode(Node):
         for d, st in self.model.stats.items():
             dirs[d.label] = {"offered": st.offered, "delivered": st.delivered, "lost": dict(st.lost),
                              "loss": st.loss_ratio, "delay_us": self._delay[d].summary_us()}
-        return {"directions": dirs, "release_error_us": self._release_err.summary_us(),
+        # Every datagram taken from a sender and relayed had exactly this length (any other is
+        # refused: bad_short / bad_oversized), the traffic's payload_B; fate notices are 48 bytes.
+        return {"datagram_B": self.traffic.payload_B, "notice_B": MESSAGE_B, "directions": dirs,
+                "release_error_us": self._release_err.summary_us(),
                 "residence_us": self._residence.summary_us(),
                 "kernel_residence_us": self._kernel_residence.summary_us()}
 

@@ -31,7 +31,7 @@ class SlaveNode(PeriodicNode):
         await super().setup()
 
     def encode(self, msg: SlaveState, t_ns: int) -> bytes:
-        return encode_slave(msg, t_ns)
+        return encode_slave(msg, t_ns, self.size_B)
 
     def deliver(self, msg: MasterState, now_s: float) -> bool:
         return self.core.on_master_state(msg, now_s)

@@ -46,7 +46,8 @@ def external_run_line(scn: Scenario, role: str) -> str:
     words = {"role": role, "wire_version": WIRE_VERSION, "host": rt.host, "port": own, "netem_port": netem,
              "rate_hz": repr(float(tr.rate_hz)), "period_s": repr(tr.period_s), "t0_s": repr(tr.t0_s(label)),
              "duration_s": repr(float(scn.duration_s)), "end_s": repr(scn.duration_s + DRAIN_S + 0.05),
-             "sends": int(tr.sends(label)), "seed": scn.seed}
+             "sends": int(tr.sends(label)), "seed": scn.seed,
+             "payload_B": tr.payload_B}  # the length of every state datagram, both ways (docs/wire.md)
     if role == "slave":  # the testbed slave's controller, for an outside slave that wants the same law
         words |= {"K_V_per_m": repr(scn.control.K_V_per_m), "u_max_V": repr(scn.control.u_max_V),
                   "watchdog_s": repr(scn.control.slave_watchdog_s), "x0_m": repr(scn.plant.x0_m)}

@@ -15,9 +15,9 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from common.errors import TeleopError
+from common.errors import ConfigError, TeleopError
 from common.rt.node import Node, NodeRun
-from common.wire import WireLimits
+from common.wire import MAX_UDP_PAYLOAD_B, MESSAGE_B, WireLimits
 from testbed.scenario import Scenario, check_drive, load_scenario
 
 #: The fastest a human hand moves a device (m/s, device frame): a master velocity from a real
@@ -39,10 +39,23 @@ def wire_limits(scn: Scenario) -> WireLimits:
     return WireLimits.from_maxima(p.stroke_m, max(valve_m_per_s, HAND_PEAK_M_PER_S * scn.master.scale), force_N)
 
 
+def check_packet_size(scn: Scenario) -> None:
+    """The real-time testbed sends datagrams of exactly ``traffic.payload_B`` bytes, the 48-byte state
+    message and zero padding (common/wire.py): a smaller size cannot hold the state, a larger one
+    is more than UDP carries. The twin and `teleop channel` only model the size, and take any."""
+    size = scn.traffic.payload_B
+    if size < MESSAGE_B:
+        raise ConfigError("traffic.payload_B", size, f"the real-time testbed's datagram carries {MESSAGE_B} B of "
+                          f"state, so it needs at least {MESSAGE_B} (the twin and teleop channel model any size)")
+    if size > MAX_UDP_PAYLOAD_B:
+        raise ConfigError("traffic.payload_B", size, f"more than one UDP datagram carries ({MAX_UDP_PAYLOAD_B} B)")
+
+
 def node_run(scn: Scenario, run_dir: Path, orchestrated: bool = False, segment: int = 0,
              sockets: tuple[int, ...] = ()) -> NodeRun:
     from netem.channel_sim import causal
 
+    check_packet_size(scn)  # every process of the testbed, orchestrated or started on its own
     wait = scn.realtime.wait_budget_ms * 1e-3 if causal(scn.channel) else 0.0
     return NodeRun(scn.name, scn.seed, scn.duration_s, scn.traffic, scn.realtime, run_dir, orchestrated, segment,
                    wait, wire_limits(scn), sockets)

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from common.records import read_columns_csv
+from common.wire import WIRE_VERSION
 from netem.trace import read_trace
 from testbed.external_session import _External, external_run_line
 from testbed.scenario import load_scenario
@@ -27,13 +28,14 @@ def free_tcp_port() -> int:
         return s.getsockname()[1]
 
 
-def run_with_outside(role: str, seed: int, tmp_path: Path, port_overrides: list[str]):
+def run_with_outside(role: str, seed: int, tmp_path: Path, port_overrides: list[str], more: tuple[str, ...] = ()):
     """`teleop run S3 --external ROLE` with tools/external_<role>.py, started as a user would start it
     (a plain interpreter, no project on its path). Checks the run completed with 3000 datagrams from
-    the outside process, and that its packet fates are the twin's frame for frame (the netem decides
-    them by seq and intended tick). Returns the summary, the twin's cores and its fate arrays."""
-    overrides = [*port_overrides, f"realtime.external_port={free_tcp_port()}"]
-    ext_port = int(overrides[-1].split("=")[1])
+    the outside process, all of the run's payload_B and none refused at the netem, and that its
+    packet fates are the twin's frame for frame (the netem decides them by seq and intended tick).
+    Returns the summary, the twin's cores and its fate arrays."""
+    ext_port = free_tcp_port()
+    overrides = [*port_overrides, *more, f"realtime.external_port={ext_port}"]
     cmd = [sys.executable, "-m", "teleop", "run", "S3", "--external", role, "--duration", "3", "--seed", str(seed),
            "--out", str(tmp_path), "--quiet", "--json", *sum((["--set", o] for o in overrides), [])]
     run = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
@@ -46,6 +48,14 @@ def run_with_outside(role: str, seed: int, tmp_path: Path, port_overrides: list[
     assert s["complete"], s.get("validity")
     assert s["external"]["role"] == role and s["external"]["datagrams"] == 3000
     scn = load_scenario("S3", overrides, seed, 3.0)
+    netem = json.loads((tmp_path / "netem.json").read_text())
+    assert netem["datagram_B"] == scn.traffic.payload_B
+    assert not [k for k in netem["counters"] if k.startswith("bad_")], netem["counters"]  # none refused
+    # and the outside role, which takes only datagrams of RUN's payload_B, took every one the netem released to it
+    words = ext.stderr.strip().splitlines()[-1].split(":", 1)[1].split()
+    counts = dict(zip(words[::2], map(int, words[1::2]), strict=True))
+    to_it = "m2s" if role == "slave" else "s2m"
+    assert counts["refused"] == 0 and counts["received"] == netem["directions"][to_it]["delivered"] > 2000, counts
     cores = build_cores(scn, seed, record=False, record_fates=True)
     run_cores(cores, scn.duration_s)
     twin = cores.channel.fates.to_arrays()  # type: ignore[attr-defined]
@@ -111,15 +121,15 @@ def test_the_handshake_refuses_a_wrong_hello_and_hands_the_right_one_its_run_and
 
     waiter = threading.Thread(target=ext.wait_ready, args=({}, _Stop()))
     waiter.start()
-    _client(port, "HELLO master 2", got["wrong"])
-    _client(port, "HELLO slave 1", got["wrong"])
-    t = threading.Thread(target=_client, args=(port, "HELLO slave 2", got["right"]))
+    _client(port, f"HELLO master {WIRE_VERSION}", got["wrong"])
+    _client(port, "HELLO slave 2", got["wrong"])  # a version-2 peer would send 48-byte datagrams
+    t = threading.Thread(target=_client, args=(port, f"HELLO slave {WIRE_VERSION}", got["right"]))
     t.start()
     waiter.join(timeout=20)
     ext.start(123456789)
     t.join(timeout=10)
     ext.close(False)
-    assert got["wrong"][0].startswith("ERROR expected HELLO slave 2")
+    assert got["wrong"][0].startswith(f"ERROR expected HELLO slave {WIRE_VERSION}")
     assert got["wrong"][1].startswith("ERROR")
     run_line, start = got["right"]
     words = dict(w.split("=", 1) for w in run_line.split()[1:])
@@ -128,6 +138,7 @@ def test_the_handshake_refuses_a_wrong_hello_and_hands_the_right_one_its_run_and
     assert float(words["period_s"]) == scn.traffic.period_s == 2e-4
     assert float(words["t0_s"]) == scn.traffic.slave_t0_s
     assert int(words["port"]) == scn.realtime.slave_port and int(words["netem_port"]) == scn.realtime.netem_slave_port
+    assert int(words["payload_B"]) == scn.traffic.payload_B == 50  # every state datagram's length
     assert start == "START 123456789"
 
 
@@ -146,10 +157,12 @@ def test_an_external_master_cannot_take_the_device(capsys):
     assert "realtime.external" in err and len(err.strip().splitlines()) == 1
 
 
-def test_an_outside_master_gets_the_twins_fates_and_a_complete_summary(tmp_path, port_overrides):
+@pytest.mark.parametrize("payload_B", [50, 200])
+def test_an_outside_master_gets_the_twins_fates_and_a_complete_summary(tmp_path, port_overrides, payload_B):
     """`--external master` with the stdlib master in tools/: the netem decides fates by seq and
-    intended tick, so they are the twin's; the testbed renders the master's force (Eq. 16)."""
-    s, cores, _twin = run_with_outside("master", 5, tmp_path, port_overrides)
+    intended tick, so they are the twin's; the testbed renders the master's force (Eq. 16). At a
+    packet size other than the default too: the outside master learns it from RUN and pads."""
+    s, cores, _twin = run_with_outside("master", 5, tmp_path, port_overrides, (f"traffic.payload_B={payload_B}",))
     for d, label in ((0, "m2s"), (1, "s2m")):
         assert s["loss"][label] == pytest.approx(cores.channel.stats[d].loss_ratio, abs=1e-12)  # type: ignore[attr-defined]
     m = read_columns_csv(tmp_path / "master.csv")

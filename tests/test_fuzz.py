@@ -23,11 +23,12 @@ from common.records import read_columns_csv
 from common.wire import encode_master, encode_slave
 
 RUN_S = 2.5
+SIZE_B = 50  # S3's traffic.payload_B: the length of every state datagram of the run (common/wire.py)
 
 
 def _bad_datagrams(good: bytes, rng: random.Random) -> list[tuple[str, bytes]]:
     return [
-        ("short", good[: rng.randrange(0, 47)]),
+        ("short", good[: rng.randrange(0, len(good))]),
         ("oversized", good + bytes(rng.randrange(1, 1400))),
         ("magic", b"XX" + good[2:]),
         ("version", good[:2] + bytes([rng.choice([0, 1, 9, 255])]) + good[3:]),
@@ -72,7 +73,7 @@ def _wait_until_forwarding(master: socket.socket, slave: socket.socket, netem_po
     n = 0
     while time.monotonic() < deadline:
         n += 1
-        master.sendto(encode_master(MasterState(0, 0.0, 0.3, 0.0), 0), ("127.0.0.1", netem_port))
+        master.sendto(encode_master(MasterState(0, 0.0, 0.3, 0.0), 0, SIZE_B), ("127.0.0.1", netem_port))
         time.sleep(0.01)
         try:
             slave.recv(2048)
@@ -104,8 +105,8 @@ def test_netem_counts_every_bad_datagram_and_forwards_only_the_good(tmp_path, po
     t_end = time.monotonic() + RUN_S - 0.8
     while time.monotonic() < t_end:
         seq += 1
-        gm = encode_master(MasterState(seq, 0.0, 0.3, 0.0), time.monotonic_ns())
-        gs = encode_slave(SlaveState(seq, 0.0, 0.3, 10.0), time.monotonic_ns())
+        gm = encode_master(MasterState(seq, 0.0, 0.3, 0.0), time.monotonic_ns(), SIZE_B)
+        gs = encode_slave(SlaveState(seq, 0.0, 0.3, 10.0), time.monotonic_ns(), SIZE_B)
         master.sendto(gm, ("127.0.0.1", pnm))
         slave.sendto(gs, ("127.0.0.1", pns))
         good_sent["m2s"] += 1

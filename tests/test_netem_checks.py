@@ -13,6 +13,8 @@ from common.wire import encode_master
 from testbed.nodes import build_node
 from testbed.scenario import load_scenario
 
+B = 50  # S3's traffic.payload_B: the length of the run's state datagrams
+
 
 def _netem(tmp_path, master_port: int):
     ports = free_udp_ports(3)
@@ -41,12 +43,12 @@ def _close(node) -> None:
 def test_the_netem_refuses_what_receivers_refuse_and_its_draws_stay_the_twins(tmp_path):
     sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sender.bind(("127.0.0.1", 0))
-    real = [encode_master(MasterState(k, k * 1e-3, 0.3, 0.0), 0) for k in range(40)]
-    nan = bytearray(encode_master(MasterState(3, 0.003, 0.3, 0.0), 0))
+    real = [encode_master(MasterState(k, k * 1e-3, 0.3, 0.0), 0, B) for k in range(40)]
+    nan = bytearray(encode_master(MasterState(3, 0.003, 0.3, 0.0), 0, B))
     nan[32:40] = struct.pack("<d", float("nan"))
     junk = [bytes(nan),
-            encode_master(MasterState(4, 0.004, 50.0, 0.0), 0),  # x_m 50 m: inside 100 m, not this plant's
-            encode_master(MasterState(2**32 - 1, 0.004, 0.3, 0.0), 0)]  # the issue's lock-out seq
+            encode_master(MasterState(4, 0.004, 50.0, 0.0), 0, B),  # x_m 50 m: inside 100 m, not this plant's
+            encode_master(MasterState(2**32 - 1, 0.004, 0.3, 0.0), 0, B)]  # the issue's lock-out seq
     mixed = real[:5] + junk + [real[2]] + real[5:]  # real[2] again: a replay
     try:
         a, b = (tmp_path / "a"), (tmp_path / "b")

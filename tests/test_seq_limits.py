@@ -23,6 +23,7 @@ from testbed.scenario import load_scenario
 
 P = 1e-3
 BOGUS = 2**32 - 1
+B = 50  # S3's traffic.payload_B: the length of the run's state datagrams
 
 
 def test_one_bogus_seq_does_not_lock_the_real_stream_out():
@@ -103,11 +104,11 @@ def test_the_master_node_counts_refusals_and_takes_the_real_stream(tmp_path):
     node.loop.run_until_complete(node.setup())
     try:
         src = node.peer_addr
-        node.on_datagram(encode_slave(SlaveState(BOGUS, 0.0, 0.3, 0.0), 0), src, 0.0001)
-        node.on_datagram(encode_slave(SlaveState(0, 0.0, 0.3, 1e6), 0), src, 0.0002)  # the issue's 1e6 N
+        node.on_datagram(encode_slave(SlaveState(BOGUS, 0.0, 0.3, 0.0), 0, B), src, 0.0001)
+        node.on_datagram(encode_slave(SlaveState(0, 0.0, 0.3, 1e6), 0, B), src, 0.0002)  # the issue's 1e6 N
         for k in range(5):
-            node.on_datagram(encode_slave(SlaveState(k, k * P, 0.3, 2.0), 0), src, k * P + 0.0001)
-        node.on_datagram(encode_slave(SlaveState(3, 3 * P, 0.3, 2.0), 0), src, 0.006)  # a replay
+            node.on_datagram(encode_slave(SlaveState(k, k * P, 0.3, 2.0), 0, B), src, k * P + 0.0001)
+        node.on_datagram(encode_slave(SlaveState(3, 3 * P, 0.3, 2.0), 0, B), src, 0.006)  # a replay
         c = node.counters
         assert (c.get("bad_seq"), c.get("bad_range"), c.get("received"), c.get("stale")) == (1, 1, 5, 1)
         node.apply_due(0.010)

@@ -3,10 +3,11 @@
 
 Python standard library only, nothing from the project: what a haptic station's own software would
 do. The operator is a scripted stroke (raised cosine from --home to --peak and back, every
---cycle seconds, after a 0.5 s hold); the master sends its position and velocity each tick on
-absolute deadlines at the run's rate, takes slave packets causally (at the first tick at or after
-their intended arrival, newest seq only) and ignores fate notices. It renders no force itself: the
-testbed computes the master's force with Eq. 16 from the slave data the netem delivered to it.
+--cycle seconds, after a 0.5 s hold); the master sends its position and velocity each tick (a
+datagram of RUN's payload_B bytes: the 48-byte message, then zeros) on absolute deadlines at the
+run's rate, takes slave packets causally (at the first tick at or after their intended arrival,
+newest seq only) and ignores fate notices. It renders no force itself: the testbed computes the
+master's force with Eq. 16 from the slave data the netem delivered to it.
 
     teleop run S3 --external master &
     python tools/external_master.py [--host 127.0.0.1] [--port 47100]
@@ -21,8 +22,8 @@ import struct
 import sys
 import time
 
-DATAGRAM = struct.Struct("<2sBBIqdddd")  # docs/wire.md section 4: 48 bytes, little-endian
-MAGIC, VERSION = b"TE", 2
+MESSAGE = struct.Struct("<2sBBIqdddd")  # docs/wire.md section 4: 48 bytes, little-endian, then zero padding
+MAGIC, VERSION = b"TE", 3
 MASTER_STATE, SLAVE_STATE, FATE_NOTICE = 1, 2, 3
 EPS = 1e-12
 _buf = bytearray()
@@ -82,6 +83,8 @@ def main() -> int:
     period, t0 = float(run["period_s"]), float(run["t0_s"])
     duration, end = float(run["duration_s"]), float(run["end_s"])
     sends = run.get("sends", "1") == "1"
+    size = int(run["payload_B"])  # every state datagram, both ways: the message and zeros up to this
+    pad = bytes(size - MESSAGE.size)
     udp_host = run["host"]
     netem = (udp_host, int(run["netem_port"]))
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -102,18 +105,19 @@ def main() -> int:
     def drain() -> None:
         while True:
             try:
-                data, addr = sock.recvfrom(2048)
+                data, addr = sock.recvfrom(max(2048, size + 1))  # longer than any datagram taken
             except BlockingIOError:
                 return
-            if addr[:2] != netem or len(data) != DATAGRAM.size:
+            n = len(data)
+            if addr[:2] != netem or n not in (size, MESSAGE.size):
                 counts["refused"] += 1
                 continue
-            magic, ver, mtype, _seq, _, t_tick, t_due, _xs, _fs = DATAGRAM.unpack(data)
+            magic, ver, mtype, _seq, _, t_tick, t_due, _xs, _fs = MESSAGE.unpack_from(data)  # padding unread
             if magic != MAGIC or ver != VERSION or not (t_due >= t_tick):
                 counts["refused"] += 1
-            elif mtype == FATE_NOTICE:
+            elif mtype == FATE_NOTICE and n == MESSAGE.size:  # a notice is 48 bytes
                 counts["notices"] += 1  # allowed to ignore (docs/wire.md section 6)
-            elif mtype == SLAVE_STATE:
+            elif mtype == SLAVE_STATE and n == size:
                 counts["received"] += 1  # a haptic display would render from these
             else:
                 counts["refused"] += 1
@@ -134,8 +138,8 @@ def main() -> int:
         drain()
         if sends:
             x, v = stroke(t, a.home, a.peak, a.cycle)
-            sock.sendto(DATAGRAM.pack(MAGIC, VERSION, MASTER_STATE, k & 0xFFFFFFFF, time.monotonic_ns(), t, t, x, v),
-                        netem)
+            msg = MESSAGE.pack(MAGIC, VERSION, MASTER_STATE, k & 0xFFFFFFFF, time.monotonic_ns(), t, t, x, v)
+            sock.sendto(msg + pad, netem)
             counts["sent"] += 1
         k += 1
         try:

@@ -5,9 +5,10 @@ Python standard library only, nothing from the project: it is what a rig's contr
 The plant is a first-order actuator (a valve-driven cylinder whose velocity follows the valve
 input, v = kv * u) pushing a viscous load, so the force it senses is F_s = load * v; the
 controller is the paper's Eq. 15, u = sat(K (x_m* - x_s)), with K and u_max from the RUN line.
-It ticks on absolute deadlines at the run's rate and phase, applies master packets causally (at
-the first tick at or after their intended arrival, newest seq only), nulls the valve when no
-master command came for watchdog_s, and ignores fate notices.
+It ticks on absolute deadlines at the run's rate and phase (each datagram RUN's payload_B bytes:
+the 48-byte message, then zeros), applies master packets causally (at the first tick at or after
+their intended arrival, newest seq only), nulls the valve when no master command came for
+watchdog_s, and ignores fate notices.
 
     teleop run S3 --external slave &
     python tools/external_slave.py [--host 127.0.0.1] [--port 47100]
@@ -21,8 +22,8 @@ import struct
 import sys
 import time
 
-DATAGRAM = struct.Struct("<2sBBIqdddd")  # docs/wire.md section 4: 48 bytes, little-endian
-MAGIC, VERSION = b"TE", 2
+MESSAGE = struct.Struct("<2sBBIqdddd")  # docs/wire.md section 4: 48 bytes, little-endian, then zero padding
+MAGIC, VERSION = b"TE", 3
 MASTER_STATE, SLAVE_STATE, FATE_NOTICE = 1, 2, 3
 EPS = 1e-12
 
@@ -74,6 +75,8 @@ def main() -> int:
     duration, end = float(run["duration_s"]), float(run["end_s"])
     K, u_max, watchdog = float(run["K_V_per_m"]), float(run["u_max_V"]), float(run["watchdog_s"])
     sends = run.get("sends", "1") == "1"
+    size = int(run["payload_B"])  # every state datagram, both ways: the message and zeros up to this
+    pad = bytes(size - MESSAGE.size)
     udp_host = run["host"]
     netem = (udp_host, int(run["netem_port"]))
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -100,18 +103,19 @@ def main() -> int:
     def drain() -> None:
         while True:
             try:
-                data, addr = sock.recvfrom(2048)
+                data, addr = sock.recvfrom(max(2048, size + 1))  # longer than any datagram taken
             except BlockingIOError:
                 return
-            if addr[:2] != netem or len(data) != DATAGRAM.size:
+            n = len(data)
+            if addr[:2] != netem or n not in (size, MESSAGE.size):
                 counts["refused"] += 1
                 continue
-            magic, ver, mtype, seq, _, t_tick, t_due, xa, _ = DATAGRAM.unpack(data)
+            magic, ver, mtype, seq, _, t_tick, t_due, xa, _ = MESSAGE.unpack_from(data)  # padding unread
             if magic != MAGIC or ver != VERSION or not (t_due >= t_tick) or abs(xa) > 100.0 or xa != xa:
                 counts["refused"] += 1
-            elif mtype == FATE_NOTICE:
+            elif mtype == FATE_NOTICE and n == MESSAGE.size:  # a notice is 48 bytes
                 counts["notices"] += 1  # allowed to ignore (docs/wire.md section 6)
-            elif mtype == MASTER_STATE:
+            elif mtype == MASTER_STATE and n == size:
                 counts["received"] += 1
                 pending.append((t_due, seq, xa))
             else:
@@ -141,8 +145,8 @@ def main() -> int:
         u = 0.0 if t - t_rx > watchdog else max(-u_max, min(u_max, K * (xm_star - x)))
         f = a.load * v
         if sends:
-            sock.sendto(DATAGRAM.pack(MAGIC, VERSION, SLAVE_STATE, k & 0xFFFFFFFF, time.monotonic_ns(), t, t, x, f),
-                        netem)
+            msg = MESSAGE.pack(MAGIC, VERSION, SLAVE_STATE, k & 0xFFFFFFFF, time.monotonic_ns(), t, t, x, f)
+            sock.sendto(msg + pad, netem)
             counts["sent"] += 1
         v = a.kv * u  # first-order actuator, u held over the period
         x += v * period

@@ -18,7 +18,7 @@ from common.rt.loop import (
 )
 from common.rt.node import LATE_GRACE_S, Node
 from common.traffic import DRAIN_S, SIMULTANEOUS_S
-from common.wire import LIMITS, MSG_FATE_NOTICE, SEQ_JUMP, SEQ_STALE, SeqWindow, WireError, decode
+from common.wire import LIMITS, MSG_FATE_NOTICE, SEQ_JUMP, SEQ_STALE, SeqWindow, WireError, decode, rx_buffer_B
 
 TIMING_COLUMNS = ("seq", "intended_s", "actual_s")
 WAIT_SLICE_S = 0.01  # a wait for packet fates looks at the stop flag this often
@@ -85,7 +85,10 @@ class PeriodicNode(Node):
         # VMs); the kernel's receive timestamp keeps the arrival time.
         self.sock = open_udp(self.rt.host, self.own_port, self.rt.rcvbuf_B)
         self.ports.append(self.sock.getsockname()[1])
-        self.rx_stamps = KernelRxStamps(self.sock)
+        # Every state datagram is the run's payload_B long, sent and accepted (common/wire.py): the
+        # size the channel model charges airtime for is the size on the socket.
+        self.size_B = self.traffic.payload_B
+        self.rx_stamps = KernelRxStamps(self.sock, rx_buffer_B(self.size_B))
         d = self.run_dir
         self.trace = CsvRecorder(d / f"{self.role}.csv", self.trace_columns)
         self.timing = CsvRecorder(d / f"{self.role}_timing.csv", TIMING_COLUMNS)
@@ -133,7 +136,7 @@ class PeriodicNode(Node):
             self.count("foreign")
             return
         try:
-            mtype, msg, t_send_ns, t_due = decode(data, self._limits)
+            mtype, msg, t_send_ns, t_due = decode(data, self._limits, self.size_B)
         except WireError as e:
             self.count(f"bad_{e.kind}")
             return
