@@ -24,8 +24,11 @@ no powers (empty slices). Plain NumPy works too: ``z = np.load(path); json.loads
 The pcap (`write_pcap`) is the emulated link as a capture: one frame per transmission attempt
 (and one for a packet dropped at the queue, never transmitted), so the drops are in it, each frame
 being a pseudo-header and then the datagram in the emulator's own wire format (common/wire.py,
-48 bytes, version 2: ``TE``, version, type, seq, t_send_ns, t_tick_s, t_due_s, two float64). Nanosecond pcap, link type
-LINKTYPE_USER0 (147). The pseudo-header, big-endian, `PSEUDO_HEADER` (24 bytes):
+version 3: ``TE``, version, type, seq, t_send_ns, t_tick_s, t_due_s, two float64, then zero padding),
+``payload_B`` bytes long as the real-time testbed sends it: the size the models charged airtime for.
+A ``payload_B`` under 48, which the models take but no datagram can hold, is captured as the bare
+48 bytes (and one over UDP's 65507 as 65507). Nanosecond pcap, link type LINKTYPE_USER0 (147).
+The pseudo-header, big-endian, `PSEUDO_HEADER` (24 bytes):
 
     offset size  field
     0      1     version (PSEUDO_VERSION)
@@ -184,10 +187,14 @@ FLAG_LAST = 1
 FLAG_DELIVERED = 2
 
 
-def pcap_frames(fates: FateLog | dict[str, np.ndarray], epoch_s: float = 0.0) -> list[tuple[int, bytes]]:
-    """(time stamp ns, pseudo-header + wire datagram) of every frame, in time order."""
+def pcap_frames(fates: FateLog | dict[str, np.ndarray], epoch_s: float = 0.0,
+                payload_B: int = 0) -> list[tuple[int, bytes]]:
+    """(time stamp ns, pseudo-header + wire datagram) of every frame, in time order; the datagram
+    is ``payload_B`` bytes (at least the 48 of the message: module docstring)."""
     from common.messages import MasterState, SlaveState
-    from common.wire import encode_master, encode_slave
+    from common.wire import MAX_UDP_PAYLOAD_B, MESSAGE_B, encode_master, encode_slave
+
+    size = min(max(payload_B, MESSAGE_B), MAX_UDP_PAYLOAD_B)
 
     a = fates.to_arrays() if isinstance(fates, FateLog) else fates
     n = len(a["seq"])
@@ -198,8 +205,8 @@ def pcap_frames(fates: FateLog | dict[str, np.ndarray], epoch_s: float = 0.0) ->
     for i in range(n):
         d, seq, fate = int(a["direction"][i]), int(a["seq"][i]), int(a["outcome"][i])
         t_enq_ns = int(round(float(a["t_enqueue_s"][i]) * 1e9))
-        msg = (encode_master(MasterState(seq, t_enq_ns * 1e-9, 0.0, 0.0), t_enq_ns) if d == 0 else
-               encode_slave(SlaveState(seq, t_enq_ns * 1e-9, 0.0, 0.0), t_enq_ns))
+        msg = (encode_master(MasterState(seq, t_enq_ns * 1e-9, 0.0, 0.0), t_enq_ns, size) if d == 0 else
+               encode_slave(SlaveState(seq, t_enq_ns * 1e-9, 0.0, 0.0), t_enq_ns, size))
         total = int(a["attempts"][i])
         lo, hi = int(offsets[i]), int(offsets[i + 1])
         for k in range(max(total, 1)):
@@ -220,9 +227,8 @@ def pcap_frames(fates: FateLog | dict[str, np.ndarray], epoch_s: float = 0.0) ->
 def write_pcap(path: str | Path, fates: FateLog | dict[str, np.ndarray], payload_B: int = 0,
                epoch_s: float = 0.0) -> int:
     """Write every frame of the emulated link (module docstring); return how many were written.
-    ``payload_B`` (the modelled size on air) is not the datagram's: the wire format is 48 bytes."""
-    del payload_B
-    frames = pcap_frames(fates, epoch_s)
+    ``payload_B``: the traffic's packet size, the captured datagram's length (48 at least)."""
+    frames = pcap_frames(fates, epoch_s, payload_B)
     path = Path(path)
     try:
         with path.open("wb") as f:
@@ -237,7 +243,7 @@ def write_pcap(path: str | Path, fates: FateLog | dict[str, np.ndarray], payload
 
 def read_pcap(path: str | Path) -> list[dict[str, Any]]:
     """Parse a pcap written by `write_pcap` (for tests and quick looks without Wireshark)."""
-    from common.wire import decode
+    from common.wire import MESSAGE_B, decode
 
     data = Path(path).read_bytes()
     magic, _vmaj, _vmin, _tz, _sig, _snap, link = struct.unpack_from("<IHHiIII", data, 0)
@@ -252,7 +258,8 @@ def read_pcap(path: str | Path) -> list[dict[str, Any]]:
         pkt = data[off : off + incl]
         off += incl
         ver, d, fate, flags, attempt, total, rx, ack, t_enq = PSEUDO_HEADER.unpack_from(pkt, 0)
-        mtype, msg, t_send_ns, _t_due = decode(pkt[PSEUDO_HEADER.size:])
+        wire = pkt[PSEUDO_HEADER.size:]
+        mtype, msg, t_send_ns, _t_due = decode(wire, size_B=max(len(wire), MESSAGE_B))  # the capture's size
         out.append({"t_ns": sec * 1_000_000_000 + nsec, "version": ver, "direction": d, "fate": outcomes[fate],
                     "last": bool(flags & FLAG_LAST), "delivered": bool(flags & FLAG_DELIVERED),
                     "attempt": attempt, "attempts": total, "rx_dBm": rx, "ack_dBm": ack, "t_enqueue_ns": t_enq,

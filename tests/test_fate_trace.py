@@ -105,7 +105,7 @@ def test_pcap_holds_every_attempt_with_the_delivered_ones_at_their_emulated_time
     assert len(pkts) == n
     t = np.array([x["t_ns"] for x in pkts])
     assert np.all(np.diff(t) >= 0)
-    assert all(x["wire_B"] == MESSAGE_B and x["version"] == 1 for x in pkts)  # pseudo-header v1, wire v2
+    assert all(x["wire_B"] == 50 and x["version"] == 1 for x in pkts)  # pseudo-header v1, a payload_B datagram
     by_key = {
         (int(d), int(s)): float(td)
         for d, s, td in zip(a["direction"][ok], a["seq"][ok], a["t_deliver_s"][ok], strict=True)
@@ -115,6 +115,14 @@ def test_pcap_holds_every_attempt_with_the_delivered_ones_at_their_emulated_time
     for x in delivered:
         assert x["t_ns"] == round(by_key[(x["direction"], x["seq"])] * 1e9)
         assert x["type"] == (1 if x["direction"] == 0 else 2)
+
+
+def test_pcap_datagrams_are_the_payload_size_and_never_less_than_the_message(tmp_path):
+    res = run(T=0.05)
+    for size, want in ((120, 120), (22, MESSAGE_B), (0, MESSAGE_B)):
+        p = tmp_path / f"{size}.pcap"
+        write_pcap(p, res.fates, payload_B=size)
+        assert {x["wire_B"] for x in read_pcap(p)} == {want}
 
 
 @pytest.mark.skipif(shutil.which("tshark") is None, reason="tshark not installed")
@@ -133,4 +141,4 @@ def test_tshark_reads_the_pcap(tmp_path):
     assert len(rows) == n
     got = np.array([float(r[0]) for r in rows])
     assert np.allclose(got, np.array([x["t_ns"] for x in read_pcap(p)]) * 1e-9, atol=1e-9)
-    assert {r[1] for r in rows} == {str(24 + MESSAGE_B)}  # 24-byte pseudo-header + the datagram
+    assert {r[1] for r in rows} == {str(24 + 50)}  # 24-byte pseudo-header + the datagram (payload_B)

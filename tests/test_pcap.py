@@ -13,12 +13,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from common.wire import MESSAGE_B, MSG_MASTER_STATE, MSG_SLAVE_STATE, decode
+from common.wire import MSG_MASTER_STATE, MSG_SLAVE_STATE, decode
 from netem.fates import OUTCOMES
 from netem.trace import LINKTYPE_USER0, PSEUDO_HEADER, read_pcap, read_trace
 from teleop.cli import main
 
 LUA = Path(__file__).resolve().parents[1] / "tools" / "teleop.lua"
+SIZE_B = 50  # S3's traffic.payload_B: the captured datagrams are the ones the real-time testbed sends
 
 
 @pytest.fixture(scope="module")
@@ -51,8 +52,8 @@ def test_dpkt_reads_every_attempt_and_the_drops_equal_the_fate_trace(capture, ca
     for _, buf in frames:
         ver, d, fate, flags, attempt, total, rx, ack, t_enq = PSEUDO_HEADER.unpack_from(buf, 0)
         wire = buf[PSEUDO_HEADER.size:]
-        assert ver == 1 and len(wire) == MESSAGE_B and wire[:2] == b"TE"
-        mtype, msg, t_send, _t_due = decode(wire)  # the emulator's own decoder accepts every datagram
+        assert ver == 1 and len(wire) == SIZE_B and wire[:2] == b"TE" and wire[48:] == bytes(SIZE_B - 48)
+        mtype, msg, t_send, _t_due = decode(wire, size_B=SIZE_B)  # the emulator's own decoder accepts every one
         assert mtype == (MSG_MASTER_STATE if d == 0 else MSG_SLAVE_STATE) and t_send == t_enq
         per_packet.setdefault((d, msg.seq), []).append((attempt, total, fate, flags, rx))
         if flags & 1 and OUTCOMES[fate] != "delivered":
@@ -78,7 +79,7 @@ def test_scapy_reads_it_too(capture):
     pkts = scapy_all.rdpcap(str(p))
     assert len(pkts) == len(read_pcap(p))
     first = bytes(pkts[0])
-    assert len(first) == PSEUDO_HEADER.size + MESSAGE_B and first[PSEUDO_HEADER.size:][:2] == b"TE"
+    assert len(first) == PSEUDO_HEADER.size + SIZE_B and first[PSEUDO_HEADER.size:][:2] == b"TE"
 
 
 def test_our_reader_and_the_channel_summary_agree(capture, tmp_path, capsys):
