@@ -13,7 +13,11 @@ from it with the headers explicit: the IP packet is ``payload_B + 8 (UDP) + 20 (
 NS2's CBR ``packetSize_`` *is* the IP packet), which the 802.11 models give ``channel.mac.packet_B``
 and put 34 B of MAC header + FCS and the PLCP preamble around (netem/mac_params.py).
 
-The twin, the real-time testbed and ``teleop channel`` all read it from here.
+The twin, the real-time testbed and ``teleop channel`` all read it from here. In the real-time
+testbed it is also the length of the datagrams on the sockets: the 48-byte state message, then
+zero padding up to ``payload_B`` (common/wire.py), so what the model charges airtime for is what
+the processes send. That needs ``payload_B >= 48``, which `teleop run` (testbed/nodes.py
+``check_packet_size``) checks; the twin and ``teleop channel`` only model the size and take any.
 """
 
 from __future__ import annotations
@@ -52,7 +56,7 @@ class TrafficParams:
     rate_hz: float = field(default=1000.0, metadata=spec(
         gt=0, le=20000, doc="ticks/s of both cores = packets/s of each sending direction"))
     payload_B: int = field(default=50, metadata=spec(
-        ge=1, doc="UDP payload of each datagram; the IP packet is 28 B more (Table IV: 50)"))
+        ge=1, doc="UDP payload of each datagram; the IP packet is 28 B more (Table IV: 50); teleop run needs >= 48"))
     slave_phase: float = field(default=0.5, metadata=spec(ge=0, lt=1, doc="slave tick offset, in periods"))
     directions: Literal["both", "m2s", "s2m"] = field(
         default="both", metadata=spec(doc="which stations send: both, m2s (master only) or s2m (slave only)"))

@@ -4,10 +4,11 @@
 --   * the pseudo-header of the emulated link, link type LINKTYPE_USER0 (147), 24 bytes, big-endian:
 --     version u8, direction u8 (0 m2s, 1 s2m), fate u8, flags u8 (1 last attempt, 2 delivered),
 --     attempt u16 (0: dropped at the queue), attempts u16, rx_dBm f32, ack_dBm f32, t_enqueue_ns u64;
---   * the emulator's wire format (common/wire.py, version 2), 48 bytes, little-endian: magic "TE",
+--   * the emulator's wire format (common/wire.py, version 3), 48 bytes, little-endian: magic "TE",
 --     version u8, type u8 (1 master state, 2 slave state, 3 fate notice), seq u32, t_send_ns i64,
 --     t_tick_s f64 (the sender's intended tick), t_due_s f64 (the intended arrival), two f64
---     (master: x_m m, v_m m/s; slave: x_s m, F_s N; fate notice: 1 dropped / 0 held, 0). Registered on UDP ports 47101-47104 too, the
+--     (master: x_m m, v_m m/s; slave: x_s m, F_s N; fate notice: 1 dropped / 0 held, 0), then zero padding
+--     up to the run's traffic.payload_B (state datagrams only). Registered on UDP ports 47101-47104 too, the
 --     testbed's defaults, so a loopback capture of `teleop run` decodes as well.
 --
 -- Use: wireshark -X lua_script:tools/teleop.lua run.pcap
