@@ -23,6 +23,10 @@ from common.bridge.protocol import (
     percentiles_us,
 )
 
+if str(Path(__file__).resolve().parent.parent) not in sys.path:  # bench/ beside tests/
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from bench.hd_stub import HD_H  # noqa: E402
+
 MASTER = ("127.0.0.1", 47110)
 MS = 1_000_000
 HD_OK, HD_NEEDS_UPDATE, HD_NEEDS_INPUT = 0x5000, 0x5001, 0x5002
@@ -296,63 +300,7 @@ def test_main_reports_an_hd_error_and_exits_1(fake_hd, capsys):
     assert ("hdDisable", 0x4000) in fake_hd.calls and ("hdStopScheduler",) in fake_hd.calls
 
 
-# --- tools/omni_bridge.c: compiled against a stand-in HD/hd.h, its servo driven by a stub libHD ----
-HD_H = r"""
-#ifndef HD_STUB_H
-#define HD_STUB_H
-#include <stddef.h>
-typedef unsigned int HHD, HDenum, HDerror, HDCallbackCode;
-typedef double HDdouble;
-typedef int HDint;
-typedef unsigned long HDulong, HDSchedulerHandle;
-typedef unsigned short HDushort;
-typedef const char *HDstring;
-typedef struct { HDerror errorCode; int internalErrorCode; HHD hHD; } HDErrorInfo;
-#define HDCALLBACK
-typedef HDCallbackCode (HDCALLBACK *HDSchedulerCallback)(void *pUserData);
-#define HD_SUCCESS 0x0000
-#define HD_DEVICE_ERROR(X) (((X).errorCode) != HD_SUCCESS)
-#define HD_WARM_MOTORS 0x0200
-#define HD_EXCEEDED_MAX_FORCE_IMPULSE 0x0202
-#define HD_FORCE_ERROR 0x0204
-#define HD_COMM_ERROR 0x0302
-#define HD_ILLEGAL_BEGIN 0x0400
-#define HD_FRAME_ERROR 0x0402
-#define HD_CALLBACK_DONE 0
-#define HD_CALLBACK_CONTINUE 1
-#define HD_DEFAULT_DEVICE NULL
-#define HD_MAX_SCHEDULER_PRIORITY 0xffff
-#define HD_CURRENT_BUTTONS 0x2000
-#define HD_CURRENT_POSITION 0x2050
-#define HD_CURRENT_VELOCITY 0x2051
-#define HD_CALIBRATION_STYLE 0x2555
-#define HD_CURRENT_FORCE 0x2700
-#define HD_FORCE_OUTPUT 0x4000
-#define HD_CALIBRATION_OK 0x5000
-#define HD_CALIBRATION_NEEDS_UPDATE 0x5001
-#define HD_CALIBRATION_NEEDS_MANUAL_INPUT 0x5002
-HHD hdInitDevice(const char *name);
-HHD hdGetCurrentDevice(void);
-void hdBeginFrame(HHD h);
-void hdEndFrame(HHD h);
-void hdGetDoublev(HDenum p, HDdouble *v);
-void hdGetIntegerv(HDenum p, HDint *v);
-void hdSetDoublev(HDenum p, const HDdouble *v);
-HDErrorInfo hdGetError(void);
-HDstring hdGetErrorString(HDerror code);
-void hdEnable(HDenum cap);
-void hdDisable(HDenum cap);
-void hdSetSchedulerRate(HDulong hz);
-HDSchedulerHandle hdScheduleAsynchronous(HDSchedulerCallback cb, void *data, HDushort prio);
-void hdStartScheduler(void);
-void hdStopScheduler(void);
-void hdUnschedule(HDSchedulerHandle h);
-void hdDisableDevice(HHD h);
-HDenum hdCheckCalibration(void);
-void hdUpdateCalibration(HDenum style);
-#endif
-"""
-
+# --- tools/omni_bridge.c: compiled against a stand-in HD/hd.h (bench/hd_stub.py), its servo driven by a stub libHD
 HARNESS = r"""
 #include <HD/hd.h>
 #include <stdint.h>

@@ -38,6 +38,7 @@ refusals; the number suppressed after the first 20 at the end).
 from __future__ import annotations
 
 import contextlib
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -261,21 +262,27 @@ class BridgePort:
             raise ConfigError("realtime.bridge_port", port, f"cannot bind {host}:{port} ({e.strerror})") from None
         self.port = self.sock.getsockname()[1]
         self.rx = KernelRxStamps(self.sock)
-        self._held: list[tuple[bytes, tuple, int]] = []
+        self._held: deque[tuple[bytes, tuple, float]] = deque()  # arrived, not yet due: (data, addr, t)
         self.trace = CsvRecorder(run_dir / BRIDGE_TRACE_FILE, BRIDGE_TRACE_COLUMNS, row_fmt=BRIDGE_TRACE_FMT)
         self._log = (run_dir / BRIDGE_LOG_FILE).open("w", buffering=1)  # line-buffered: rare, and kept on a kill
 
     def drain(self, of_ns: Callable[[int], float], until_s: float) -> None:
         """Hand the core every state that had arrived by the tick's intended instant ``until_s``;
-        a late tick (host stall) keeps later arrivals for the next tick, so x_m(t) is causal."""
+        a late tick (host stall) keeps later arrivals for the next tick, so x_m(t) is causal.
+
+        Arrivals are kept in the order the socket queued them (the order of their kernel stamps),
+        so a tick stops at the first one later than its instant and each state costs one visit. The
+        held states used to be re-read whole at every tick: a master behind its schedule (it runs
+        the ticks it owes back to back) then paid for the whole backlog at each of them, fell
+        further behind and never caught up (in an hour's soak on a loaded host, 12 s into the run
+        the master fell to a few ticks a second and stayed there: bench/bench_bridge_soak.py)."""
         src = self.source
-        held, self._held = self._held, []
-        for data, addr, t_ns in (*held, *self.rx.recv_all()):
-            t = of_ns(t_ns)
-            if t > until_s:
-                self._held.append((data, addr, t_ns))
-            else:
-                src.on_datagram(data, addr, t)
+        held = self._held
+        for data, addr, t_ns in self.rx.recv_all():
+            held.append((data, addr, of_ns(t_ns)))
+        while held and held[0][2] <= until_s:
+            data, addr, t = held.popleft()
+            src.on_datagram(data, addr, t)
 
     def reply(self, now_s: float, fm_N: float, sent_s: float | None = None, core_clamped: bool = False) -> None:
         src = self.source
