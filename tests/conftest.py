@@ -42,3 +42,31 @@ def pid_of(role: str, run_dir: Path) -> int | None:
         if role.encode() in argv and str(run_dir).encode() in argv and b"--orchestrated" in argv:
             return int(p.name)
     return None
+
+
+WIDTHS = ("column", "page")  # the two widths every figure is checked at (3.5 in and 7 in)
+
+
+def assert_print_ready(fig, width: str) -> None:
+    """A figure as it would go to print: the width asked for, no text too small, overlapping or
+    outside the figure, every artist labelled (analysis/style.py checks)."""
+    import pytest
+
+    from analysis import style
+
+    w, _ = fig.get_size_inches()
+    assert w == pytest.approx(style.width_in(width))
+    assert not style.small_texts(fig), [t.get_text() for t in style.small_texts(fig)]
+    assert not style.overlapping_texts(fig)
+    assert not style.outside_figure(fig)
+    assert not style.unlabelled_artists(fig), [a.get_label() for a in style.unlabelled_artists(fig)]
+
+
+def png_dpi(data: bytes) -> float:
+    """The resolution a PNG declares (its pHYs chunk, pixels per metre), in dots per inch."""
+    import struct
+
+    i = data.index(b"pHYs")
+    ppm_x, _, unit = struct.unpack(">IIB", data[i + 4:i + 13])
+    assert unit == 1
+    return ppm_x * 0.0254

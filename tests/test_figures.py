@@ -5,10 +5,10 @@ every drawn element in a legend, and each defect of issue 15 (Fig. 2, Fig. 11, t
 from __future__ import annotations
 
 import re
-import struct
 
 import numpy as np
 import pytest
+from conftest import WIDTHS, assert_print_ready, png_dpi
 
 from analysis import style
 from analysis.chart_figures import Mark, fig2_figure, fig11_figure
@@ -19,26 +19,9 @@ from teleop.cmd_sim import write_outputs
 from testbed.scenario import load_scenario
 from testbed.twin import run_trial
 
-WIDTHS = ("column", "page")
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 DEFAULT_NS = (2.0, 2.3, 2.7, 3.0, 3.3)  # `teleop charts --n` default
-
-
-def assert_print_ready(fig, width: str) -> None:
-    w, _ = fig.get_size_inches()
-    assert w == pytest.approx(style.width_in(width))
-    assert not style.small_texts(fig), [t.get_text() for t in style.small_texts(fig)]
-    assert not style.overlapping_texts(fig)
-    assert not style.outside_figure(fig)
-    assert not style.unlabelled_artists(fig), [a.get_label() for a in style.unlabelled_artists(fig)]
-
-
-def png_dpi(data: bytes) -> float:
-    i = data.index(b"pHYs")
-    ppm_x, _, unit = struct.unpack(">IIB", data[i + 4:i + 13])
-    assert unit == 1
-    return ppm_x * 0.0254
 
 
 def test_save_writes_the_format_of_the_suffix_with_text_as_text(tmp_path):

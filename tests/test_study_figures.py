@@ -7,10 +7,10 @@ from __future__ import annotations
 
 import json
 import re
-import struct
 
 import numpy as np
 import pytest
+from conftest import WIDTHS, assert_print_ready, png_dpi
 
 from analysis import style
 from analysis.executors import SerialExecutor
@@ -20,29 +20,12 @@ from analysis.thresholds import Plan, analyse, binds_text, find_thresholds
 from teleop.cli import main
 from testbed.indices import INDEX_NAMES, Thresholds
 
-WIDTHS = ("column", "page")
 TH = Thresholds()  # Table III
 TH_LISTS = {n: list(TH.for_index(n)) for n in INDEX_NAMES}
 
 
-def assert_print_ready(fig, width: str) -> None:
-    w, _ = fig.get_size_inches()
-    assert w == pytest.approx(style.width_in(width))
-    assert not style.small_texts(fig), [t.get_text() for t in style.small_texts(fig)]
-    assert not style.overlapping_texts(fig)
-    assert not style.outside_figure(fig)
-    assert not style.unlabelled_artists(fig), [a.get_label() for a in style.unlabelled_artists(fig)]
-
-
 def plain(text: str) -> str:
     return text.replace("\u00a0", " ").replace("\n", " ")
-
-
-def png_dpi(data: bytes) -> float:
-    i = data.index(b"pHYs")
-    ppm_x, _, unit = struct.unpack(">IIB", data[i + 4:i + 13])
-    assert unit == 1
-    return ppm_x * 0.0254
 
 
 # --- index-vs-loss plots ---------------------------------------------------------------------------
