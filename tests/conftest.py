@@ -1,6 +1,9 @@
 from __future__ import annotations
 
 import socket
+import threading
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -42,6 +45,30 @@ def pid_of(role: str, run_dir: Path) -> int | None:
         if role.encode() in argv and str(run_dir).encode() in argv and b"--orchestrated" in argv:
             return int(p.name)
     return None
+
+
+def when_under_way(role: str, run_dir: Path, act: Callable[[int], None], after_B: int = 60_000,
+                   timeout_s: float = 60.0) -> threading.Thread:
+    """A started thread that calls ``act(pid)`` once, as soon as the master's trace has grown past
+    ``after_B`` bytes (the run is under way: ~1.5 s at 60 000) and ``role``'s process is found; it
+    fails (in the thread, which pytest reports) if that does not happen within ``timeout_s``. The
+    wall-clock tests' fault injectors (kill, stop, freeze) share it."""
+
+    def watch() -> None:
+        deadline = time.monotonic() + timeout_s
+        trace = run_dir / "master.csv"
+        while time.monotonic() < deadline:
+            if trace.exists() and trace.stat().st_size > after_B:
+                pid = pid_of(role, run_dir)
+                if pid:
+                    act(pid)
+                    return
+            time.sleep(0.02)
+        raise AssertionError(f"the {role} was not found under way within {timeout_s:g} s")
+
+    th = threading.Thread(target=watch)
+    th.start()
+    return th
 
 
 WIDTHS = ("column", "page")  # the two widths every figure is checked at (3.5 in and 7 in)

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import pid_of
+from conftest import when_under_way
 
 from common.records import read_columns_csv
 from netem.channel_sim import run_channel
@@ -115,21 +115,8 @@ def test_sigint_stops_everything_within_two_seconds_with_complete_records(tmp_pa
 
 def test_a_killed_netem_is_restarted_and_master_and_slave_ride_through(tmp_path, port_overrides):
     import os
-    import threading
 
-    def killer():
-        deadline = time.monotonic() + 20
-        while time.monotonic() < deadline:
-            m = tmp_path / "master.csv"
-            if m.exists() and m.stat().st_size > 60_000:  # ~1.5 s into the run
-                pid = pid_of("netem", tmp_path)
-                if pid:
-                    os.kill(pid, signal.SIGKILL)
-                    return
-            time.sleep(0.05)
-
-    th = threading.Thread(target=killer)
-    th.start()
+    th = when_under_way("netem", tmp_path, lambda pid: os.kill(pid, signal.SIGKILL), timeout_s=20)  # ~1.5 s in
     s = run_realtime("S3", [*port_overrides, "channel.model=ideal"], seed=1, duration_s=5.0, out_dir=tmp_path)
     th.join()
     assert len(s["netem_restarts_at_s"]) == 1 and s["netem_segments"] == 2 and s["complete"]

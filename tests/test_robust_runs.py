@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import pid_of
+from conftest import pid_of, when_under_way
 
 from common.errors import RunFailedError
 from testbed.realtime import run_realtime
@@ -78,28 +78,14 @@ def test_sigterm_during_the_run_stops_everything_with_records_and_reason(tmp_pat
         assert pk["sent"] > 100 and pk["lost_in_channel"] + pk["received"] + pk["lost_outside_channel"] == pk["sent"]
 
 
-def _kill_when_running(role: str, run_dir: Path, after_B: int = 60_000) -> threading.Thread:
-    """SIGKILL ``role`` once the master's trace shows the run under way (~1.5 s in)."""
-    def killer():
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            m = run_dir / "master.csv"
-            if m.exists() and m.stat().st_size > after_B:
-                pid = pid_of(role, run_dir)
-                if pid:
-                    os.kill(pid, signal.SIGKILL)
-                    return
-            time.sleep(0.02)
-
-    th = threading.Thread(target=killer)
-    th.start()
-    return th
+def _kill(pid: int) -> None:
+    os.kill(pid, signal.SIGKILL)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("role", ["master", "slave"])
 def test_a_sigkilled_master_or_slave_stops_the_run_with_the_survivors_records(tmp_path, port_overrides, role):
-    th = _kill_when_running(role, tmp_path)
+    th = when_under_way(role, tmp_path, _kill)
     with pytest.raises(RunFailedError) as e:
         run_realtime("S3", [*port_overrides, "channel.model=ideal"], seed=1, duration_s=8.0, out_dir=tmp_path)
     th.join()
@@ -158,15 +144,8 @@ def test_nobody_can_take_the_netems_ports_while_it_restarts(tmp_path, port_overr
     taken: list[int] = []
     refused: list[int] = []
 
-    def killer_and_squatter():
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            m = tmp_path / "master.csv"
-            pid = pid_of("netem", tmp_path)
-            if pid and m.exists() and m.stat().st_size > 60_000:
-                os.kill(pid, signal.SIGKILL)
-                break
-            time.sleep(0.02)
+    def kill_then_squat(pid: int) -> None:
+        os.kill(pid, signal.SIGKILL)
         t_end = time.monotonic() + 1.0  # the restart takes ~0.5 s: try all through it
         while time.monotonic() < t_end:
             for port in testbed_ports[1:3]:  # the netem's master side and slave side
@@ -181,8 +160,7 @@ def test_nobody_can_take_the_netems_ports_while_it_restarts(tmp_path, port_overr
                     s.close()
             time.sleep(0.01)
 
-    th = threading.Thread(target=killer_and_squatter)
-    th.start()
+    th = when_under_way("netem", tmp_path, kill_then_squat)
     s = run_realtime("S3", [*port_overrides, "channel.model=ideal"], seed=1, duration_s=5.0, out_dir=tmp_path)
     th.join()
     assert taken == [] and len(refused) > 20
@@ -195,23 +173,16 @@ def test_nobody_can_take_the_netems_ports_while_it_restarts(tmp_path, port_overr
 
 @pytest.mark.slow
 def test_a_netem_that_dies_after_the_traffic_stopped_is_accounted_and_the_summary_written(tmp_path, port_overrides):
-    def freeze_then_kill():
-        deadline = time.monotonic() + 60
-        pid = None
-        while time.monotonic() < deadline and pid is None:
-            m = tmp_path / "master.csv"
-            if m.exists() and m.stat().st_size > 20_000:  # ~0.5 s into the 3 s of traffic: well before its end
-                pid = pid_of("netem", tmp_path)
-            time.sleep(0.02)
-        assert pid is not None
+    def freeze_then_kill(pid: int) -> None:
         os.kill(pid, signal.SIGSTOP)  # frozen mid-run: it can only die after the traffic stopped
+        deadline = time.monotonic() + 60
         while not ((tmp_path / "master.json").exists() and (tmp_path / "slave.json").exists()):
             assert time.monotonic() < deadline
             time.sleep(0.02)
         os.kill(pid, signal.SIGKILL)
 
-    th = threading.Thread(target=freeze_then_kill)
-    th.start()
+    # ~0.5 s into the 3 s of traffic: well before its end
+    th = when_under_way("netem", tmp_path, freeze_then_kill, after_B=20_000)
     s = run_realtime("S3", [*port_overrides, "channel.model=ideal"], seed=1, duration_s=3.0, out_dir=tmp_path)
     th.join()
     assert s["exit_code"] == 0 and len(s["netem_restarts_at_s"]) == 1 and s["netem_restarts_at_s"][0] >= 3.0

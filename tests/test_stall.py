@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import pid_of
+from conftest import when_under_way
 
 from testbed.realtime import run_realtime
 
@@ -23,22 +23,12 @@ STOP_S = 0.030
 def _stop_once(role: str, run_dir: Path, after_rows_B: int = 40_000) -> threading.Thread:
     """SIGSTOP ``role`` for STOP_S once the master's trace has grown past ~1 s of rows."""
 
-    def stopper() -> None:
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:
-            m = run_dir / "master.csv"
-            if m.exists() and m.stat().st_size > after_rows_B:
-                pid = pid_of(role, run_dir)
-                if pid:
-                    os.kill(pid, signal.SIGSTOP)
-                    time.sleep(STOP_S)
-                    os.kill(pid, signal.SIGCONT)
-                    return
-            time.sleep(0.02)
+    def stop(pid: int) -> None:
+        os.kill(pid, signal.SIGSTOP)
+        time.sleep(STOP_S)
+        os.kill(pid, signal.SIGCONT)
 
-    th = threading.Thread(target=stopper)
-    th.start()
-    return th
+    return when_under_way(role, run_dir, stop, after_B=after_rows_B, timeout_s=30)
 
 
 def _longest(s: dict, role: str) -> float:
