@@ -75,7 +75,8 @@ def summarise_run(run_dir: Path, scn: Scenario) -> dict[str, Any]:
         out["indices"] = idx.as_dict()
         out["region"] = idx.region(scn.indices.thresholds)
         out["binding"] = idx.binding(scn.indices.thresholds)
-    loss = {d: _direction_accounting(d, proc, ticks, segments, scn, run_dir) for d in ("m2s", "s2m")}
+    releases = _read(run_dir / "netem_releases.csv")  # read once: the largest trace, used three times
+    loss = {d: _direction_accounting(d, proc, ticks, segments, scn, run_dir, releases) for d in ("m2s", "s2m")}
     out["loss"] = {d: v["measured"] for d, v in loss.items()}
     out["packets"] = loss
     out["latency_us"] = _latency_us(run_dir)
@@ -85,13 +86,13 @@ def summarise_run(run_dir: Path, scn: Scenario) -> dict[str, Any]:
     # conservative sync: how often and how long each side waited for packet fates (docs/realtime.md)
     out["waits"] = {r: proc.get(r, {}).get("waits") for r in PERIODIC_ROLES}
     out["host_late"] = _host_late(run_dir)
-    out["stall_windows"] = _stall_windows(run_dir, ticks)
+    out["stall_windows"] = _stall_windows(ticks, releases)
     out["logs"] = {r: f"{r}.log" for r in ROLES if (run_dir / f"{r}.log").exists()}
     return out
 
 
 def _direction_accounting(d: str, proc: dict[str, Any], ticks: dict[str, Any], segments: list[Path],
-                          scn: Scenario, run_dir: Path) -> dict[str, Any]:
+                          scn: Scenario, run_dir: Path, releases: dict[str, np.ndarray]) -> dict[str, Any]:
     """Where every packet sent in direction ``d`` went: the channel, the netem's and the receiver's
     refusals, socket drops, a netem down or stopped; what is left is ``unexplained``."""
     net = proc.get("netem", {})
@@ -124,7 +125,8 @@ def _direction_accounting(d: str, proc: dict[str, Any], ticks: dict[str, Any], s
     unread = counters.get(f"unread_at_stop_{d}", 0)
     gap = _longest_gap_s(run_dir / f"{far}_rx.csv")
     far_end = proc.get(far, {}).get("hot_end_s")
-    late_in = 0 if segments or far_end is None else _released_after_stop(run_dir, d, far, far_end)
+    late_in = 0 if segments or far_end is None else _released_after_stop(releases, run_dir / f"{far}_rx.csv", d,
+                                                                          far_end)
     return {
         "sent": sent[d], "received": received[d], "longest_gap_s": gap,
         "modelled": ch.get("loss"), "measured": 1 - received[d] / sent[d] if sent[d] else None,
@@ -321,19 +323,17 @@ def _windows(late: np.ndarray, start: np.ndarray, role: str) -> list[dict[str, A
     return out
 
 
-def _stall_windows(run_dir: Path, ticks: dict[str, dict[str, np.ndarray]]) -> dict[str, Any]:
+def _stall_windows(ticks: dict[str, dict[str, np.ndarray]], releases: dict[str, np.ndarray]) -> dict[str, Any]:
     """Stall windows from the timing traces: (role, start, duration); duration is the worst lateness
     in the window, i.e. about how long the process was kept from running."""
     wins: list[dict[str, Any]] = []
     for role, t in ticks.items():
         if len(t.get("seq", [])):
             wins += _windows(t["actual_s"] - t["intended_s"], t["intended_s"], role)
-    rel = run_dir / "netem_releases.csv"
-    if rel.exists():
-        r = read_columns_csv(rel)
-        if len(r.get("seq", [])) and "read_s" in r:
-            earliest = np.maximum(r["emulated_s"], r["read_s"])  # a late sender's frame is not the relay's fault
-            wins += _windows(r["actual_s"] - earliest, earliest, "netem")
+    r = releases
+    if len(r.get("seq", [])) and "read_s" in r:
+        earliest = np.maximum(r["emulated_s"], r["read_s"])  # a late sender's frame is not the relay's fault
+        wins += _windows(r["actual_s"] - earliest, earliest, "netem")
     wins.sort(key=lambda w: -w["duration_s"])
     count = {r: sum(1 for w in wins if w["role"] == r) for r in ("master", "slave", "netem")}
     total = {r: sum(w["duration_s"] for w in wins if w["role"] == r) for r in ("master", "slave", "netem")}
@@ -437,15 +437,13 @@ def _merge_netem(first: list[dict], segment_files: list[Path]) -> dict[str, Any]
     return merged
 
 
-def _released_after_stop(run_dir: Path, d: str, far: str, far_end_s: float) -> int:
-    """Frames of direction ``d`` the netem released after the receiver had stopped serving its
-    socket and that it never took: a receiver that ended its grace while its sender, behind the
-    clock, still sent (they went to a closed port). Exact: released seqs minus received seqs."""
-    rel, rx = run_dir / "netem_releases.csv", run_dir / f"{far}_rx.csv"
-    if not rel.exists() or not rx.exists():
-        return 0
-    r = read_columns_csv(rel)
-    if not len(r.get("seq", [])):
+def _released_after_stop(releases: dict[str, np.ndarray], rx: Path, d: str, far_end_s: float) -> int:
+    """Frames of direction ``d`` the netem released (``releases``: netem_releases.csv) after the
+    receiver had stopped serving its socket and that it never took (``rx``: its receive trace): a
+    receiver that ended its grace while its sender, behind the clock, still sent (they went to a
+    closed port). Exact: released seqs minus received seqs."""
+    r = releases
+    if not rx.exists() or not len(r.get("seq", [])):
         return 0
     mine = r["direction"] == (0 if d == "m2s" else 1)
     after = mine & (r["actual_s"] > far_end_s)

@@ -102,7 +102,7 @@ def test_frames_released_after_the_receiver_stopped_are_counted_exactly(tmp_path
     are not lost at all."""
     import numpy as np
 
-    from common.records import write_columns_csv
+    from common.records import read_columns_csv, write_columns_csv
     from testbed.summary import _released_after_stop
 
     seq = np.arange(10.0)
@@ -110,5 +110,6 @@ def test_frames_released_after_the_receiver_stopped_are_counted_exactly(tmp_path
         "direction": np.r_[np.zeros(10), np.ones(10)], "seq": np.r_[seq, seq], "offered_s": np.r_[seq, seq],
         "emulated_s": np.r_[seq, seq], "read_s": np.r_[seq, seq], "actual_s": np.r_[seq, seq] + 0.01})
     write_columns_csv(tmp_path / "slave_rx.csv", {"seq": np.r_[seq[:7], 8.0]})  # 8 taken at the final drain
-    assert _released_after_stop(tmp_path, "m2s", "slave", 6.5) == 2  # 7 and 9
-    assert _released_after_stop(tmp_path, "m2s", "slave", 20.0) == 0  # nothing released after the end
+    releases = read_columns_csv(tmp_path / "netem_releases.csv")
+    assert _released_after_stop(releases, tmp_path / "slave_rx.csv", "m2s", 6.5) == 2  # 7 and 9
+    assert _released_after_stop(releases, tmp_path / "slave_rx.csv", "m2s", 20.0) == 0  # nothing released after the end
