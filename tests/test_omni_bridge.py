@@ -442,3 +442,68 @@ def test_the_c_bridge_ramps_derates_recovers_and_stops_like_the_python_one(tmp_p
     assert out["cont"] == pytest.approx(0.88, rel=0.01)  # the continuous rating after a minute
     assert out["ret_fatal"] == 0 and out["disables"] == 1 and out["failed"] == 0x0302 and out["hd_errors"] == 2
     assert r.stderr.count("HD error") == 2  # each logged, once
+
+
+CALLER_C = r"""
+#include <pthread.h>
+typedef unsigned (*cb_t)(void *);
+static cb_t g_cb; static int g_n;
+static void *run(void *a) { (void)a; for (int i = 0; i < g_n; i++) g_cb(0); return 0; }
+int call_from_c_thread(cb_t cb, int n) {
+    pthread_t t; g_cb = cb; g_n = n;
+    if (pthread_create(&t, 0, run, 0)) return -1;
+    return pthread_join(t, 0);
+}
+"""
+
+
+def test_the_servo_thread_keeps_its_python_thread_state_between_ticks(tmp_path):
+    """OpenHaptics calls the servo callback from a C thread. ctypes gives such a thread a Python
+    thread state for each call and deletes it after (27-33 us a call measured, up to ms); the
+    bridge keeps the first one. Seen from Python: a ``threading.local`` set in the first tick is
+    still there in the later ones (it lives in the thread state) -- and is not, without the pin."""
+    import ctypes
+    import shutil
+    import subprocess
+
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.skip("no C compiler")
+    (tmp_path / "caller.c").write_text(CALLER_C)
+    lib_path = tmp_path / "libcaller.so"
+    r = subprocess.run([cc, "-O1", "-Wall", "-Werror", "-shared", "-fPIC", str(tmp_path / "caller.c"), "-o",
+                        str(lib_path), "-lpthread"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    lib = ctypes.CDLL(str(lib_path))
+    ob = _omni()
+
+    class CountingServo:
+        def __init__(self) -> None:
+            self.local = threading.local()
+            self.fresh_states = 0
+            self.ticks = 0
+
+        def tick(self) -> bool:
+            self.ticks += 1
+            if not getattr(self.local, "seen", False):
+                self.local.seen = True
+                self.fresh_states += 1
+            return True
+
+        def fail(self, why: str) -> None:
+            raise AssertionError(why)
+
+    servo = CountingServo()
+    callback = ob.servo_callback(servo)
+    assert lib.call_from_c_thread(callback, 50) == 0
+    assert servo.ticks == 50
+    assert servo.fresh_states == 1  # one thread state for the whole servo, not one per tick
+
+    unpinned = CountingServo()  # the same callback without the pin: a new thread state every tick
+    saved = ob.pin_thread_state
+    ob.pin_thread_state = lambda: None
+    try:
+        assert lib.call_from_c_thread(ob.servo_callback(unpinned), 50) == 0
+    finally:
+        ob.pin_thread_state = saved
+    assert unpinned.fresh_states == 50
