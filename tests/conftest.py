@@ -47,12 +47,33 @@ def pid_of(role: str, run_dir: Path) -> int | None:
     return None
 
 
+class _Watcher(threading.Thread):
+    """A fault injector's thread whose failure is raised by ``join()``, in the test that joins it
+    (raised in the thread itself, pytest would report it in whichever test ran next)."""
+
+    def __init__(self, watch: Callable[[], None]) -> None:
+        super().__init__(target=self._guarded, args=(watch,), daemon=True)
+        self.error: BaseException | None = None
+
+    def _guarded(self, watch: Callable[[], None]) -> None:
+        try:
+            watch()
+        except BaseException as e:  # noqa: BLE001 -- handed to join()
+            self.error = e
+
+    def join(self, timeout: float | None = None) -> None:
+        super().join(timeout)
+        if self.error is not None:
+            raise self.error
+
+
 def when_under_way(role: str, run_dir: Path, act: Callable[[int], None], after_B: int = 60_000,
-                   timeout_s: float = 60.0) -> threading.Thread:
+                   timeout_s: float = 120.0) -> threading.Thread:
     """A started thread that calls ``act(pid)`` once, as soon as the master's trace has grown past
-    ``after_B`` bytes (the run is under way: ~1.5 s at 60 000) and ``role``'s process is found; it
-    fails (in the thread, which pytest reports) if that does not happen within ``timeout_s``. The
-    wall-clock tests' fault injectors (kill, stop, freeze) share it."""
+    ``after_B`` bytes (the run is under way: ~1.5 s at 60 000) and ``role``'s process is found; its
+    ``join()`` fails if that does not happen within ``timeout_s`` (generous: on a loaded host the
+    start-up alone has taken 7 s and more). The wall-clock tests' fault injectors (kill, stop,
+    freeze) share it."""
 
     def watch() -> None:
         deadline = time.monotonic() + timeout_s
@@ -66,7 +87,7 @@ def when_under_way(role: str, run_dir: Path, act: Callable[[int], None], after_B
             time.sleep(0.02)
         raise AssertionError(f"the {role} was not found under way within {timeout_s:g} s")
 
-    th = threading.Thread(target=watch)
+    th = _Watcher(watch)
     th.start()
     return th
 

@@ -28,7 +28,7 @@ def _stop_once(role: str, run_dir: Path, after_rows_B: int = 40_000) -> threadin
         time.sleep(STOP_S)
         os.kill(pid, signal.SIGCONT)
 
-    return when_under_way(role, run_dir, stop, after_B=after_rows_B, timeout_s=30)
+    return when_under_way(role, run_dir, stop, after_B=after_rows_B)
 
 
 def _longest(s: dict, role: str) -> float:
