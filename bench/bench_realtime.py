@@ -2,7 +2,9 @@
 
 Baselines measured in the same run: the host's scheduling noise (a thread that only spins on the
 clock, and how often it loses more than 1 ms), the wake-up lateness of a bare precise timer on
-the same event loop, and the one-way latency of a bare UDP hop between two processes.
+the same event loop, the one-way latency of a bare UDP hop between two processes, and the
+testbed's own three-process chain with nothing in it (bench/chain_floor.py: the floor of its
+ticks a period late, what no implementation of the design could beat on this host).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.chain_floor import chain_floor
 from bench.loopback import blocking_rtt_us, start_echo, stop_echo
 from bench.report import Row
 
@@ -76,6 +79,14 @@ def rows(duration_s: float = 30.0) -> list[Row]:
     hop_p50 = udp_hop_baseline()
     out = [Row("host noise: time lost by a spinning thread", noise["lost_fraction"] * 100, "%", "none", 0.0),
            Row("host noise: stalls > 1 ms", noise["gaps_over_1ms_per_s"], "/s", "none", 0.0)]
+    # What any implementation of the testbed's three-process chain could do at best here, at the
+    # 5 kHz rows' rate, with and without the fate waits: the baseline of their ticks a period late.
+    floor = {wait: chain_floor(5000.0, min(duration_s, 10.0), wait=wait) for wait in (True, False)}
+    for wait, f in floor.items():
+        tag = "5 kHz floor, the bare chain" + ("" if wait else ", no fate waits")
+        out.append(Row(f"{tag} (bench/chain_floor.py): ticks a period late", f["late_share"] * 100, "%",
+                       "none", 0.0))
+        out.append(Row(f"{tag}: CPU of the three processes", f["cpu_cores"], "cores", "one core", 1.0))
     # The default (receivers wait for packet fates: the run may fall behind the clock, never away
     # from the twin), and at 5 kHz the transport alone (no waits), to show which one costs the time.
     for rate, extra in ((1000.0, ()), (5000.0, ()), (5000.0, ("realtime.wait_budget_ms=0",))):
@@ -104,9 +115,13 @@ def rows(duration_s: float = 30.0) -> list[Row]:
         err = t["master"]["send_error_us"]
         period_us = 1e6 / rate
         out.append(Row(f"{tag}: master send lateness p99", err["p99"], "us", "one period", period_us))
-        late = t["master"]["late_ticks"] / (rate * duration_s) * 100
-        out.append(Row(f"{tag}: master ticks a period late or more", late, "%", "none", 0.0,
-                       target="< 1" if rate == 5000.0 else ""))
+        late = max(t[r]["late_ticks"] for r in ("master", "slave")) / (rate * duration_s) * 100
+        if rate == 5000.0:  # against the floor: what is the testbed's, and what is the host's
+            f = floor[not extra]
+            out.append(Row(f"{tag}: ticks a period late or more (worse side)", late, "%", "the bare chain",
+                           f["late_share"] * 100, target="< 1"))
+        else:
+            out.append(Row(f"{tag}: ticks a period late or more (worse side)", late, "%", "none", 0.0))
         out.append(Row(f"{tag}: ready after launch", s["ready_s"], "s", "2 s target", 2.0, target="<= 2"))
     # Releases on the precise timer: every packet held 2 ms by the channel, 5 kHz each way.
     s = testbed(5000.0, min(duration_s, 10.0), delay_s=2e-3)
