@@ -76,23 +76,25 @@ def summarise_run(run_dir: Path, scn: Scenario) -> dict[str, Any]:
         out["region"] = idx.region(scn.indices.thresholds)
         out["binding"] = idx.binding(scn.indices.thresholds)
     releases = _read(run_dir / "netem_releases.csv")  # read once: the largest trace, used three times
-    loss = {d: _direction_accounting(d, proc, ticks, segments, scn, run_dir, releases) for d in ("m2s", "s2m")}
+    rx = {r: _read(run_dir / f"{r}_rx.csv") for r in PERIODIC_ROLES}  # and each receive trace, four times
+    loss = {d: _direction_accounting(d, proc, ticks, segments, scn, rx, releases) for d in ("m2s", "s2m")}
     out["loss"] = {d: v["measured"] for d, v in loss.items()}
     out["packets"] = loss
-    out["latency_us"] = _latency_us(run_dir)
+    out["latency_us"] = _latency_us(rx)
     out["timing"] = _timing(proc, n_ticks, expected, wall_ran_s, scn)
     out["socket_drops"] = {r: proc.get(r, {}).get("socket_drops", 0) or 0 for r in ROLES}
     out["watchdog_trips"] = {r: proc.get(r, {}).get("watchdog_trips") for r in PERIODIC_ROLES}
     # conservative sync: how often and how long each side waited for packet fates (docs/realtime.md)
     out["waits"] = {r: proc.get(r, {}).get("waits") for r in PERIODIC_ROLES}
-    out["host_late"] = _host_late(run_dir)
+    out["host_late"] = _host_late(rx)
     out["stall_windows"] = _stall_windows(ticks, releases)
     out["logs"] = {r: f"{r}.log" for r in ROLES if (run_dir / f"{r}.log").exists()}
     return out
 
 
 def _direction_accounting(d: str, proc: dict[str, Any], ticks: dict[str, Any], segments: list[Path],
-                          scn: Scenario, run_dir: Path, releases: dict[str, np.ndarray]) -> dict[str, Any]:
+                          scn: Scenario, rx: dict[str, dict[str, np.ndarray]],
+                          releases: dict[str, np.ndarray]) -> dict[str, Any]:
     """Where every packet sent in direction ``d`` went: the channel, the netem's and the receiver's
     refusals, socket drops, a netem down or stopped; what is left is ``unexplained``."""
     net = proc.get("netem", {})
@@ -123,10 +125,9 @@ def _direction_accounting(d: str, proc: dict[str, Any], ticks: dict[str, Any], s
     netem_closed = net.get("closed_s") or net.get("hot_end_s") or scn.duration_s + DRAIN_S
     late_out = int((src["actual_s"] > netem_closed).sum()) if len(src.get("seq", [])) else 0
     unread = counters.get(f"unread_at_stop_{d}", 0)
-    gap = _longest_gap_s(run_dir / f"{far}_rx.csv")
+    gap = _longest_gap_s(rx[far])
     far_end = proc.get(far, {}).get("hot_end_s")
-    late_in = 0 if segments or far_end is None else _released_after_stop(releases, run_dir / f"{far}_rx.csv", d,
-                                                                          far_end)
+    late_in = 0 if segments or far_end is None else _released_after_stop(releases, rx[far], d, far_end)
     return {
         "sent": sent[d], "received": received[d], "longest_gap_s": gap,
         "modelled": ch.get("loss"), "measured": 1 - received[d] / sent[d] if sent[d] else None,
@@ -147,11 +148,11 @@ def _direction_accounting(d: str, proc: dict[str, Any], ticks: dict[str, Any], s
     }
 
 
-def _latency_us(run_dir: Path) -> dict[str, Any]:
+def _latency_us(rx_by_role: dict[str, dict[str, np.ndarray]]) -> dict[str, Any]:
     """One-way latency per direction, sender's send stamp to the receiver's kernel arrival stamp."""
     e2e = {}
     for d, role in (("m2s", "slave"), ("s2m", "master")):
-        rx = _read(run_dir / f"{role}_rx.csv")
+        rx = rx_by_role[role]
         e2e[d] = sample_percentiles(rx["received_s"] - rx["sent_s"] if len(rx.get("seq", [])) else [], 1e6)
     return e2e
 
@@ -277,11 +278,11 @@ def _pct(w: float, r: float) -> str:
     return f"{(w - r) / abs(r) * 100:+.1f} %"
 
 
-def _host_late(run_dir: Path) -> dict[str, Any]:
+def _host_late(rx_by_role: dict[str, dict[str, np.ndarray]]) -> dict[str, Any]:
     """Per direction: packets applied at a later tick than the twin's because they were not there."""
     out = {}
     for d, role in (("m2s", "slave"), ("s2m", "master")):
-        rx = _read(run_dir / f"{role}_rx.csv")
+        rx = rx_by_role[role]
         if "host_late" not in rx:
             continue
         applied = np.isfinite(rx["applied_s"])
@@ -437,26 +438,25 @@ def _merge_netem(first: list[dict], segment_files: list[Path]) -> dict[str, Any]
     return merged
 
 
-def _released_after_stop(releases: dict[str, np.ndarray], rx: Path, d: str, far_end_s: float) -> int:
+def _released_after_stop(releases: dict[str, np.ndarray], rx: dict[str, np.ndarray], d: str,
+                         far_end_s: float) -> int:
     """Frames of direction ``d`` the netem released (``releases``: netem_releases.csv) after the
     receiver had stopped serving its socket and that it never took (``rx``: its receive trace): a
     receiver that ended its grace while its sender, behind the clock, still sent (they went to a
     closed port). Exact: released seqs minus received seqs."""
     r = releases
-    if not rx.exists() or not len(r.get("seq", [])):
+    if not rx or not len(r.get("seq", [])):  # no receive trace: the receiver never wrote one
         return 0
     mine = r["direction"] == (0 if d == "m2s" else 1)
     after = mine & (r["actual_s"] > far_end_s)
     if not after.any():
         return 0
-    taken = read_columns_csv(rx).get("seq", np.zeros(0))
+    taken = rx.get("seq", np.zeros(0))
     return int((~np.isin(r["seq"][after], taken)).sum())
 
 
-def _longest_gap_s(rx_csv: Path) -> float | None:
-    """The longest silence between two received packets: an outage shows up here."""
-    if not rx_csv.exists():
-        return None
-    rx = read_columns_csv(rx_csv)
+def _longest_gap_s(rx: dict[str, np.ndarray]) -> float | None:
+    """The longest silence between two received packets (``rx``: the receive trace): an outage
+    shows up here."""
     t = np.sort(rx.get("received_s", np.zeros(0)))
     return float(np.diff(t).max()) if t.size > 1 else None

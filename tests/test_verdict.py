@@ -111,5 +111,7 @@ def test_frames_released_after_the_receiver_stopped_are_counted_exactly(tmp_path
         "emulated_s": np.r_[seq, seq], "read_s": np.r_[seq, seq], "actual_s": np.r_[seq, seq] + 0.01})
     write_columns_csv(tmp_path / "slave_rx.csv", {"seq": np.r_[seq[:7], 8.0]})  # 8 taken at the final drain
     releases = read_columns_csv(tmp_path / "netem_releases.csv")
-    assert _released_after_stop(releases, tmp_path / "slave_rx.csv", "m2s", 6.5) == 2  # 7 and 9
-    assert _released_after_stop(releases, tmp_path / "slave_rx.csv", "m2s", 20.0) == 0  # nothing released after the end
+    rx = read_columns_csv(tmp_path / "slave_rx.csv")
+    assert _released_after_stop(releases, rx, "m2s", 6.5) == 2  # 7 and 9
+    assert _released_after_stop(releases, rx, "m2s", 20.0) == 0  # nothing released after the end
+    assert _released_after_stop(releases, {}, "m2s", 6.5) == 0  # no receive trace: nothing to say
