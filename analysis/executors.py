@@ -17,6 +17,8 @@ real-time testbed (``testbed.realtime.run_realtime``), imported lazily. Its ``in
 the reference twin's for the same packet fates where the host limited it (``verdict.source``
 says which; the wall-clock values stay as ``wall_indices`` and ``wall_region``), so `teleop
 thresholds --clock wall` and `teleop validate --clock wall` judge what `teleop run` prints.
+`wall_traces` is the same rule for the studies that need a run's traces, not its indices (the ramp
+and Fig. 8 methods).
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any, Protocol
 
-from common.errors import ConfigError, TeleopError
+from common.errors import ConfigError, InputFileError, TeleopError
 
 Progress = Callable[[int, int], None]
 
@@ -150,3 +152,33 @@ def run_spec_wall(spec: Any) -> dict:
                           + "; ".join((s.get("validity") or {}).get("reasons", [])))
     return {**s, "wall_indices": s.get("indices"), "wall_region": s.get("region"),
             "indices": v["indices"], "region": v["region"]}
+
+
+#: ``wall_traces``'s third value: where a trial's traces came from
+SOURCE_WALL, SOURCE_REFERENCE = "wall", "reference (host-limited)"
+
+
+def wall_traces(spec: Any, scn: Any, prefix: str) -> tuple[dict, dict, str]:
+    """One `analysis.sweep.TrialSpec` (loaded as ``scn``) through the real-time testbed: its master
+    and slave traces and where they came from. The run's own where the run is valid
+    (summary.json ``validity``); where the host limited it, the reference twin's for the same packet
+    fates, over the time the run covered -- the rule of every other --clock wall verdict."""
+    from common.records import read_columns_csv
+    from testbed.reference import run_reference
+
+    run = realtime_runner()
+    with tempfile.TemporaryDirectory(prefix=prefix) as tmp:
+        d = Path(tmp)
+        summary = run(spec.scenario, list(spec.overrides), spec.seed, None, d, quiet=True)
+        if (summary.get("validity") or {}).get("valid"):
+            try:
+                return read_columns_csv(d / "master.csv"), read_columns_csv(d / "slave.csv"), SOURCE_WALL
+            except (OSError, StopIteration, ValueError) as e:
+                raise InputFileError(f"--clock wall: the testbed wrote no readable master.csv/slave.csv "
+                                     f"({e})") from None
+        ref = run_reference(scn, d, None if summary.get("complete") else summary.get("ran_s"))
+        if not ref.get("available"):
+            raise InputFileError(f"--clock wall: {spec.scenario} seed {spec.seed} was host-limited and has no "
+                                 f"reference ({ref.get('why')})")
+        m, s = ref["_traces"]
+        return m, s, SOURCE_REFERENCE

@@ -31,15 +31,13 @@ import math
 from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from analysis.executors import realtime_runner
+from analysis.executors import wall_traces
 from analysis.loss_application import configured_loss
 from analysis.sweep import TrialSpec
-from common.errors import InputFileError
 from testbed.indices import INDEX_NAMES, Thresholds, running_indices
 
 BOUNDS = ("lower", "upper")
@@ -109,22 +107,14 @@ def run_fig8(spec: Fig8Spec) -> dict[str, Any]:
 
 
 def run_fig8_wall(spec: Fig8Spec) -> dict[str, Any]:
-    """One Fig. 8 trial through the real-time testbed; the curves from the traces it wrote."""
-    import tempfile
-
-    from common.records import read_columns_csv
+    """One Fig. 8 trial through the real-time testbed; the curves from the traces it wrote where the
+    run is valid, else from the reference twin's for the same packet fates (``source`` says which:
+    `analysis.executors.wall_traces`)."""
     from testbed.scenario import load_scenario
 
-    run = realtime_runner()
     scn = load_scenario(spec.trial.scenario, spec.trial.overrides, spec.trial.seed)
-    with tempfile.TemporaryDirectory(prefix="teleop-fig8-") as tmp:
-        d = Path(tmp)
-        run(spec.trial.scenario, list(spec.trial.overrides), spec.trial.seed, None, d, quiet=True)
-        try:
-            m, s = read_columns_csv(d / "master.csv"), read_columns_csv(d / "slave.csv")
-        except (OSError, StopIteration, ValueError) as e:
-            raise InputFileError(f"--clock wall: the testbed wrote no readable master.csv/slave.csv ({e})") from None
-    return {"seed": spec.trial.seed, **fig8_curves(scn, m, s, spec.thresholds)}
+    m, s, source = wall_traces(spec.trial, scn, "teleop-fig8-")
+    return {"seed": spec.trial.seed, "source": source, **fig8_curves(scn, m, s, spec.thresholds)}
 
 
 def on_common_time(trials: list[dict[str, Any]]) -> list[dict[str, Any]]:

@@ -18,6 +18,7 @@ import numpy as np
 
 from analysis import style
 from analysis.runs import INDEX_LABELS, RunTrace
+from testbed.summary import verdict_text
 
 NB = "\u00a0"  # a no-break space: the title wraps between settings, never inside "60 mW"
 DIRECTION_LABELS = {"m2s": "master→slave", "s2m": "slave→master"}
@@ -56,14 +57,16 @@ def channel_line(rt: RunTrace) -> str:
 
 def title_lines(rt: RunTrace, width_in: float) -> str:
     s = rt.summary
-    verdict = s.get("region", "?")
+    verdict = verdict_text(s)
+    limited = verdict.startswith("host-limited")
     binds = [*((s.get("binding") or {}).get("upper") or []), *((s.get("binding") or {}).get("lower") or [])]
-    if binds:
+    if binds and not limited:  # a host-limited run's bindings are the wall clock's, not the verdict's
         verdict += f" (binds: {', '.join(dict.fromkeys(binds))})"
     head = (f"{rt.name}, {'teleop run' if rt.kind == 'run' else 'teleop sim'}, seed {s.get('seed', '?')}, "
-            f"{s.get('duration_s', 0):g} s; {channel_line(rt)}; region {verdict}")
+            f"{s.get('duration_s', 0):g} s; {channel_line(rt)}; {verdict}")
     idx = s.get("indices") or {}
-    line2 = "   ".join(f"{INDEX_LABELS[k]}{NB}{_fmt(idx.get(k))}" for k in INDEX_LABELS)
+    line2 = ("wall clock: " if limited else "") + "   ".join(f"{INDEX_LABELS[k]}{NB}{_fmt(idx.get(k))}"
+                                                          for k in INDEX_LABELS)
     chars = int(width_in * 15)  # ~15 characters per inch at 8 pt
     return "\n".join([*textwrap.wrap(head, chars), *textwrap.wrap(line2, chars, break_on_hyphens=False)])
 
@@ -139,7 +142,7 @@ def plot_compare(runs: Sequence[RunTrace], out: str | Path | None = None, width:
     ax_ex, ax_ef, ax_l1, ax_l2 = axes
     for k, rt in enumerate(runs):
         c = f"C{k % 10}"
-        lab = f"{k + 1}: {rt.label}, {rt.summary.get('region', '?')}"
+        lab = f"{k + 1}: {rt.label}, {verdict_text(rt.summary, short=True)}"
         ax_ex.plot(rt.t_s, rt.x_err_m * 1e3, color=c, lw=0.6, alpha=0.8, label=lab)
         ax_ef.plot(rt.t_s, rt.f_err_N, color=c, lw=0.6, alpha=0.8, label=lab)
         for ax, d in ((ax_l1, "m2s"), (ax_l2, "s2m")):

@@ -5,15 +5,14 @@ rises linearly in time; the indices over a sliding window set against each windo
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from analysis.executors import realtime_runner
+from analysis.executors import wall_traces
 from analysis.loss_application import configured_loss
 from analysis.sweep import TrialSpec
-from common.errors import ConfigError, InputFileError
+from common.errors import ConfigError
 from testbed.indices import INDEX_NAMES, sliding_indices
 
 
@@ -59,35 +58,14 @@ def run_ramp(spec: RampSpec) -> dict[str, Any]:
 
 
 def run_ramp_wall(spec: RampSpec) -> dict[str, Any]:
-    """One ramp trial through the real-time testbed; the curves from the traces it wrote -- where
-    the run is valid. Where the host limited it (summary.json ``validity``), from the reference
-    twin's traces for the same packet fates instead, as every other --clock wall verdict is; the
-    trial says which (``source``)."""
-    import tempfile
-
-    from common.records import read_columns_csv
-    from testbed.reference import run_reference
+    """One ramp trial through the real-time testbed; the curves from the traces it wrote where the
+    run is valid, else from the reference twin's for the same packet fates (``source`` says which:
+    `analysis.executors.wall_traces`)."""
     from testbed.scenario import load_scenario
 
-    run = realtime_runner()
     scn = load_scenario(spec.trial.scenario, spec.trial.overrides, spec.trial.seed)
-    with tempfile.TemporaryDirectory(prefix="teleop-ramp-") as tmp:
-        d = Path(tmp)
-        summary = run(spec.trial.scenario, list(spec.trial.overrides), spec.trial.seed, None, d, quiet=True)
-        valid = (summary.get("validity") or {}).get("valid", True)
-        if valid:
-            try:
-                m, s = read_columns_csv(d / "master.csv"), read_columns_csv(d / "slave.csv")
-            except (OSError, StopIteration, ValueError) as e:
-                raise InputFileError(f"--clock wall: the testbed wrote no readable master.csv/slave.csv "
-                                     f"({e})") from None
-        else:
-            ref = run_reference(scn, d)
-            if not ref.get("available"):
-                raise InputFileError(f"--clock wall: host-limited run and no reference ({ref.get('why')})")
-            m, s = ref["_traces"]
-    return {"seed": spec.trial.seed, "source": "wall" if valid else "reference (host-limited)",
-            **ramp_curves(scn, m, s, spec.window_s, spec.step_s)}
+    m, s, source = wall_traces(spec.trial, scn, "teleop-ramp-")
+    return {"seed": spec.trial.seed, "source": source, **ramp_curves(scn, m, s, spec.window_s, spec.step_s)}
 
 
 def on_common_axis(trials: list[dict[str, Any]]) -> list[dict[str, Any]]:

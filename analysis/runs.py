@@ -285,6 +285,10 @@ def compare_rows(summaries: list[dict[str, Any]]) -> list[tuple[str, list[Any]]]
         ("duration (s)", [s.get("duration_s") for s in summaries]),
         ("channel", [s.get("channel") for s in summaries]),
         ("region", [s.get("region") for s in summaries]),
+        # a wall-clock run's verdict (testbed/summary.py): its region where valid, else the reference's
+        ("verdict", [get(s, "verdict", "region") if "verdict" in s else s.get("region") for s in summaries]),
+        ("host-limited", [None if "validity" not in s else ("no" if s["validity"].get("valid") else "yes")
+                          for s in summaries]),
         ("binds (lower)", [", ".join(get(s, "binding", "lower") or []) or "-" for s in summaries]),
         ("binds (upper)", [", ".join(get(s, "binding", "upper") or []) or "-" for s in summaries]),
     ]

@@ -34,14 +34,14 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import KW_ONLY, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from analysis.executors import Executor, SerialExecutor
+from analysis.executors import SOURCE_REFERENCE, SOURCE_WALL, Executor, SerialExecutor
 from analysis.fig8 import Fig8Spec, analyse_fig8, on_common_time, run_fig8, run_fig8_wall
 from analysis.loss_application import LossApplication
 from analysis.ramp import RampSpec, on_common_axis, run_ramp, run_ramp_wall
@@ -274,6 +274,8 @@ def _ramp_method(plan: Plan, thresholds: Thresholds, ex: Executor,
     r = analyse("ramp", res[0]["loss"], [t["indices"] for t in res], thresholds, plan.confidence,
                 [t["measured_loss"] for t in res])
     r["t_end_s"] = res[0]["t_end_s"]
+    if plan.clock == "wall":
+        r["trial_sources"] = _sources(t["source"] for t in res)
     r["settings"] = {"ramp_max": plan.ramp_max, "ramp_s": plan.ramp_s, "window_s": plan.window_s,
                      "step_s": plan.step_s, "slope_per_s": plan.ramp_max / plan.ramp_s,
                      "loss_span_per_window": plan.ramp_max / plan.ramp_s * plan.window_s}
@@ -298,6 +300,9 @@ def _stepped_method(plan: Plan, thresholds: Thresholds, ex: Executor,
     measured = [[float(np.mean(list(res[i * n + k]["loss"].values()))) for i in range(len(levels))]
                 for k in range(n)]
     r = analyse("stepped", levels, curves, thresholds, plan.confidence, measured)
+    if plan.clock == "wall":  # the verdict's source (testbed/summary.py): "wall" or "reference"
+        r["trial_sources"] = _sources(SOURCE_WALL if t["verdict"]["source"] == "wall" else SOURCE_REFERENCE
+                                      for t in res)
     r["settings"] = {"levels": levels, "trial_s": plan.trial_s}
     return r
 
@@ -309,9 +314,18 @@ def _paper_method(plan: Plan, thresholds: Thresholds, ex: Executor,
     specs = [Fig8Spec(TrialSpec(plan.scenario, ov, s), thresholds) for s in plan.seeds()]
     res = on_common_time(ex.map(run_fig8_wall if plan.clock == "wall" else run_fig8, specs, progress))
     r = analyse_fig8(res, thresholds, plan.paper_max, plan.confidence)
+    if plan.clock == "wall":
+        r["trial_sources"] = _sources(t["source"] for t in res)
     r["settings"] = {"ramp_max": plan.paper_max, "trial_s": plan.trial_s, "slope_per_s": plan.paper_max / plan.trial_s,
                      "indices": "cumulative from the trial's start (testbed.indices.running_indices)"}
     return r
+
+
+def _sources(sources: Iterable[str]) -> dict[str, int]:
+    """How many --clock wall trials were judged on their own traces and how many on the reference
+    twin's, the host having limited them (`analysis.executors.wall_traces`)."""
+    n = Counter(sources)
+    return {SOURCE_WALL: n[SOURCE_WALL], SOURCE_REFERENCE: n[SOURCE_REFERENCE]}
 
 
 def read_result(path: Path, method: str | None = None) -> tuple[float, float, str]:

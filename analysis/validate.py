@@ -58,6 +58,8 @@ def validation_rows(loaded: Sequence[Any], summaries: list[dict], n_seeds: int, 
             "agree": predicted == observed,
             "agree_table_vi": None if scn.expected_region is None else observed == scn.expected_region,
             "trials": len(chunk),
+            # --clock wall: trials whose verdict is the reference twin's, the host having limited them
+            "host_limited": sum((t.get("verdict") or {}).get("source", "wall") != "wall" for t in chunk),
         })
     return rows
 

@@ -285,7 +285,9 @@ def _metadata(run_dir: Path, epoch_ns: int, epoch_source: str) -> dict[str, str]
     meta["channel"] = str((scn.get("channel") or {}).get("model") or summary.get("channel", ""))
     meta["duration_s"] = str(scn.get("duration_s", summary.get("duration_s", "")))
     meta["version"] = str(summary.get("version") or package_version())
-    for k in ("region",):
-        if k in summary:
-            meta[k] = str(summary[k])
+    if "region" in summary:
+        from testbed.summary import verdict_text
+
+        meta["region"] = str(summary["region"])
+        meta["verdict"] = verdict_text(summary)  # "host-limited: ..." where the region is not the channel's
     return meta

@@ -203,7 +203,7 @@ def _fmt(f: dict) -> str:
 
 
 def print_human(result: dict) -> None:
-    from analysis.thresholds import binds_text
+    from analysis.executors import SOURCE_REFERENCE
 
     print(f"system: {result['scenario']}   loss: {result['loss_model']['description']}   "
           f"clock: {result['clock']}   executor: {result.get('executor', '')}")
@@ -211,19 +211,30 @@ def print_human(result: dict) -> None:
         st = r["settings"]
         if m == "paper":
             _print_paper(r)
-            continue
-        how = (f"ramp 0 -> {st['ramp_max'] * 100:g} % over {st['ramp_s']:g} s, {st['window_s']:g} s window "
-               f"every {st['step_s']:g} s" if m == "ramp" else
-               f"{len(st['levels'])} levels {st['levels'][0] * 100:g}-{st['levels'][-1] * 100:g} %, "
-               f"{st['trial_s']:g} s trials")
-        print(f"\n{m} method ({r['trials']} trials; {how})")
-        for key in ("F_M", "F_U"):
-            f = r[key]
-            conf = int(round(f["confidence"] * 100))
-            print(f"  {key} = {_fmt(f)}  ({conf} % CI over trials)   binds: {binds_text(f)}   mean-curve crossing: "
-                  f"{'n/a' if f['mean_curve']['F'] is None else format(f['mean_curve']['F'] * 100, '.1f') + ' %'}")
+        else:
+            _print_method(m, r, st)
+        limited = (r.get("trial_sources") or {}).get(SOURCE_REFERENCE, 0)
+        if limited:  # --clock wall: said, so a reader knows which clock the numbers are from
+            print(f"  host-limited: {limited} of {r['trials']} trials judged on the reference twin's traces "
+                  f"for their packet fates (summary.json validity)")
     for p in result.get("files", []):
         print(f"wrote {p}")
+
+
+def _print_method(m: str, r: dict, st: dict) -> None:
+    """The ramp or stepped method's F_M and F_U, one line each."""
+    from analysis.thresholds import binds_text
+
+    how = (f"ramp 0 -> {st['ramp_max'] * 100:g} % over {st['ramp_s']:g} s, {st['window_s']:g} s window "
+           f"every {st['step_s']:g} s" if m == "ramp" else
+           f"{len(st['levels'])} levels {st['levels'][0] * 100:g}-{st['levels'][-1] * 100:g} %, "
+           f"{st['trial_s']:g} s trials")
+    print(f"\n{m} method ({r['trials']} trials; {how})")
+    for key in ("F_M", "F_U"):
+        f = r[key]
+        conf = int(round(f["confidence"] * 100))
+        print(f"  {key} = {_fmt(f)}  ({conf} % CI over trials)   binds: {binds_text(f)}   mean-curve crossing: "
+              f"{'n/a' if f['mean_curve']['F'] is None else format(f['mean_curve']['F'] * 100, '.1f') + ' %'}")
 
 
 def _print_paper(r: dict) -> None:

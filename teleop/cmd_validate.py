@@ -57,4 +57,8 @@ def run(args: argparse.Namespace) -> int:
     print(markdown(res))
     if not args.markdown:
         print(f"\nagreement (predicted = observed): {res['agreement']}/{res['scenarios']}")
+        limited = sum(r["host_limited"] for r in res["rows"])
+        if limited:  # said, so that a reader knows which clock the observed regions are from
+            print(f"host-limited: {limited} of {sum(r['trials'] for r in res['rows'])} trials judged on the "
+                  "reference twin for their packet fates (summary.json validity)")
     return 0

@@ -272,6 +272,19 @@ def verdict(s: dict[str, Any]) -> dict[str, Any]:
     return {"source": "none", "host_limited": True, "region": None, "indices": None}
 
 
+def verdict_text(s: dict[str, Any], short: bool = False) -> str:
+    """A run's verdict in a few words, for a figure's title (``short``: a legend's): its region where
+    it is valid (or where it is the twin's own), else "host-limited" and the reference's region --
+    never the wall-clock region alone as if it were the channel's."""
+    v = s.get("validity")
+    if v is None or v.get("valid"):
+        return str(s.get("region", "?")) if short else f"region {s.get('region', '?')}"
+    twin = (s.get("verdict") or {}).get("region") or "not available"
+    if short:
+        return f"host-limited (twin: {twin})"
+    return f"host-limited: the twin's verdict for these packet fates is {twin} (wall clock: {s.get('region', '?')})"
+
+
 def _pct(w: float, r: float) -> str:
     if r == 0:
         return f"{w - r:+.3g}"

@@ -54,6 +54,7 @@ def test_sim_export_is_on_the_wall_clock_with_metadata_and_integers(sim_dir, tmp
     assert m["scenario"] == "walk-away" and m["seed"] == "4" and m["channel"] == "phy"
     assert m["version"] == package_version() and m["epoch_unix_ns"] == str(epoch)
     assert m["epoch_source"] == "summary.json epoch_unix_ns" and m["kind"] == "teleop sim --out"
+    assert m["verdict"] == f"region {m['region']}"  # a sim's region is the model's own
     trace_schema = json.loads(msgs["/trace"][0][2].data)
     assert trace_schema["properties"]["s2m_rx"] == {"type": "integer"}  # m2s_rx is interpolated: 0.5s
     assert trace_schema["properties"]["xm_m"] == {"type": ["number", "null"]}

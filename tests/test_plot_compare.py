@@ -98,3 +98,36 @@ def test_compare_human_and_markdown_output(dirs, capsys):
     # not a terminal: rich does not wrap, so each row is one line with every run's value
     row = next(line for line in out.splitlines() if "iae_F" in line)
     assert row.count("│") == 4
+
+
+def test_a_host_limited_run_is_never_titled_with_its_wall_clock_region_alone(dirs, tmp_path, capsys):
+    """Where the host limited a run (summary.json validity), its figure, its legend and `teleop
+    compare` say so and give the twin's verdict for its packet fates, as the printed summary does."""
+    import shutil
+
+    from analysis.plots import plot_compare
+
+    run_dir, sims = dirs
+    limited = tmp_path / "limited"
+    shutil.copytree(run_dir, limited)
+    s = json.loads((limited / "summary.json").read_text())
+    s.update(region="marginal", validity={**s["validity"], "valid": False, "reasons": ["made up"]},
+             verdict={"source": "reference", "host_limited": True, "region": "acceptable",
+                      "indices": s["indices"]})
+    (limited / "summary.json").write_text(json.dumps(s))
+    rt = load_run(limited)
+    fig = plot_run(rt, width="page")
+    title = fig._suptitle.get_text().replace("\u00a0", " ").replace("\n", " ")
+    assert "host-limited: the twin's verdict for these packet fates is acceptable (wall clock: marginal)" in title
+    assert "region marginal" not in title and "wall clock: ISE" in title
+    style.pyplot().close(fig)
+    fig = plot_compare([load_run(run_dir), rt], width="column")
+    labels = style.legend_labels(fig)
+    assert any(lab.endswith("host-limited (twin: acceptable)") for lab in labels), labels
+    style.pyplot().close(fig)
+    assert main(["compare", str(run_dir), str(limited), str(sims[0]), "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)["rows"]
+    own = json.loads((run_dir / "summary.json").read_text())
+    assert rows["region"] == [own["region"], "marginal", "acceptable"]
+    assert rows["verdict"] == [own["verdict"]["region"], "acceptable", "acceptable"]
+    assert rows["host-limited"] == ["no" if own["validity"]["valid"] else "yes", "yes", None]

@@ -219,6 +219,7 @@ def test_wall_clock_runs_through_the_realtime_testbed(capsys):
     assert out["clock"] == "wall"
     assert abs(st["measured_loss"][1] - 0.5) < 0.06  # 1500 packets each way at 50 %
     assert all(len(st["curves"][n]["mean"]) == 2 for n in INDEX_NAMES)
+    assert sum(st["trial_sources"].values()) == 2  # each trial judged on the run or, host-limited, the twin
 
 
 def _square(x: int) -> int:
@@ -292,3 +293,51 @@ def test_wall_clock_without_the_testbed_is_a_one_line_error(monkeypatch):
     with pytest.raises(TeleopError, match="real-time testbed .* is not available") as ei:
         find_thresholds(plan, TH)
     assert "\n" not in str(ei.value)
+
+
+def test_a_host_limited_wall_trial_is_judged_on_the_reference_in_every_method(monkeypatch, capsys):
+    """--clock wall judges each trial as `teleop run` does: a valid run on its own traces, a
+    host-limited one on the reference twin's for its packet fates. A stand-in testbed writes the
+    twin's traces for seed 1 (valid) and another seed's for seed 2 (invalid: what the host made
+    of it), so the result must equal the virtual-clock one, and say that one trial was limited."""
+    import analysis.executors as ex
+    import testbed.reference
+    from common.records import write_columns_csv
+    from teleop.cmd_thresholds import print_human
+    from testbed.scenario import load_scenario
+    from testbed.twin import run_trial
+
+    def twin(scenario, overrides, seed):
+        res = run_trial(load_scenario(scenario, tuple(overrides)), seed=seed)
+        return res.master, res.slave
+
+    asked = {}
+
+    def testbed_run(scenario, overrides, seed, _epoch, d, quiet):
+        valid = seed == 1
+        m, s = twin(scenario, overrides, seed if valid else 99)
+        write_columns_csv(d / "master.csv", m)
+        write_columns_csv(d / "slave.csv", s)
+        asked[seed] = (scenario, tuple(overrides))
+        return {"validity": {"valid": valid}, "complete": True}
+
+    def reference(scn, d, duration_s):
+        assert duration_s is None  # a complete run: compared over its whole duration
+        scenario, overrides = asked[scn.seed]
+        return {"available": True, "_traces": twin(scenario, overrides, scn.seed)}
+
+    monkeypatch.setattr(ex, "realtime_runner", lambda: testbed_run)
+    monkeypatch.setattr(testbed.reference, "run_reference", reference)
+    kw = dict(methods=("paper", "ramp"), trials=2, trial_s=3.0, paper_max=0.5, ramp_max=0.9, ramp_s=3.0,
+              window_s=1.0, step_s=0.5)
+    wall = find_thresholds(Plan("S3", clock="wall", **kw), TH)
+    virtual = find_thresholds(Plan("S3", **kw), TH)
+    for m in ("paper", "ramp"):
+        assert wall["methods"][m]["trial_sources"] == {"wall": 1, "reference (host-limited)": 1}
+        assert "trial_sources" not in virtual["methods"][m]
+        for n in INDEX_NAMES:  # to the CSV's 9 digits
+            np.testing.assert_allclose(wall["methods"][m]["curves"][n]["per_trial"],
+                                       virtual["methods"][m]["curves"][n]["per_trial"], rtol=1e-5, atol=1e-9)
+    print_human({**wall, "executor": "serial"})
+    out = capsys.readouterr().out
+    assert out.count("host-limited: 1 of 2 trials judged on the reference twin's traces") == 2
