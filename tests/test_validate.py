@@ -32,6 +32,24 @@ def test_rows_from_synthetic_summaries():
     assert s2["table_vi"] == "marginal" and s2["agree_table_vi"] is False
     # with a higher F_M both are predicted acceptable
     assert validation_rows(loaded, summaries, 2, 0.3, 0.5)[1]["predicted"] == "acceptable"
+    assert s1["host_limited"] == s2["host_limited"] == 0  # virtual-clock summaries have no verdict
+
+
+def test_host_limited_wall_trials_are_counted_and_said(monkeypatch, capsys):
+    """--clock wall: a trial whose verdict is the reference twin's (testbed/summary.py) is counted in
+    its row and the printed result says how many there were."""
+    import analysis.executors
+    from testbed.twin import run_trial
+
+    def wall(spec):  # a stand-in testbed: the twin's summary, the second seed host-limited
+        res = run_trial(load_scenario(spec.scenario, spec.overrides), seed=spec.seed)
+        return {**res.summary(), "verdict": {"source": "wall" if spec.seed == 1 else "reference"}}
+
+    monkeypatch.setattr(analysis.executors, "run_spec_wall", wall)
+    assert main(["validate", "--scenarios", "S5", "--trials", "2", "--duration", "1", "--fm", "0.2",
+                 "--fu", "0.4", "--clock", "wall"]) == 0
+    out = capsys.readouterr().out
+    assert "host-limited: 1 of 2 trials judged on the reference twin for their packet fates" in out
 
 
 def test_end_to_end_two_scenarios():
