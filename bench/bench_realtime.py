@@ -20,6 +20,7 @@ from bench.loopback import blocking_rtt_us, start_echo, stop_echo
 from bench.report import Row
 
 SPIN_S = 2.0
+WORK_US = (10.0, 20.0)  # work per tick and per datagram put back in the bare chain
 
 
 def spin_gap_baseline() -> dict[str, float]:
@@ -87,6 +88,13 @@ def rows(duration_s: float = 30.0) -> list[Row]:
         out.append(Row(f"{tag} (bench/chain_floor.py): ticks a period late", f["late_share"] * 100, "%",
                        "none", 0.0))
         out.append(Row(f"{tag}: CPU of the three processes", f["cpu_cores"], "cores", "one core", 1.0))
+    # The budget of a hot path here: the same chain with work put back in (CPU burnt before each
+    # send, per tick and per relayed datagram). The testbed's hot path adds ~20 us per tick and
+    # ~22 us per datagram (docs/realtime.md); where these rows stay under 1 %, a cheaper one would.
+    for work_us in WORK_US:
+        f = chain_floor(5000.0, min(duration_s, 10.0), wait=True, work_us=(work_us, work_us))
+        out.append(Row(f"5 kHz, the bare chain + {work_us:g} us per tick and per datagram: ticks a period late",
+                       f["late_share"] * 100, "%", "the bare chain", floor[True]["late_share"] * 100))
     # The default (receivers wait for packet fates: the run may fall behind the clock, never away
     # from the twin), and at 5 kHz the transport alone (no waits), to show which one costs the time.
     for rate, extra in ((1000.0, ()), (5000.0, ()), (5000.0, ("realtime.wait_budget_ms=0",))):

@@ -11,6 +11,10 @@ trace, ~5 us of Python per tick. So what it measures -- ticks a period late, CPU
 implementation of this design could do at best on this host, however cheap its hot path; `make
 bench` compares the testbed's own figures with it (bench/bench_realtime.py).
 
+``work_us`` puts work back in, as CPU burnt before each send: (per tick of the master and the
+slave, per datagram the relay forwards). What it stays on time with is the budget a hot path has
+on this host (the testbed's adds ~20 us per tick and ~22 us per datagram: docs/realtime.md).
+
 The relay is the zero-delay channel (`ideal`), which is what the 5 kHz rows of the bench run.
 """
 
@@ -43,7 +47,16 @@ def _sock(port: int, rcvbuf_B: int) -> socket.socket:
     return s
 
 
-def _relay(ports: dict[str, int], rcvbuf_B: int, end_ns: int, cpus: set[int], priority: str) -> dict[str, Any]:
+def _burn(ns: int) -> None:
+    """Spend ``ns`` of CPU (and wall time): the work of a hot path, without its objects."""
+    if ns > 0:
+        end = time.perf_counter_ns() + ns
+        while time.perf_counter_ns() < end:
+            pass
+
+
+def _relay(ports: dict[str, int], rcvbuf_B: int, end_ns: int, cpus: set[int], priority: str,
+           work_ns: int) -> dict[str, Any]:
     os.sched_setaffinity(0, cpus)
     set_timer_slack_ns(1)
     sched = sched_policy("netem", priority)()
@@ -57,6 +70,7 @@ def _relay(ports: dict[str, int], rcvbuf_B: int, end_ns: int, cpus: set[int], pr
             data = s.recv(65536)
             if data == STOP:
                 return {"relayed": n, "cpu_s": time.process_time() - cpu0, "scheduling": sched}
+            _burn(work_ns)
             (b if s is a else a).sendto(data, to_slave if s is a else to_master)
             n += 1
     return {"relayed": n, "cpu_s": time.process_time() - cpu0, "scheduling": sched}
@@ -64,7 +78,7 @@ def _relay(ports: dict[str, int], rcvbuf_B: int, end_ns: int, cpus: set[int], pr
 
 def _ticker(role: str, port: int, peer: tuple[str, int], t0_ns: int, period_ns: int, offset_ns: int,
             needs_lag: int, n_ticks: int, size_B: int, rcvbuf_B: int, cpus: set[int], priority: str,
-            wait: bool) -> dict[str, Any]:
+            wait: bool, work_ns: int) -> dict[str, Any]:
     os.sched_setaffinity(0, cpus)
     set_timer_slack_ns(1)
     sched = sched_policy(role, priority)()
@@ -91,6 +105,7 @@ def _ticker(role: str, port: int, peer: tuple[str, int], t0_ns: int, period_ns: 
             waits += 1
             if not select.select([s], [], [], WAIT_CAP_S)[0]:
                 break
+        _burn(work_ns)
         s.sendto(_HEAD.pack(k, deadline) + pad, peer)
         if ns() >= deadline + period_ns:
             late += 1
@@ -114,10 +129,12 @@ def _fork(fn: Any, *args: Any) -> tuple[int, int]:
 
 
 def chain_floor(rate_hz: float, duration_s: float, wait: bool = True,
-                ports_: tuple[int, ...] = PORTS) -> dict[str, Any]:
+                ports_: tuple[int, ...] = PORTS, work_us: tuple[float, float] = (0.0, 0.0)) -> dict[str, Any]:
     """Run the bare chain at ``rate_hz`` for ``duration_s``; the three processes' figures, and the
     worse side's share of ticks a period late (``late_share``) and the three's CPU in cores.
-    ``ports_``: the master's, the netem's two (master side, slave side), the slave's."""
+    ``ports_``: the master's, the netem's two (master side, slave side), the slave's. ``work_us``:
+    CPU spent per tick and per relayed datagram (module docstring)."""
+    tick_ns, relay_ns = (int(round(w * 1e3)) for w in work_us)
     scn = load_scenario("S3", [f"traffic.rate_hz={rate_hz}", "channel.model=ideal"])
     rt, traffic = scn.realtime, scn.traffic
     period_ns = int(round(traffic.period_s * 1e9))
@@ -131,11 +148,11 @@ def chain_floor(rate_hz: float, duration_s: float, wait: bool = True,
     end_ns = t0_ns + n * period_ns + int(5 * duration_s * 1e9) + 10**9  # a stop datagram ends it first
     size, buf = traffic.payload_B, rt.rcvbuf_B
     children = [
-        ("netem", _fork(_relay, ports, buf, end_ns, cpus["netem"], rt.priority)),
+        ("netem", _fork(_relay, ports, buf, end_ns, cpus["netem"], rt.priority, relay_ns)),
         ("slave", _fork(_ticker, "slave", ports["slave"], (HOST, ports["netem_slave"]), t0_ns, period_ns,
-                        slave_offset_ns, 0, n, size, buf, cpus["slave"], rt.priority, wait)),
+                        slave_offset_ns, 0, n, size, buf, cpus["slave"], rt.priority, wait, tick_ns)),
         ("master", _fork(_ticker, "master", ports["master"], (HOST, ports["netem_master"]), t0_ns, period_ns,
-                         0, 1, n, size, buf, cpus["master"], rt.priority, wait)),
+                         0, 1, n, size, buf, cpus["master"], rt.priority, wait, tick_ns)),
     ]
     out: dict[str, Any] = {}
     wall0 = time.monotonic_ns()

@@ -1,12 +1,19 @@
 from __future__ import annotations
 
 import socket
+import sys
 import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+
+# bench/ and tools/ sit beside tests/ and are not installed: importable from every test module,
+# whichever runs first or alone
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
 
 
 def free_udp_ports(n: int) -> list[int]:

@@ -8,16 +8,11 @@ its whole backlog of held states at every tick and never caught up)."""
 from __future__ import annotations
 
 import shutil
-import sys
-from pathlib import Path
 
 import pytest
+from conftest import free_udp_ports
 
-if str(Path(__file__).resolve().parent.parent) not in sys.path:  # bench/ beside tests/
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from conftest import free_udp_ports  # noqa: E402
-
-from bench.bench_bridge_soak import soak  # noqa: E402
+from bench.bench_bridge_soak import soak
 
 DURATION_S = 20.0
 MS = 1_000_000

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pytest
 
+from bench.hd_stub import HD_H
 from common.bridge.protocol import (
     OMNI_CONTINUOUS_N,
     ForceCommand,
@@ -22,10 +23,6 @@ from common.bridge.protocol import (
     encode_force,
     percentiles_us,
 )
-
-if str(Path(__file__).resolve().parent.parent) not in sys.path:  # bench/ beside tests/
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from bench.hd_stub import HD_H  # noqa: E402
 
 MASTER = ("127.0.0.1", 47110)
 MS = 1_000_000
