@@ -26,7 +26,7 @@ from typing import Any
 from common.errors import ConfigError, TeleopError
 from common.roles import PERIODIC_ROLES
 from testbed.indices import INDEX_NAMES, Thresholds
-from testbed.summary import HOST_LATE_MAX_SHARE
+from testbed.summary import BEHIND_SAID_S, HOST_LATE_MAX_SHARE, behind_words
 
 DIRECTIONS = ("m2s", "s2m")
 DEFAULT_HOST = "127.0.0.1"
@@ -163,12 +163,21 @@ class RunView:
         shares = [h.get("host_late", 0) / h["received"] for h in self.hosts().values() if h.get("received")]
         return bool(shares) and max(shares) > HOST_LATE_MAX_SHARE
 
+    def behind_s(self) -> float:
+        """How far the slower side's schedule is behind the clock (0: keeping real time)."""
+        return max((h.get("behind_s") or 0.0 for h in self.hosts().values()), default=0.0)
+
     def verdict(self) -> tuple[str, str]:
         """(region so far, why): host-limited once too many packets missed their tick (the twin
-        then judges the run at the end, testbed/summary.py)."""
+        then judges the run at the end, testbed/summary.py); said too when the schedule has fallen
+        behind the clock (the run is then slower than real time, and may not cover its duration)."""
         if self.host_limited():
             return "host-limited", "the twin's verdict for these packet fates comes at the end"
-        return self.index_region(), "running indices, master's view"
+        why = "running indices, master's view"
+        behind = self.behind_s()
+        if behind >= BEHIND_SAID_S:
+            why += f"; {behind_words(behind)}"
+        return self.index_region(), why
 
     def hosts(self) -> dict[str, dict[str, Any]]:
         return {r: self.stats[r].get("host", {}) for r in PERIODIC_ROLES if r in self.stats}
@@ -188,7 +197,8 @@ def _obj(title: str, description: str, props: dict[str, Any]) -> dict[str, Any]:
 _DIR = {"type": "object", "properties": {"offered": _INT, "delivered": _INT, "lost": _INT, "in_flight": _INT,
                                          "rate_per_s": _NUM, "delay_p50_us": _NUM, "loss_window": _NUM}}
 _HOST = {"type": "object", "properties": {"ticks": _INT, "late_ticks": _INT, "received": _INT, "host_late": _INT,
-                                          "waits": _INT, "send_error_p99_us": _NUM, "send_error_max_us": _NUM}}
+                                          "waits": _INT, "behind_s": _NUM, "send_error_p99_us": _NUM,
+                                          "send_error_max_us": _NUM}}
 
 # topic -> JSON Schema. /master, /slave and /loss carry the fields of `teleop export --mcap` too.
 SCHEMAS: dict[str, dict[str, Any]] = {

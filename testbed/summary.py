@@ -34,6 +34,14 @@ MMO_F_ABS_N = 1.0
 #: share of 0.3 % (a few 10-30 ms stalls) kept every index within its tolerance.
 HOST_LATE_MAX_SHARE = 0.005
 STALL_S = 1e-3  # a tick (or a release) this late or later is part of a stall window
+#: A schedule this far behind the clock is said live (status line, dashboard): more than a stall,
+#: less than anyone would miss (a host that cannot carry the rate falls seconds behind)
+BEHIND_SAID_S = 0.1
+
+
+def behind_words(behind_s: float) -> str:
+    """What a live view says of a schedule ``behind_s`` behind the clock."""
+    return f"{behind_s:.1f} s behind the clock: this host cannot carry the rate in real time"
 STALLS_LISTED = 20  # the longest windows kept in summary.json (all are counted)
 
 

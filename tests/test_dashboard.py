@@ -146,3 +146,27 @@ def test_masters_running_mmo_is_the_indices_overshoot_one_sample_at_a_time():
     expected = float(np.max(overshoot(t, ref, act, band)))
     assert expected > 1e-3
     assert node._mmo[0] == pytest.approx(expected, rel=1e-9)
+
+
+@pytest.mark.parametrize("width", [80, 160])
+def test_a_schedule_behind_the_clock_is_said_live(width):
+    """A host that cannot carry the rate: the slave's schedule is 3.2 s behind. The dashboard and
+    the plain status line say so while the run goes on, not only the summary at its end."""
+    from testbed.realtime import _plain_status
+
+    console = Console(record=True, width=width, color_system=None, file=io.StringIO())
+    dash = Dashboard(DURATION, Thresholds(), H=1e-3, console=console)
+    batch: dict = {}
+    for batch in fake_stats(t_end=5.0):
+        if "slave" in batch:
+            batch["slave"]["host"]["behind_s"] = 3.2
+        dash.view.update(batch)
+    console.print(dash.render())
+    text = " ".join(console.export_text().split())
+    assert "3.2 s behind the clock: this host cannot carry the rate in real time" in text
+    assert "3.2 s behind the clock" in _plain_status(batch, DURATION)
+    batch["master"]["fm_N"] = -1e-5
+    assert "F_m  0.00 N" in _plain_status(batch, DURATION)  # no negative zero
+    batch["slave"]["host"]["behind_s"] = 0.02  # a stall's worth: not said
+    dash.view.update({r: dict(v) for r, v in batch.items()})
+    assert "behind" not in dash.view.verdict()[1] and "behind" not in _plain_status(batch, DURATION)

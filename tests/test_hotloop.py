@@ -139,6 +139,26 @@ def test_hot_loop_calls_each_deadline_once_in_order_and_ends_at_end_s():
     assert 3 <= len(flushes) <= 4  # at 5, 10, 15 (and 20) ms
 
 
+def test_a_loop_behind_its_schedule_still_flushes_and_reports():
+    """Each tick takes two periods, so a deadline is always due: housekeeping (the traces' flush,
+    the status line) must still run, once it is a whole period overdue -- it waited for the loop
+    to catch up, which a host that cannot carry the rate never does."""
+    clock = RunClock(time.monotonic_ns())
+    period = 1e-3
+    ticks: list[int] = []
+
+    def slow_tick() -> None:
+        ticks.append(1)
+        time.sleep(2 * period)
+
+    hot = HotLoop(clock, 0.0, 0.3, lambda: len(ticks) * period, slow_tick)
+    flushes: list[float] = []
+    hot.every(0.05, lambda: flushes.append(clock.now_s()))
+    hot.run()
+    assert len(ticks) * period < 0.2  # behind the clock the whole run
+    assert len(flushes) >= 2 and flushes[0] < 0.2  # about every 0.05 s once 0.05 s overdue
+
+
 def test_hot_loop_reads_a_socket_and_stops_from_another_thread():
     a, b = socket.socketpair(socket.AF_UNIX, socket.SOCK_DGRAM)
     a.setblocking(False)

@@ -142,7 +142,11 @@ class HotLoop:
             if now >= end_s:
                 return
             nd = self.next_deadline()
-            if nd is not None and now >= nd - spin_s:  # deadlines first: housekeeping can wait
+            # Deadlines first: housekeeping can wait -- but not for ever. A loop behind its schedule
+            # (a host that cannot carry the rate) always has a deadline due, and would then never
+            # flush its traces (memory grows) nor report (the dashboard freezes) until it caught up:
+            # a callback a whole period overdue runs before the next deadline.
+            if nd is not None and now >= nd - spin_s and not any(now >= p[0] + p[1] for p in periodic):
                 # A core whose deadline does not move after it was served would spin this thread
                 # forever, under SCHED_FIFO starving its vCPU: fail loudly instead.
                 repeats = repeats + 1 if nd == last_nd else 0

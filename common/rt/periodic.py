@@ -287,8 +287,11 @@ class PeriodicNode(Node):
         err = self._send_err
         err.fold()
         p99, worst = err.hist.percentile(99), err.hist.max
+        # how far the schedule is behind the clock now: a host that cannot carry the rate says so
+        # live, not only in the summary (the next tick's intended instant against the run time)
+        behind = self.clock.now_s() - min(self.core.next_deadline_s(), self.duration_s)
         return {"host": {"ticks": c.get("sent", 0), "late_ticks": self._late_ticks, "received": c.get("received", 0),
-                         "host_late": self._host_late, "waits": c.get("waits", 0),
+                         "host_late": self._host_late, "waits": c.get("waits", 0), "behind_s": max(0.0, behind),
                          "send_error_p99_us": None if p99 is None else p99 * 1e6,
                          "send_error_max_us": worst * 1e6 if err.hist.n else None}}
 
