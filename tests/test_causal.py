@@ -87,3 +87,20 @@ def test_a_receiver_knows_when_it_holds_the_fate_of_every_packet_its_tick_needs(
     # a frame held by the channel (delay) until 3.9 ms: not needed at 3 ms, needed at 4 ms
     master._on_notice(FateNotice(3, 3.5e-3, 3.9e-3, False), 3.6e-3)
     assert master.fates_known(3e-3) and not master.fates_known(4e-3)
+
+
+def test_the_status_says_how_far_the_schedule_is_behind_the_clock():
+    """host_status ``behind_s``: the run time against the next tick's intended instant; nothing
+    once every tick ran (the drain after the traffic is not a delay)."""
+    from common.histogram import Samples
+
+    n = _receiver(peer_ticks_first=True)
+    n.duration_s, n._late_ticks, n._send_err = 10.0, 0, Samples()
+    now = {"s": 7.5}
+    n.clock = type("C", (), {"now_s": staticmethod(lambda: now["s"])})()
+    n.core = type("Core", (), {"next": 4.25, "next_deadline_s": lambda self: self.next})()
+    assert n.host_status()["host"]["behind_s"] == 3.25
+    n.core.next = 7.6  # ahead of the clock: waiting for its deadline
+    assert n.host_status()["host"]["behind_s"] == 0.0
+    n.core.next, now["s"] = 10.0, 10.2  # every tick ran, the netem is draining
+    assert n.host_status()["host"]["behind_s"] == 0.0

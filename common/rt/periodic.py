@@ -288,8 +288,10 @@ class PeriodicNode(Node):
         err.fold()
         p99, worst = err.hist.percentile(99), err.hist.max
         # how far the schedule is behind the clock now: a host that cannot carry the rate says so
-        # live, not only in the summary (the next tick's intended instant against the run time)
-        behind = self.clock.now_s() - min(self.core.next_deadline_s(), self.duration_s)
+        # live, not only in the summary (the next tick's intended instant against the run time;
+        # nothing once every tick ran: the drain after the traffic is not a delay)
+        nd = self.core.next_deadline_s()
+        behind = self.clock.now_s() - nd if nd < self.duration_s else 0.0
         return {"host": {"ticks": c.get("sent", 0), "late_ticks": self._late_ticks, "received": c.get("received", 0),
                          "host_late": self._host_late, "waits": c.get("waits", 0), "behind_s": max(0.0, behind),
                          "send_error_p99_us": None if p99 is None else p99 * 1e6,
