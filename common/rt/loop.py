@@ -136,6 +136,12 @@ class HotLoop:
         # stop() is still seen promptly.
         sockets = bool(readers)
         last_nd, repeats = None, 0
+
+        def overdue_at() -> float:  # when the earliest housekeeping is a whole period overdue
+            return min((p[0] + p[1] for p in periodic), default=float("inf"))
+
+        # Kept, not recomputed at every deadline: it only moves when housekeeping runs (below).
+        overdue_s = overdue_at()
         while not self._stopping:
             now = clock.now_s()
             end_s = self.end_s  # read each pass: a callback may have moved it
@@ -146,7 +152,7 @@ class HotLoop:
             # (a host that cannot carry the rate) always has a deadline due, and would then never
             # flush its traces (memory grows) nor report (the dashboard freezes) until it caught up:
             # a callback a whole period overdue runs before the next deadline.
-            if nd is not None and now >= nd - spin_s and not any(now >= p[0] + p[1] for p in periodic):
+            if nd is not None and now >= nd - spin_s and now < overdue_s:
                 # A core whose deadline does not move after it was served would spin this thread
                 # forever, under SCHED_FIFO starving its vCPU: fail loudly instead.
                 repeats = repeats + 1 if nd == last_nd else 0
@@ -166,6 +172,7 @@ class HotLoop:
                     p[2]()
                     housekept = True
             if housekept:
+                overdue_s = overdue_at()
                 continue  # it may have taken a while: look at the clock and the deadline again
             t_wake = end_s if nd is None else min(nd - spin_s, end_s)
             for p in periodic:
