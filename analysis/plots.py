@@ -18,7 +18,7 @@ import numpy as np
 
 from analysis import style
 from analysis.runs import INDEX_LABELS, RunTrace
-from testbed.summary import verdict_text
+from testbed.summary import host_limited, verdict_text
 
 NB = "\u00a0"  # a no-break space: the title wraps between settings, never inside "60 mW"
 DIRECTION_LABELS = {"m2s": "master→slave", "s2m": "slave→master"}
@@ -58,7 +58,7 @@ def channel_line(rt: RunTrace) -> str:
 def title_lines(rt: RunTrace, width_in: float) -> str:
     s = rt.summary
     verdict = verdict_text(s)
-    limited = verdict.startswith("host-limited")
+    limited = host_limited(s)
     binds = [*((s.get("binding") or {}).get("upper") or []), *((s.get("binding") or {}).get("lower") or [])]
     if binds and not limited:  # a host-limited run's bindings are the wall clock's, not the verdict's
         verdict += f" (binds: {', '.join(dict.fromkeys(binds))})"

@@ -271,6 +271,7 @@ def _channel_state(rt: RunTrace, duration: float) -> None:
 def compare_rows(summaries: list[dict[str, Any]]) -> list[tuple[str, list[Any]]]:
     """(label, one value per run) rows, every value taken from the run's summary.json as it is."""
     from testbed.indices import INDEX_NAMES
+    from testbed.summary import host_limited
 
     def get(s: dict[str, Any], *keys: str) -> Any:
         for k in keys:
@@ -287,8 +288,7 @@ def compare_rows(summaries: list[dict[str, Any]]) -> list[tuple[str, list[Any]]]
         ("region", [s.get("region") for s in summaries]),
         # a wall-clock run's verdict (testbed/summary.py): its region where valid, else the reference's
         ("verdict", [get(s, "verdict", "region") if "verdict" in s else s.get("region") for s in summaries]),
-        ("host-limited", [None if "validity" not in s else ("no" if s["validity"].get("valid") else "yes")
-                          for s in summaries]),
+        ("host-limited", [None if "validity" not in s else ("yes" if host_limited(s) else "no") for s in summaries]),
         ("binds (lower)", [", ".join(get(s, "binding", "lower") or []) or "-" for s in summaries]),
         ("binds (upper)", [", ".join(get(s, "binding", "upper") or []) or "-" for s in summaries]),
     ]

@@ -26,7 +26,7 @@ from typing import Any
 from common.errors import ConfigError, TeleopError
 from common.roles import PERIODIC_ROLES
 from testbed.indices import INDEX_NAMES, Thresholds
-from testbed.summary import BEHIND_SAID_S, HOST_LATE_MAX_SHARE, behind_words
+from testbed.summary import HOST_LATE_MAX_SHARE, behind_text
 
 DIRECTIONS = ("m2s", "s2m")
 DEFAULT_HOST = "127.0.0.1"
@@ -163,10 +163,6 @@ class RunView:
         shares = [h.get("host_late", 0) / h["received"] for h in self.hosts().values() if h.get("received")]
         return bool(shares) and max(shares) > HOST_LATE_MAX_SHARE
 
-    def behind_s(self) -> float:
-        """How far the slower side's schedule is behind the clock (0: keeping real time)."""
-        return max((h.get("behind_s") or 0.0 for h in self.hosts().values()), default=0.0)
-
     def verdict(self) -> tuple[str, str]:
         """(region so far, why): host-limited once too many packets missed their tick (the twin
         then judges the run at the end, testbed/summary.py); said too when the schedule has fallen
@@ -174,10 +170,8 @@ class RunView:
         if self.host_limited():
             return "host-limited", "the twin's verdict for these packet fates comes at the end"
         why = "running indices, master's view"
-        behind = self.behind_s()
-        if behind >= BEHIND_SAID_S:
-            why += f"; {behind_words(behind)}"
-        return self.index_region(), why
+        behind = behind_text(self.stats)
+        return self.index_region(), why if behind is None else f"{why}; {behind}"
 
     def hosts(self) -> dict[str, dict[str, Any]]:
         return {r: self.stats[r].get("host", {}) for r in PERIODIC_ROLES if r in self.stats}

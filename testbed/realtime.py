@@ -37,7 +37,7 @@ from testbed.external_session import _external_stats, _open_external, _started_r
 from testbed.nodes import check_packet_size
 from testbed.placement import placement_cpus, placement_warning
 from testbed.scenario import Scenario, check_drive, load_scenario
-from testbed.summary import BEHIND_SAID_S, add_verdict, behind_words, summarise_run
+from testbed.summary import add_verdict, behind_text, summarise_run
 
 READY_TIMEOUT_S = 60.0
 
@@ -431,8 +431,8 @@ def _plain_status(stats: dict[str, dict], duration_s: float) -> str:
     line = (f"t {t:6.2f}/{duration_s:g} s  m2s {n['m2s']['delivered']}/{n['m2s']['offered']}  "
             f"s2m {n['s2m']['delivered']}/{n['s2m']['offered']}  x_m {fixed(m['xm_m'] * 1e3):7.2f} mm  "
             f"x_s {fixed(s['xs_m'] * 1e3):7.2f} mm  F_m {fixed(m['fm_N']):5.2f} N")
-    behind = max((r.get("host") or {}).get("behind_s") or 0.0 for r in (m, s))
-    return line + (f"  ({behind_words(behind)})" if behind >= BEHIND_SAID_S else "")
+    behind = behind_text(stats)
+    return line if behind is None else f"{line}  ({behind})"
 
 
 def _reap(children: dict[str, _Child]) -> list[str]:

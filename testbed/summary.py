@@ -34,15 +34,19 @@ MMO_F_ABS_N = 1.0
 #: share of 0.3 % (a few 10-30 ms stalls) kept every index within its tolerance.
 HOST_LATE_MAX_SHARE = 0.005
 STALL_S = 1e-3  # a tick (or a release) this late or later is part of a stall window
+STALLS_LISTED = 20  # the longest windows kept in summary.json (all are counted)
 #: A schedule this far behind the clock is said live (status line, dashboard): more than a stall,
 #: less than anyone would miss (a host that cannot carry the rate falls seconds behind)
 BEHIND_SAID_S = 0.1
 
 
-def behind_words(behind_s: float) -> str:
-    """What a live view says of a schedule ``behind_s`` behind the clock."""
-    return f"{behind_s:.1f} s behind the clock: this host cannot carry the rate in real time"
-STALLS_LISTED = 20  # the longest windows kept in summary.json (all are counted)
+def behind_text(stats: dict[str, dict[str, Any]]) -> str | None:
+    """What a live view says of the slower side's schedule (the roles' latest STAT lines, their
+    ``host.behind_s``), or None while it keeps real time within ``BEHIND_SAID_S``."""
+    behind = max(((stats.get(r) or {}).get("host") or {}).get("behind_s") or 0.0 for r in PERIODIC_ROLES)
+    if behind < BEHIND_SAID_S:
+        return None
+    return f"{behind:.1f} s behind the clock: this host cannot carry the rate in real time"
 
 
 def _read(path: Path) -> dict[str, np.ndarray]:
@@ -280,12 +284,17 @@ def verdict(s: dict[str, Any]) -> dict[str, Any]:
     return {"source": "none", "host_limited": True, "region": None, "indices": None}
 
 
+def host_limited(s: dict[str, Any]) -> bool:
+    """Whether a summary is a wall-clock run's that is not valid (a twin's has no ``validity``)."""
+    v = s.get("validity")
+    return v is not None and not v.get("valid")
+
+
 def verdict_text(s: dict[str, Any], short: bool = False) -> str:
     """A run's verdict in a few words, for a figure's title (``short``: a legend's): its region where
     it is valid (or where it is the twin's own), else "host-limited" and the reference's region --
     never the wall-clock region alone as if it were the channel's."""
-    v = s.get("validity")
-    if v is None or v.get("valid"):
+    if not host_limited(s):
         return str(s.get("region", "?")) if short else f"region {s.get('region', '?')}"
     twin = (s.get("verdict") or {}).get("region") or "not available"
     if short:

@@ -107,7 +107,8 @@ def test_foxglove_client_decodes_the_runs_values_with_the_advertised_schemas(tmp
     master = [m for _, m in msgs["/master"]]
     slave = [m for _, m in msgs["/slave"]]
     # ~4 lines a second for 2 s and the drain on a quiet host; the hot loop serves its deadlines
-    # before its housekeeping, so a loaded host sends fewer: at least two, whatever the host.
+    # before its housekeeping (up to a period overdue), so a loaded host sends fewer: at least
+    # two, whatever the host.
     assert len(master) >= 2 and len(slave) >= 2
     assert all(0.0 <= m["xm_m"] <= STROKE_M for m in master)
     assert all(0.0 <= m["xs_m"] <= STROKE_M for m in slave)
