@@ -28,7 +28,7 @@ import struct
 import time
 from typing import Any
 
-from common.rt.loop import quiet_tick_epoch_ns, sched_policy, set_timer_slack_ns
+from common.rt.loop import open_udp, quiet_tick_epoch_ns, sched_policy, set_timer_slack_ns
 from testbed.placement import placement_cpus
 from testbed.scenario import load_scenario
 
@@ -38,13 +38,6 @@ WAIT_CAP_S = 0.1  # a lost datagram (none on loopback) must not hang the bench
 STOP = b"stop"
 PORTS = (47321, 47322, 47323, 47324)  # beside the bench testbed's 47301-47304
 _HEAD = struct.Struct("<Iq")  # seq, intended tick (ns): what the chain needs of a datagram
-
-
-def _sock(port: int, rcvbuf_B: int) -> socket.socket:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf_B)
-    s.bind((HOST, port))
-    return s
 
 
 def _burn(ns: int) -> None:
@@ -60,7 +53,7 @@ def _relay(ports: dict[str, int], rcvbuf_B: int, end_ns: int, cpus: set[int], pr
     os.sched_setaffinity(0, cpus)
     set_timer_slack_ns(1)
     sched = sched_policy("netem", priority)()
-    a, b = _sock(ports["netem_master"], rcvbuf_B), _sock(ports["netem_slave"], rcvbuf_B)
+    a, b = open_udp(HOST, ports["netem_master"], rcvbuf_B), open_udp(HOST, ports["netem_slave"], rcvbuf_B)
     to_slave, to_master = (HOST, ports["slave"]), (HOST, ports["master"])
     n = 0
     cpu0 = time.process_time()
@@ -82,8 +75,7 @@ def _ticker(role: str, port: int, peer: tuple[str, int], t0_ns: int, period_ns: 
     os.sched_setaffinity(0, cpus)
     set_timer_slack_ns(1)
     sched = sched_policy(role, priority)()
-    s = _sock(port, rcvbuf_B)
-    s.setblocking(False)
+    s = open_udp(HOST, port, rcvbuf_B)  # non-blocking: each tick drains what is there
     pad = bytes(size_B - _HEAD.size)
     newest, late, waits = -1, 0, 0
     ns = time.monotonic_ns
