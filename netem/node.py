@@ -32,7 +32,7 @@ import numpy as np
 from common.histogram import LogHistogram, Samples
 from common.records import CsvRecorder
 from common.rt.loop import KernelRxStamps, open_udp
-from common.rt.node import LATE_GRACE_S, Node, NodeRun
+from common.rt.node import Node, NodeRun
 from common.traffic import DRAIN_S
 from common.wire import (
     LIMITS,
@@ -142,7 +142,7 @@ class NetemNode(Node):
         model, causal = self.model, self.causal
         limits = LIMITS if self.run_spec.limits is None else self.run_spec.limits.table()
         window = self._seq[direction]
-        end_cap = self.duration_s + DRAIN_S + LATE_GRACE_S
+        end_cap = self.duration_s + DRAIN_S + self.rt.late_grace_s
         fates = getattr(model, "fates", None) if self.notify else None
         delivered = OUTCOMES.index(DELIVERED)
         out, notice_dest = self.out, self._dest[direction]  # out[direction] is bound after this reader

@@ -228,7 +228,7 @@ def run_testbed(scn: Scenario, out_dir: Path | None = None, quiet: bool = True, 
                     if external is not None:
                         external.start(t0_ns)
                     stop.phase = "run"
-                    _follow(children, lines, stats, scn.duration_s, show, log, stop,
+                    _follow(children, lines, stats, scn.duration_s, scn.realtime.late_grace_s, show, log, stop,
                             restart=lambda k: spawn("netem", k),
                             t0_ns=t0_ns, retired=retired, memory=memory, restarted=restarts)
             except RunFailureError as e:
@@ -353,13 +353,14 @@ def _wait_ready(children: dict[str, _Child], lines: queue.Queue, stop: _Stop) ->
     return True
 
 
-def _follow(children, lines, stats, duration_s, show, log, stop, restart, t0_ns, retired,
+def _follow(children, lines, stats, duration_s, grace_s, show, log, stop, restart, t0_ns, retired,
             memory, restarted: list[float]) -> None:
     """Relay STAT lines until every child is DONE. A netem that dies mid-run (a crash, a SIGKILL) is
     started again with the run's epoch: master and slave keep running through the gap, which
-    their receive records show; the run times of the restarts go into ``restarted``."""
+    their receive records show; the run times of the restarts go into ``restarted``. ``grace_s``:
+    how much longer a run behind the clock may take (realtime.late_grace_s)."""
     last_log = 0.0
-    deadline = time.monotonic() + duration_s + 30.0
+    deadline = time.monotonic() + duration_s + grace_s + 30.0
     while not all(c.done for c in children.values()):
         try:
             role, line = lines.get(timeout=0.5)

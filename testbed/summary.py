@@ -371,6 +371,16 @@ def _stall_windows(ticks: dict[str, dict[str, np.ndarray]], releases: dict[str, 
     return {"threshold_s": STALL_S, "count": count, "total_s": total, "longest": wins[:STALLS_LISTED]}
 
 
+def slower_text(s: dict[str, Any]) -> str | None:
+    """A complete run that took longer than its duration (it fell behind the clock and caught up in
+    the grace, realtime.late_grace_s): how much, in words; None for a run on time."""
+    wall, dur = s.get("wall_ran_s") or 0.0, s["duration_s"]
+    if wall - dur < BEHIND_SAID_S:
+        return None
+    return (f"completed {wall - dur:.2f} s late: its {dur:g} s took {wall:.2f} s of wall time "
+            f"(this host ran it at {dur / wall:.2f}x real time)")
+
+
 def print_summary(s: dict[str, Any]) -> None:
     from rich.console import Console
 
@@ -382,6 +392,8 @@ def print_summary(s: dict[str, Any]) -> None:
                 else f"fell behind the clock (ran {s.get('wall_ran_s', 0):.2f} s)")
         c.print(f"[bold]{what}[/bold]: covered {s.get('ran_s', 0):.2f} s of {s['duration_s']:g} s "
                 "(rates and indices below are over that time)")
+    elif (late := slower_text(s)) is not None:
+        c.print(late)
     reason = s.get("reason")
     if reason and reason != "the run ended normally":
         c.print(f"[bold]{reason}[/bold]")

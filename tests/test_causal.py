@@ -104,3 +104,27 @@ def test_the_status_says_how_far_the_schedule_is_behind_the_clock():
     assert n.host_status()["host"]["behind_s"] == 0.0
     n.core.next, now["s"] = 10.0, 10.2  # every tick ran, the netem is draining
     assert n.host_status()["host"]["behind_s"] == 0.0
+
+
+def test_a_node_behind_the_clock_stays_up_for_its_last_ticks_within_the_grace():
+    """realtime.late_grace_s bounds how much longer than its duration a late run goes on."""
+    from common.rt.params import RealtimeParams
+    from common.traffic import DRAIN_S
+
+    n = _receiver(peer_ticks_first=True)
+    n.duration_s = 10.0
+    n.core = type("Core", (), {"next": 9.0, "next_deadline_s": lambda self: self.next})()
+    n.hot = type("Hot", (), {"end_s": 10.0 + DRAIN_S + 0.05})()
+    n.rt = RealtimeParams(late_grace_s=5.0)
+    n.stay_up_behind(8.0)  # far from the end: nothing to do yet
+    assert n.hot.end_s == 10.0 + DRAIN_S + 0.05
+    n.stay_up_behind(12.0)  # past the duration, ticks still owed
+    assert n.hot.end_s == 12.0 + DRAIN_S + 0.05
+    n.stay_up_behind(14.99)
+    assert n.hot.end_s == 10.0 + DRAIN_S + 5.0  # the grace is the cap
+    n.core.next = 10.0  # every tick ran: the end stays where it is
+    n.stay_up_behind(20.0)
+    assert n.hot.end_s == 10.0 + DRAIN_S + 5.0
+    n.rt, n.hot.end_s, n.core.next = RealtimeParams(late_grace_s=0.0), 10.0 + DRAIN_S + 0.05, 9.0
+    n.stay_up_behind(10.1)  # no grace: stop on time
+    assert n.hot.end_s == 10.0 + DRAIN_S

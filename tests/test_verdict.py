@@ -115,3 +115,14 @@ def test_frames_released_after_the_receiver_stopped_are_counted_exactly(tmp_path
     assert _released_after_stop(releases, rx, "m2s", 6.5) == 2  # 7 and 9
     assert _released_after_stop(releases, rx, "m2s", 20.0) == 0  # nothing released after the end
     assert _released_after_stop(releases, {}, "m2s", 6.5) == 0  # no receive trace: nothing to say
+
+
+def test_a_complete_run_that_took_longer_than_its_duration_says_how_much():
+    from testbed.summary import slower_text
+
+    s = _summary()
+    s["wall_ran_s"] = 20.0007  # on time: the last tick's send plus a period
+    assert slower_text(s) is None
+    s["wall_ran_s"] = 48.0
+    assert slower_text(s) == ("completed 28.00 s late: its 20 s took 48.00 s of wall time "
+                              "(this host ran it at 0.42x real time)")

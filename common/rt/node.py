@@ -260,7 +260,3 @@ def rss_kB() -> int | None:
 
 
 FLUSH_PHASE = {"master": 0.0, "slave": 1 / 3, "netem": 2 / 3, "node": 0.0}  # of realtime.flush_s
-# With conservative sync a loaded host makes the schedule slip rather than the results wrong; a
-# master or slave still owing ticks when its time is up keeps going (and the netem relaying while
-# datagrams come) for at most this much longer, so that such a run completes instead of stopping.
-LATE_GRACE_S = 10.0

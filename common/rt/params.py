@@ -28,6 +28,9 @@ class RealtimeParams:
                                                             "(netem above master/slave) when allowed"))
     shared_max_wakeups: float = field(default=20000.0, metadata=spec(gt=0, doc="auto: share one vCPU while the three "
                                                                        "processes wake at most this often per second"))
+    late_grace_s: float = field(default=30.0, metadata=spec(ge=0, le=86400, doc=(
+        "how much longer than its duration a run that fell behind the clock may take to finish its "
+        "ticks (with conservative sync a slow host makes a run slow, not wrong); 0: stop on time")))
     flush_s: float = field(default=0.1, metadata=spec(gt=0, doc="how often traces are flushed to disk"))
     status_s: float = field(default=0.25, metadata=spec(gt=0, doc="how often processes report to the dashboard"))
     wait_budget_ms: float = field(default=100.0, metadata=spec(ge=0, le=10000, doc=(

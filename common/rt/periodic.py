@@ -16,7 +16,7 @@ from common.rt.loop import (
     KernelRxStamps,
     open_udp,
 )
-from common.rt.node import LATE_GRACE_S, Node
+from common.rt.node import Node
 from common.traffic import DRAIN_S, SIMULTANEOUS_S
 from common.wire import LIMITS, MSG_FATE_NOTICE, SEQ_JUMP, SEQ_STALE, SeqWindow, WireError, decode, rx_buffer_B
 
@@ -275,10 +275,15 @@ class PeriodicNode(Node):
         now = self.clock.now_s()
         if now >= self.core.next_deadline_s():
             self._late_ticks += 1  # the hot loop runs the next one at once
-            hot = self.hot
-            if hot is not None and self.core.next_deadline_s() < self.duration_s and hot.end_s - now < DRAIN_S:
-                # behind the clock near the end: stay up until the last tick (bounded)
-                hot.end_s = min(now + DRAIN_S + 0.05, self.duration_s + DRAIN_S + LATE_GRACE_S)
+            self.stay_up_behind(now)
+
+    def stay_up_behind(self, now: float) -> None:
+        """Behind the clock near the end: stay up until the last tick, for at most
+        realtime.late_grace_s past the duration (with the conservative wait a slow host makes the
+        run slow, not wrong; the summary says how much later it completed)."""
+        hot = self.hot
+        if hot is not None and self.core.next_deadline_s() < self.duration_s and hot.end_s - now < DRAIN_S:
+            hot.end_s = min(now + DRAIN_S + 0.05, self.duration_s + DRAIN_S + self.rt.late_grace_s)
 
     def host_status(self) -> dict[str, Any]:
         c = self.counters
