@@ -169,6 +169,18 @@ def _latency_us(rx_by_role: dict[str, dict[str, np.ndarray]]) -> dict[str, Any]:
     return e2e
 
 
+def achieved_rate_fraction(n: int, expected: int, wall_ran_s: float, duration_s: float, rate_hz: float) -> float:
+    """The rate the ticks' packets went out at, against the intended one, over the time they took:
+    a run stopped early is not "20.96 % of the rate"; one that fell behind the clock is below 100 %,
+    whether the time was up before its last ticks (ticks still owed) or it finished them late in the
+    grace (all sent, over longer than the duration: the rate of a host that cannot carry it)."""
+    if not wall_ran_s:
+        return 0.0
+    if wall_ran_s - duration_s >= BEHIND_SAID_S:
+        return min(n / (wall_ran_s * rate_hz), 1.0)
+    return 1.0 if n >= expected else min(n / (min(wall_ran_s, duration_s + 1) * rate_hz), 1.0)
+
+
 def _timing(proc: dict[str, Any], n_ticks: dict[str, int], expected: int, wall_ran_s: float,
             scn: Scenario) -> dict[str, Any]:
     """Send rate, lateness and CPU per process."""
@@ -178,10 +190,8 @@ def _timing(proc: dict[str, Any], n_ticks: dict[str, int], expected: int, wall_r
     for role in PERIODIC_ROLES:
         p = proc.get(role, {})
         n = n_ticks[role]
-        # over the time the run ran: a run stopped early is not "20.96 % of the rate", and one that
-        # fell behind the clock (ticks still owed when the time was up) is below 100 %
-        frac = 1.0 if n >= expected else (n / (min(wall_ran_s, scn.duration_s + 1) * rate) if wall_ran_s else 0.0)
-        timing[role] = {"sent": n, "achieved_rate_fraction": min(frac, 1.0),
+        frac = achieved_rate_fraction(n, expected, wall_ran_s, scn.duration_s, rate)
+        timing[role] = {"sent": n, "achieved_rate_fraction": frac,
                         "send_error_us": p.get("send_error_us"), "late_ticks": p.get("late_ticks"),
                         "cpu_fraction": p.get("cpu_fraction")}
     timing["netem"] = {"release_error_us": net.get("release_error_us"), "residence_us": net.get("residence_us"),

@@ -126,3 +126,13 @@ def test_a_complete_run_that_took_longer_than_its_duration_says_how_much():
     s["wall_ran_s"] = 48.0
     assert slower_text(s) == ("completed 28.00 s late: its 20 s took 48.00 s of wall time "
                               "(this host ran it at 0.42x real time)")
+
+
+def test_the_achieved_send_rate_is_over_the_time_the_ticks_took():
+    from testbed.summary import achieved_rate_fraction
+
+    assert achieved_rate_fraction(20000, 20000, 20.0007, 20.0, 1000.0) == 1.0  # on time
+    assert achieved_rate_fraction(50000, 50000, 24.0, 10.0, 5000.0) == pytest.approx(10 / 24)  # late, in the grace
+    assert achieved_rate_fraction(37800, 50000, 20.35, 10.0, 5000.0) == pytest.approx(37800 / (20.35 * 5000))
+    assert achieved_rate_fraction(4000, 20000, 4.2, 20.0, 1000.0) == pytest.approx(4000 / 4200)  # stopped early
+    assert achieved_rate_fraction(0, 20000, 0.0, 20.0, 1000.0) == 0.0
