@@ -142,7 +142,7 @@ class NetemNode(Node):
         model, causal = self.model, self.causal
         limits = LIMITS if self.run_spec.limits is None else self.run_spec.limits.table()
         window = self._seq[direction]
-        end_cap = self.duration_s + DRAIN_S + self.rt.late_grace_s
+        end_cap = self.duration_s + DRAIN_S + self.rt.grace_s(self.duration_s)
         fates = getattr(model, "fates", None) if self.notify else None
         delivered = OUTCOMES.index(DELIVERED)
         out, notice_dest = self.out, self._dest[direction]  # out[direction] is bound after this reader

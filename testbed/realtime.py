@@ -228,7 +228,8 @@ def run_testbed(scn: Scenario, out_dir: Path | None = None, quiet: bool = True, 
                     if external is not None:
                         external.start(t0_ns)
                     stop.phase = "run"
-                    _follow(children, lines, stats, scn.duration_s, scn.realtime.late_grace_s, show, log, stop,
+                    grace_s = scn.realtime.grace_s(scn.duration_s)
+                    _follow(children, lines, stats, scn.duration_s, grace_s, show, log, stop,
                             restart=lambda k: spawn("netem", k),
                             t0_ns=t0_ns, retired=retired, memory=memory, restarted=restarts)
             except RunFailureError as e:

@@ -128,3 +128,7 @@ def test_a_node_behind_the_clock_stays_up_for_its_last_ticks_within_the_grace():
     n.rt, n.hot.end_s, n.core.next = RealtimeParams(late_grace_s=0.0), 10.0 + DRAIN_S + 0.05, 9.0
     n.stay_up_behind(10.1)  # no grace: stop on time
     assert n.hot.end_s == 10.0 + DRAIN_S
+    n.rt, n.hot.end_s = RealtimeParams(), 10.0 + DRAIN_S + 0.05
+    n.stay_up_behind(45.0)  # the default: twice the duration, at least 30 s
+    assert n.hot.end_s == 10.0 + DRAIN_S + 30.0
+    assert RealtimeParams().grace_s(3600.0) == 7200.0

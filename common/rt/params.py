@@ -12,6 +12,9 @@ from common.schema import spec
 EXTERNAL_ROLES = ("none", "master", "slave")
 
 
+LATE_GRACE_MIN_S = 30.0
+
+
 @dataclass(frozen=True)
 class RealtimeParams:
     host: str = field(default="127.0.0.1", metadata=spec(doc="address every process binds and sends to"))
@@ -28,9 +31,10 @@ class RealtimeParams:
                                                             "(netem above master/slave) when allowed"))
     shared_max_wakeups: float = field(default=20000.0, metadata=spec(gt=0, doc="auto: share one vCPU while the three "
                                                                        "processes wake at most this often per second"))
-    late_grace_s: float = field(default=30.0, metadata=spec(ge=0, le=86400, doc=(
+    late_grace_s: float | None = field(default=None, metadata=spec(ge=0, le=86400, doc=(
         "how much longer than its duration a run that fell behind the clock may take to finish its "
-        "ticks (with conservative sync a slow host makes a run slow, not wrong); 0: stop on time")))
+        "ticks (with conservative sync a slow host makes a run slow, not wrong); default: twice the "
+        "duration, at least 30 s; 0: stop on time")))
     flush_s: float = field(default=0.1, metadata=spec(gt=0, doc="how often traces are flushed to disk"))
     status_s: float = field(default=0.25, metadata=spec(gt=0, doc="how often processes report to the dashboard"))
     wait_budget_ms: float = field(default=100.0, metadata=spec(ge=0, le=10000, doc=(
@@ -45,6 +49,14 @@ class RealtimeParams:
     external_port: int = field(default=47100, metadata=spec(ge=0, le=65535, doc=(
         "TCP port on realtime.host where `teleop run --external` waits for the outside process's "
         "HELLO (the start handshake, docs/wire.md)")))
+
+    def grace_s(self, duration_s: float) -> float:
+        """``late_grace_s`` for a run of ``duration_s``: by default a run may take three times its
+        duration (at least 30 s more) to finish its ticks -- at 5 kHz this 2-vCPU VM runs at
+        0.41-0.49x real time -- and is stopped after that, saying what it covered."""
+        if self.late_grace_s is not None:
+            return self.late_grace_s
+        return max(LATE_GRACE_MIN_S, 2.0 * duration_s)
 
     def check(self, path: str) -> None:
         ports = {"master_port": self.master_port, "netem_master_port": self.netem_master_port,

@@ -278,12 +278,12 @@ class PeriodicNode(Node):
             self.stay_up_behind(now)
 
     def stay_up_behind(self, now: float) -> None:
-        """Behind the clock near the end: stay up until the last tick, for at most
-        realtime.late_grace_s past the duration (with the conservative wait a slow host makes the
+        """Behind the clock near the end: stay up until the last tick, for at most the grace
+        (realtime.late_grace_s) past the duration (with the conservative wait a slow host makes the
         run slow, not wrong; the summary says how much later it completed)."""
         hot = self.hot
         if hot is not None and self.core.next_deadline_s() < self.duration_s and hot.end_s - now < DRAIN_S:
-            hot.end_s = min(now + DRAIN_S + 0.05, self.duration_s + DRAIN_S + self.rt.late_grace_s)
+            hot.end_s = min(now + DRAIN_S + 0.05, self.duration_s + DRAIN_S + self.rt.grace_s(self.duration_s))
 
     def host_status(self) -> dict[str, Any]:
         c = self.counters
