@@ -170,7 +170,7 @@ class RunView:
         if self.host_limited():
             return "host-limited", "the twin's verdict for these packet fates comes at the end"
         why = "running indices, master's view"
-        behind = behind_text(self.stats)
+        behind = behind_text(self.stats, self.duration_s)
         return self.index_region(), why if behind is None else f"{why}; {behind}"
 
     def hosts(self) -> dict[str, dict[str, Any]]:

@@ -433,7 +433,7 @@ def _plain_status(stats: dict[str, dict], duration_s: float) -> str:
     line = (f"t {t:6.2f}/{duration_s:g} s  m2s {n['m2s']['delivered']}/{n['m2s']['offered']}  "
             f"s2m {n['s2m']['delivered']}/{n['s2m']['offered']}  x_m {fixed(m['xm_m'] * 1e3):7.2f} mm  "
             f"x_s {fixed(s['xs_m'] * 1e3):7.2f} mm  F_m {fixed(m['fm_N']):5.2f} N")
-    behind = behind_text(stats)
+    behind = behind_text(stats, duration_s)
     return line if behind is None else f"{line}  ({behind})"
 
 

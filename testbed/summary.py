@@ -40,13 +40,23 @@ STALLS_LISTED = 20  # the longest windows kept in summary.json (all are counted)
 BEHIND_SAID_S = 0.1
 
 
-def behind_text(stats: dict[str, dict[str, Any]]) -> str | None:
+def behind_text(stats: dict[str, dict[str, Any]], duration_s: float | None = None) -> str | None:
     """What a live view says of the slower side's schedule (the roles' latest STAT lines, their
-    ``host.behind_s``), or None while it keeps real time within ``BEHIND_SAID_S``."""
-    behind = max(((stats.get(r) or {}).get("host") or {}).get("behind_s") or 0.0 for r in PERIODIC_ROLES)
+    ``host.behind_s``), or None while it keeps real time within ``BEHIND_SAID_S``. With the run's
+    duration, also the pace so far and how much longer the run will take at that pace (with the
+    conservative wait a run behind the clock completes late, within realtime.late_grace_s)."""
+    slowest = max(PERIODIC_ROLES, key=lambda r: ((stats.get(r) or {}).get("host") or {}).get("behind_s") or 0.0)
+    st = stats.get(slowest) or {}
+    behind = (st.get("host") or {}).get("behind_s") or 0.0
     if behind < BEHIND_SAID_S:
         return None
-    return f"{behind:.1f} s behind the clock: this host cannot carry the rate in real time"
+    text = f"{behind:.1f} s behind the clock: this host cannot carry the rate in real time"
+    t = st.get("t_s") or 0.0
+    covered = t - behind
+    if duration_s is None or covered <= 0 or covered >= duration_s:
+        return text
+    pace = covered / t  # of real time, since the start
+    return f"{text}; at {pace:.2f}x, ~{(duration_s - covered) / pace:.0f} s more"
 
 
 def _read(path: Path) -> dict[str, np.ndarray]:

@@ -136,3 +136,14 @@ def test_the_achieved_send_rate_is_over_the_time_the_ticks_took():
     assert achieved_rate_fraction(37800, 50000, 20.35, 10.0, 5000.0) == pytest.approx(37800 / (20.35 * 5000))
     assert achieved_rate_fraction(4000, 20000, 4.2, 20.0, 1000.0) == pytest.approx(4000 / 4200)  # stopped early
     assert achieved_rate_fraction(0, 20000, 0.0, 20.0, 1000.0) == 0.0
+
+
+def test_a_live_view_behind_the_clock_says_its_pace_and_how_much_longer():
+    from testbed.summary import behind_text
+
+    stats = {"master": {"t_s": 10.0, "host": {"behind_s": 5.0}}, "slave": {"t_s": 10.0, "host": {"behind_s": 6.0}}}
+    assert behind_text(stats, 20.0) == ("6.0 s behind the clock: this host cannot carry the rate in real time; "
+                                        "at 0.40x, ~40 s more")  # the slower side: 4 s covered in 10 s
+    assert behind_text(stats) == "6.0 s behind the clock: this host cannot carry the rate in real time"
+    stats["slave"]["host"]["behind_s"] = stats["master"]["host"]["behind_s"] = 0.05
+    assert behind_text(stats, 20.0) is None  # a stall's worth
