@@ -6,8 +6,10 @@ from testbed.realtime import run_realtime
 
 
 def test_short_soak_at_5_khz_keeps_memory_flat_and_loses_nothing_unexplained(tmp_path, port_overrides):
-    s = run_realtime("S3", [*port_overrides, "channel.model=bernoulli", "channel.loss=0.1", "traffic.rate_hz=5000"],
-                     seed=5, duration_s=10.0, out_dir=tmp_path)
+    # The grace as it was (10 s): behind the clock a 5 kHz run would otherwise take up to 40 s of the
+    # suite's time, and what this checks is accounting, which a run cut short keeps too.
+    s = run_realtime("S3", [*port_overrides, "channel.model=bernoulli", "channel.loss=0.1", "traffic.rate_hz=5000",
+                            "realtime.late_grace_s=10"], seed=5, duration_s=10.0, out_dir=tmp_path)
     # A gross leak only: 10 s on a loaded host is too short and too noisy for "flat" (a few MB of
     # allocator and page-cache noise); bench/bench_soak.py measures flatness over minutes.
     for role, m in s["memory"].items():
