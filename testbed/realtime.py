@@ -297,6 +297,7 @@ def _write_summary(run_dir: Path, scn: Scenario, stop: _Stop, *, ready_s, cpus, 
     if t0_ns is not None:  # the run's epoch on the wall clock (CLOCK_MONOTONIC t0 + now's offset): MCAP times
         summary["epoch_unix_ns"] = time.time_ns() - (time.monotonic_ns() - t0_ns)
     summary["cpus"] = {r: sorted(c) for r, c in cpus.items() if r in started} if cpus else None
+    summary["host_cpus"] = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
     if external is not None:
         summary["external"] = {**external.info, **(external_records or {})}
     summary["interrupted"] = stop.signal is not None

@@ -401,6 +401,21 @@ def slower_text(s: dict[str, Any]) -> str | None:
             f"(this host ran it at {dur / wall:.2f}x real time)")
 
 
+def placement_hint(s: dict[str, Any]) -> str | None:
+    """For a run that fell behind the clock with all three processes on one vCPU while the host has
+    more: the setting that runs such a run faster (measured at 5 kHz in lock step: 0.59-0.83x real
+    time spread against 0.42-0.43x shared, at 1.2 cores instead of 1; docs/realtime.md, Placement).
+    `auto` keeps to one vCPU there, as the 5 kHz CPU target asks; None otherwise."""
+    cpus = s.get("cpus") or {}
+    on = {tuple(c) for c in cpus.values()}
+    one_vcpu = len(on) == 1 and len(next(iter(on))) == 1
+    behind = (s.get("wall_ran_s") or 0.0) - s["duration_s"] >= BEHIND_SAID_S
+    if not (behind and one_vcpu and len(s.get("host_cpus") or ()) >= 2):
+        return None
+    return ("behind the clock with the three on one vCPU: realtime.placement=spread gives the netem a vCPU of "
+            "its own, which runs a run in lock step faster, at more CPU (docs/realtime.md, Placement)")
+
+
 def print_summary(s: dict[str, Any]) -> None:
     from rich.console import Console
 
@@ -455,6 +470,8 @@ def print_summary(s: dict[str, Any]) -> None:
     sched = t.get("scheduling") or {}
     c.print("placement: " + "  ".join(f"{r} vCPU {','.join(map(str, cpus.get(r, []))) or '-'} {sched.get(r) or '-'}"
                                       for r in ROLES))
+    if (hint := placement_hint(s)) is not None:
+        c.print(hint)
     hl = s.get("host_late") or {}
     st = (s.get("stall_windows") or {})
     if hl or st:

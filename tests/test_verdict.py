@@ -147,3 +147,14 @@ def test_a_live_view_behind_the_clock_says_its_pace_and_how_much_longer():
     assert behind_text(stats) == "6.0 s behind the clock: this host cannot carry the rate in real time"
     stats["slave"]["host"]["behind_s"] = stats["master"]["host"]["behind_s"] = 0.05
     assert behind_text(stats, 20.0) is None  # a stall's worth
+
+
+def test_a_run_behind_the_clock_on_one_shared_vcpu_is_told_the_placement_that_runs_it_faster():
+    from testbed.summary import placement_hint
+
+    s = _summary()
+    s.update(wall_ran_s=48.0, cpus={"master": [1], "netem": [1], "slave": [1]}, host_cpus=[0, 1])
+    assert "realtime.placement=spread" in placement_hint(s)
+    assert placement_hint({**s, "wall_ran_s": 20.0007}) is None  # on time
+    assert placement_hint({**s, "host_cpus": [1]}) is None  # nowhere else to go
+    assert placement_hint({**s, "cpus": {"master": [0], "slave": [0], "netem": [1]}}) is None  # already spread
