@@ -56,7 +56,8 @@ def behind_text(stats: dict[str, dict[str, Any]], duration_s: float | None = Non
     if duration_s is None or covered <= 0 or covered >= duration_s:
         return text
     pace = covered / t  # of real time, since the start
-    return f"{text}; at {pace:.2f}x, ~{(duration_s - covered) / pace:.0f} s more"
+    more = (duration_s - covered) / pace
+    return f"{text}; at {pace:.2f}x, ~{more:.{0 if more >= 10 else 1}f} s more"
 
 
 def _read(path: Path) -> dict[str, np.ndarray]:

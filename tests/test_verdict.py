@@ -145,6 +145,8 @@ def test_a_live_view_behind_the_clock_says_its_pace_and_how_much_longer():
     assert behind_text(stats, 20.0) == ("6.0 s behind the clock: this host cannot carry the rate in real time; "
                                         "at 0.40x, ~40 s more")  # the slower side: 4 s covered in 10 s
     assert behind_text(stats) == "6.0 s behind the clock: this host cannot carry the rate in real time"
+    stats["slave"]["t_s"] = stats["master"]["t_s"] = 22.0
+    assert behind_text(stats, 20.0).endswith("at 0.73x, ~5.5 s more")  # 16 s covered in 22 s
     stats["slave"]["host"]["behind_s"] = stats["master"]["host"]["behind_s"] = 0.05
     assert behind_text(stats, 20.0) is None  # a stall's worth
 
