@@ -63,6 +63,12 @@ def udp_hop_baseline(n: int = 3000) -> float:
         stop_echo(p, port)
 
 
+def floor_rate(f: dict, duration_s: float) -> float:
+    """The bare chain's send rate over the wall time its ticks took (as the testbed's summary
+    counts it): 1 when it kept real time."""
+    return min(duration_s / f["wall_s"], 1.0) if f.get("wall_s") else 0.0
+
+
 def testbed(rate_hz: float, duration_s: float, delay_s: float = 0.0, extra: tuple[str, ...] = ()) -> dict:
     from testbed.realtime import run_realtime
 
@@ -88,6 +94,8 @@ def rows(duration_s: float = 30.0) -> list[Row]:
         out.append(Row(f"{tag} (bench/chain_floor.py): ticks a period late", f["late_share"] * 100, "%",
                        "none", 0.0))
         out.append(Row(f"{tag}: CPU of the three processes", f["cpu_cores"], "cores", "one core", 1.0))
+        out.append(Row(f"{tag}: achieved send rate", floor_rate(f, min(duration_s, 10.0)) * 100, "%",
+                       "target rate", 100.0))
     # The budget of a hot path here: the same chain with work put back in (CPU burnt before each
     # send, per tick and per relayed datagram). The testbed's hot path adds ~20 us per tick and
     # ~22 us per datagram (docs/realtime.md); where these rows stay under 1 %, a cheaper one would.
@@ -102,8 +110,13 @@ def rows(duration_s: float = 30.0) -> list[Row]:
         t = s["timing"]
         tag = f"{rate / 1000:g} kHz" + (", no fate waits" if extra else "")
         rate_frac = min(t["master"]["achieved_rate_fraction"], t["slave"]["achieved_rate_fraction"])
-        out.append(Row(f"{tag}: achieved send rate (worse side)", rate_frac * 100, "%", "target rate", 100.0,
-                       target=">= 99.8"))
+        if rate == 5000.0:  # against the bare chain's: whether the host or the hot path sets the pace
+            f = floor[not extra]
+            out.append(Row(f"{tag}: achieved send rate (worse side)", rate_frac * 100, "%", "the bare chain",
+                           floor_rate(f, min(duration_s, 10.0)) * 100, target=">= 99.8"))
+        else:
+            out.append(Row(f"{tag}: achieved send rate (worse side)", rate_frac * 100, "%", "target rate", 100.0,
+                           target=">= 99.8"))
         unexplained = sum(p["unexplained"] for p in s["packets"].values())
         out.append(Row(f"{tag}: unexplained losses", unexplained, "pkts", "packets sent",
                        sum(p["sent"] for p in s["packets"].values()), target="<= 0"))
