@@ -480,11 +480,17 @@ def print_summary(s: dict[str, Any]) -> None:
         c.print("host: late packets " + "  ".join(f"{d} {h['packets']}" for d, h in hl.items())
                 + f"   stalls >= {st.get('threshold_s', STALL_S) * 1e3:g} ms: "
                 + "  ".join(f"{r} {n}" for r, n in cnt.items())
-                + (f"   longest {st['longest'][0]['role']} {st['longest'][0]['duration_s'] * 1e3:.1f} ms"
-                   if st.get("longest") else ""))
+                + (f"   longest {_window_text(st['longest'][0], 1 / s['rate_hz'])}" if st.get("longest") else ""))
     logs = s.get("logs") or {}
     if logs:
         c.print(f"logs: {', '.join(logs.values())} in {s['run_dir']}")
+
+
+def _window_text(w: dict[str, Any], period_s: float) -> str:
+    """A stall window in the host line: a pause, or a schedule that slipped tick by tick (a run
+    behind the clock is one window as long as the run, which is not a 6 s freeze)."""
+    text = f"{w['role']} {w['duration_s'] * 1e3:.1f} ms"
+    return text if _descheduled(w, period_s) else f"{text} (behind its schedule, not descheduled)"
 
 
 def _late_percent(s: dict[str, Any], role: str) -> float:

@@ -160,3 +160,12 @@ def test_a_run_behind_the_clock_on_one_shared_vcpu_is_told_the_placement_that_ru
     assert placement_hint({**s, "wall_ran_s": 20.0007}) is None  # on time
     assert placement_hint({**s, "host_cpus": [1]}) is None  # nowhere else to go
     assert placement_hint({**s, "cpus": {"master": [0], "slave": [0], "netem": [1]}}) is None  # already spread
+
+
+def test_the_host_line_tells_a_pause_from_a_schedule_that_slipped():
+    from testbed.summary import _window_text
+
+    pause = {"role": "slave", "start_s": 12.52, "duration_s": 0.052, "entries": 53, "gap_s": 0.050}
+    slip = {"role": "slave", "start_s": 0.0, "duration_s": 6.52, "entries": 30000, "gap_s": 0.0004}
+    assert _window_text(pause, 2e-4) == "slave 52.0 ms"
+    assert _window_text(slip, 2e-4) == "slave 6520.0 ms (behind its schedule, not descheduled)"
