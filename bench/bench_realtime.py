@@ -63,7 +63,7 @@ def udp_hop_baseline(n: int = 3000) -> float:
         stop_echo(p, port)
 
 
-def floor_rate(f: dict, duration_s: float) -> float:
+def chain_rate(f: dict, duration_s: float) -> float:
     """The bare chain's send rate over the wall time its ticks took (as the testbed's summary
     counts it): 1 when it kept real time."""
     return min(duration_s / f["wall_s"], 1.0) if f.get("wall_s") else 0.0
@@ -88,19 +88,20 @@ def rows(duration_s: float = 30.0) -> list[Row]:
            Row("host noise: stalls > 1 ms", noise["gaps_over_1ms_per_s"], "/s", "none", 0.0)]
     # What any implementation of the testbed's three-process chain could do at best here, at the
     # 5 kHz rows' rate, with and without the fate waits: the baseline of their ticks a period late.
-    floor = {wait: chain_floor(5000.0, min(duration_s, 10.0), wait=wait) for wait in (True, False)}
+    floor_s = min(duration_s, 10.0)
+    floor = {wait: chain_floor(5000.0, floor_s, wait=wait) for wait in (True, False)}
+    floor_rate = {wait: chain_rate(f, floor_s) * 100 for wait, f in floor.items()}
     for wait, f in floor.items():
         tag = "5 kHz floor, the bare chain" + ("" if wait else ", no fate waits")
         out.append(Row(f"{tag} (bench/chain_floor.py): ticks a period late", f["late_share"] * 100, "%",
                        "none", 0.0))
         out.append(Row(f"{tag}: CPU of the three processes", f["cpu_cores"], "cores", "one core", 1.0))
-        out.append(Row(f"{tag}: achieved send rate", floor_rate(f, min(duration_s, 10.0)) * 100, "%",
-                       "target rate", 100.0))
+        out.append(Row(f"{tag}: achieved send rate", floor_rate[wait], "%", "target rate", 100.0))
     # The budget of a hot path here: the same chain with work put back in (CPU burnt before each
     # send, per tick and per relayed datagram). The testbed's hot path adds ~20 us per tick and
     # ~22 us per datagram (docs/realtime.md); where these rows stay under 1 %, a cheaper one would.
     for work_us in WORK_US:
-        f = chain_floor(5000.0, min(duration_s, 10.0), wait=True, work_us=(work_us, work_us))
+        f = chain_floor(5000.0, floor_s, wait=True, work_us=(work_us, work_us))
         out.append(Row(f"5 kHz, the bare chain + {work_us:g} us per tick and per datagram: ticks a period late",
                        f["late_share"] * 100, "%", "the bare chain", floor[True]["late_share"] * 100))
     # The default (receivers wait for packet fates: the run may fall behind the clock, never away
@@ -110,13 +111,9 @@ def rows(duration_s: float = 30.0) -> list[Row]:
         t = s["timing"]
         tag = f"{rate / 1000:g} kHz" + (", no fate waits" if extra else "")
         rate_frac = min(t["master"]["achieved_rate_fraction"], t["slave"]["achieved_rate_fraction"])
-        if rate == 5000.0:  # against the bare chain's: whether the host or the hot path sets the pace
-            f = floor[not extra]
-            out.append(Row(f"{tag}: achieved send rate (worse side)", rate_frac * 100, "%", "the bare chain",
-                           floor_rate(f, min(duration_s, 10.0)) * 100, target=">= 99.8"))
-        else:
-            out.append(Row(f"{tag}: achieved send rate (worse side)", rate_frac * 100, "%", "target rate", 100.0,
-                           target=">= 99.8"))
+        # at 5 kHz against the bare chain's: whether the host or the hot path sets the pace
+        base = ("the bare chain", floor_rate[not extra]) if rate == 5000.0 else ("target rate", 100.0)
+        out.append(Row(f"{tag}: achieved send rate (worse side)", rate_frac * 100, "%", *base, target=">= 99.8"))
         unexplained = sum(p["unexplained"] for p in s["packets"].values())
         out.append(Row(f"{tag}: unexplained losses", unexplained, "pkts", "packets sent",
                        sum(p["sent"] for p in s["packets"].values()), target="<= 0"))
@@ -145,7 +142,7 @@ def rows(duration_s: float = 30.0) -> list[Row]:
             out.append(Row(f"{tag}: ticks a period late or more (worse side)", late, "%", "none", 0.0))
         out.append(Row(f"{tag}: ready after launch", s["ready_s"], "s", "2 s target", 2.0, target="<= 2"))
     # Releases on the precise timer: every packet held 2 ms by the channel, 5 kHz each way.
-    s = testbed(5000.0, min(duration_s, 10.0), delay_s=2e-3)
+    s = testbed(5000.0, floor_s, delay_s=2e-3)
     rel = s["timing"]["netem"]["release_error_us"]
     out.append(Row("5 kHz, 2 ms delay: netem release error p50", rel["p50"], "us", "bare timer p50", timer_p50,
                    target="<= 50"))

@@ -40,18 +40,24 @@ STALLS_LISTED = 20  # the longest windows kept in summary.json (all are counted)
 BEHIND_SAID_S = 0.1
 
 
+def ran_late(wall_ran_s: float, duration_s: float) -> bool:
+    """Whether a run's ticks took longer than its duration on the clock (by ``BEHIND_SAID_S`` or
+    more): it fell behind, and either caught up in the grace or was stopped owing ticks."""
+    return wall_ran_s - duration_s >= BEHIND_SAID_S
+
+
 def behind_text(stats: dict[str, dict[str, Any]], duration_s: float | None = None) -> str | None:
     """What a live view says of the slower side's schedule (the roles' latest STAT lines, their
     ``host.behind_s``), or None while it keeps real time within ``BEHIND_SAID_S``. With the run's
     duration, also the pace so far and how much longer the run will take at that pace (with the
     conservative wait a run behind the clock completes late, within realtime.late_grace_s)."""
-    slowest = max(PERIODIC_ROLES, key=lambda r: ((stats.get(r) or {}).get("host") or {}).get("behind_s") or 0.0)
-    st = stats.get(slowest) or {}
-    behind = (st.get("host") or {}).get("behind_s") or 0.0
+    lag = {r: ((stats.get(r) or {}).get("host") or {}).get("behind_s") or 0.0 for r in PERIODIC_ROLES}
+    slowest = max(lag, key=lag.__getitem__)
+    behind = lag[slowest]
     if behind < BEHIND_SAID_S:
         return None
     text = f"{behind:.1f} s behind the clock: this host cannot carry the rate in real time"
-    t = st.get("t_s") or 0.0
+    t = (stats.get(slowest) or {}).get("t_s") or 0.0
     covered = t - behind
     if duration_s is None or covered <= 0 or covered >= duration_s:
         return text
@@ -187,7 +193,7 @@ def achieved_rate_fraction(n: int, expected: int, wall_ran_s: float, duration_s:
     grace (all sent, over longer than the duration: the rate of a host that cannot carry it)."""
     if not wall_ran_s:
         return 0.0
-    if wall_ran_s - duration_s >= BEHIND_SAID_S:
+    if ran_late(wall_ran_s, duration_s):
         return min(n / (wall_ran_s * rate_hz), 1.0)
     return 1.0 if n >= expected else min(n / (min(wall_ran_s, duration_s + 1) * rate_hz), 1.0)
 
@@ -396,7 +402,7 @@ def slower_text(s: dict[str, Any]) -> str | None:
     """A complete run that took longer than its duration (it fell behind the clock and caught up in
     the grace, realtime.late_grace_s): how much, in words; None for a run on time."""
     wall, dur = s.get("wall_ran_s") or 0.0, s["duration_s"]
-    if wall - dur < BEHIND_SAID_S:
+    if not ran_late(wall, dur):
         return None
     return (f"completed {wall - dur:.2f} s late: its {dur:g} s took {wall:.2f} s of wall time "
             f"(this host ran it at {dur / wall:.2f}x real time)")
@@ -410,8 +416,7 @@ def placement_hint(s: dict[str, Any]) -> str | None:
     cpus = s.get("cpus") or {}
     on = {tuple(c) for c in cpus.values()}
     one_vcpu = len(on) == 1 and len(next(iter(on))) == 1
-    behind = (s.get("wall_ran_s") or 0.0) - s["duration_s"] >= BEHIND_SAID_S
-    if not (behind and one_vcpu and len(s.get("host_cpus") or ()) >= 2):
+    if not (ran_late(s.get("wall_ran_s") or 0.0, s["duration_s"]) and one_vcpu and len(s.get("host_cpus") or ()) >= 2):
         return None
     return ("behind the clock with the three on one vCPU: realtime.placement=spread gives the netem a vCPU of "
             "its own, which runs a run in lock step faster, at more CPU (docs/realtime.md, Placement)")
