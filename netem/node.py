@@ -51,9 +51,10 @@ from common.wire import (
 )
 from netem.channel_sim import build_model, causal
 from netem.config import ChannelConfig
+from netem.fate_table import FateTable
 from netem.fates import DELIVERED, OUTCOMES
 from netem.link import Direction, Frame
-from netem.trace import concat_columns, write_trace_columns
+from netem.trace import concat_columns, time_order, write_trace_columns
 
 RELEASE_COLUMNS = ("direction", "seq", "offered_s", "emulated_s", "read_s", "actual_s")
 # With an external role (realtime.external, docs/wire.md) the netem is the only witness of what that
@@ -98,6 +99,13 @@ class NetemNode(Node):
         self.causal = causal(channel) and run.orchestrated
         # Fate notices (conservative sync, docs/realtime.md): on when the receivers may wait for them.
         self.notify = self.causal and run.wait_budget_s > 0
+        # Relaying by lookup (netem/fate_table.py) where every frame's fate can be decided ahead:
+        # a causal per-packet model and senders of our own (an external one keeps its own instants).
+        own = getattr(self.rt, "external", "none") == "none"
+        self.table = (FateTable(self.model, run.traffic, run.duration_s)
+                      if self.causal and own and hasattr(self.model, "plan") else None)
+        self.stats = self.model.stats if self.table is None else self.table.stats
+        self._held: tuple[deque, deque] = (deque(), deque())  # planned deliveries not yet due, per direction
         self._shown: dict[str, Any] = {}  # status(): the last delay p50 and drawn power, held when none is new
 
     def end_s(self) -> float:
@@ -135,9 +143,9 @@ class NetemNode(Node):
         payload_B = self.traffic.payload_B
         unreleased = self._unreleased[direction].append
         counters = self.counters
-        k_received, k_foreign, k_type, k_future, k_seq, k_replay, k_notice = (
+        k_received, k_foreign, k_type, k_future, k_seq, k_replay, k_notice, k_sched, k_off = (
             f"{k}_{label}" for k in ("received", "foreign", "bad_type", "bad_future", "bad_seq", "bad_replay",
-                                     "notices"))
+                                     "notices", "bad_schedule", "off_schedule"))
         recv_one, of_ns, now_s = stamps.recv_one, self.clock.of_ns, self.clock.now_s
         model, causal = self.model, self.causal
         limits = LIMITS if self.run_spec.limits is None else self.run_spec.limits.table()
@@ -149,6 +157,9 @@ class NetemNode(Node):
         ns = time.monotonic_ns
         record_in = self.inputs[label].append if label in self.inputs else None
         payload = _PAYLOAD.unpack_from
+        table = self.table
+        planned = table.dirs.get(direction) if table is not None else None
+        held, release, notify = self._held[direction], self._release, self.notify
 
         def read() -> None:
             got = recv_one()
@@ -179,14 +190,45 @@ class NetemNode(Node):
             if verdict == SEQ_STALE:  # a sender never repeats a seq: a replay or a duplicate
                 counters[k_replay] = counters.get(k_replay, 0) + 1
                 return
+            if table is not None:
+                if planned is None:  # a direction this run's traffic does not send in
+                    counters[k_sched] = counters.get(k_sched, 0) + 1
+                    return
+                i = seq - planned.base  # >= 0: everything below base is older than the window's newest
+                if i >= planned.n:  # ahead of the plan (a burst after a stall): plan it now
+                    table.plan_to(planned, seq)
+                    if i >= planned.n:  # past the run's last tick
+                        counters[k_sched] = counters.get(k_sched, 0) + 1
+                        return
             counters[k_received] = counters.get(k_received, 0) + 1
-            unreleased((seq, of_ns(t_ns), now))
             if record_in is not None:  # an external sender: its payload is its only trace
                 a, b = payload(data, PAYLOAD_OFFSET)
                 record_in((seq, t_tick, of_ns(t_sent_ns), of_ns(t_ns), a, b))
             hot = self.hot
             if hot is not None and hot.end_s - now < DRAIN_S:  # senders behind the clock: keep relaying
                 hot.end_s = min(now + DRAIN_S, end_cap)
+            if planned is not None:  # the fate is in the table: the hot path is this lookup
+                arrives = table.count_offered(direction, i)  # type: ignore[union-attr]  # planned: a table
+                t_del = planned.t_deliver[i]
+                t_plan = planned.t_offer[i]
+                if t_tick != t_plan:  # not its seq's tick (no sender of ours): the seq's fate, from its own instant
+                    counters[k_off] = counters.get(k_off, 0) + 1
+                    t_del = t_tick + (t_del - t_plan)  # its planned delay; exactly t_tick for none
+                t_pump = now_s()
+                if arrives:
+                    if not held and t_del <= t_pump:
+                        release(direction, seq, t_tick, t_del, data, of_ns(t_ns), now)
+                    else:
+                        held.append((t_del, seq, t_tick, data, of_ns(t_ns), now))
+                        self.pump(t_pump)
+                if notify and (not arrives or t_del > t_pump):  # as below
+                    try:
+                        out[direction].sendto(encode_notice(seq, t_tick, t_del, not arrives, ns()), notice_dest)
+                    except OSError:
+                        self.count(f"send_errors_{label}")
+                    counters[k_notice] = counters.get(k_notice, 0) + 1
+                return
+            unreleased((seq, of_ns(t_ns), now))
             t_off = t_tick if causal else now
             model.offer(Frame(direction, seq, t_off, payload_B, data), t_off)
             t_pump = now_s()
@@ -224,7 +266,12 @@ class NetemNode(Node):
                 self.count(f"discarded_while_down_{d.label}", n)
 
     def next_deadline_s(self) -> float | None:
-        return self.model.next_deadline_s()
+        if self.table is None:
+            return self.model.next_deadline_s()
+        a, b = self._held
+        if a:
+            return b[0][0] if b and b[0][0] < a[0][0] else a[0][0]
+        return b[0][0] if b else None
 
     def on_deadline(self) -> None:
         self.pump()
@@ -232,6 +279,9 @@ class NetemNode(Node):
     def pump(self, now: float | None = None) -> None:
         """Send every frame the model has delivered by now."""
         now_s = self.clock.now_s
+        if self.table is not None:
+            self._release_held(now_s() if now is None else now)
+            return
         due = self.model.advance(now_s() if now is None else now)
         if not due:
             return
@@ -259,12 +309,45 @@ class NetemNode(Node):
                 self._residence.append(actual - read)  # read by the process -> sent
                 self._kernel_residence.append(actual - arrived)  # in the kernel's queue too
 
+    def _release_held(self, now: float) -> None:
+        """The planned deliveries due by ``now``, in delivery-time order (master->slave first at
+        ties, as the models' queues hand them out)."""
+        a, b = self._held
+        release, inf = self._release, float("inf")
+        while True:
+            ta = a[0][0] if a else inf
+            tb = b[0][0] if b else inf
+            if ta <= tb and ta <= now:
+                d, (t_del, seq, t_tick, data, arrived, read) = Direction.M2S, a.popleft()
+            elif tb <= now:
+                d, (t_del, seq, t_tick, data, arrived, read) = Direction.S2M, b.popleft()
+            else:
+                return
+            release(d, seq, t_tick, t_del, data, arrived, read)
+
+    def _release(self, d: Direction, seq: int, t_tick: float, t_del: float, data: bytes, arrived: float,
+                 read: float) -> None:
+        """Send one planned delivery, and record it as `pump` records a model's."""
+        try:
+            self.out[d].sendto(with_due(data, t_del), self._dest[d])
+        except OSError:  # far side not up (ICMP) or buffer full: counted, the run goes on
+            self.count(f"send_errors_{d.label}")
+        actual = self.clock.now_s()
+        self.releases.append((d, seq, t_tick, t_del, read, actual))
+        self._release_err.append(actual - (t_del if t_del > read else read))
+        st = self.stats[d]
+        st.delivered += 1
+        st.delay_s.append(t_del - t_tick)
+        if t_del <= t_tick:  # zero delay: how long the relay held the datagram
+            self._residence.append(actual - read)
+            self._kernel_residence.append(actual - arrived)
+
     def status(self) -> dict[str, Any]:
         # flush() moves the delays and fates out of the model: what was last seen is held, so the
         # last lines of a run (after the last flush) do not report "no delay" or "no power".
         shown = self._shown
         out: dict[str, Any] = {}
-        for d, st in self.model.stats.items():
+        for d, st in self.stats.items():
             recent = st.delay_s[-500:]
             if recent:
                 shown[d.label] = sorted(recent)[len(recent) // 2] * 1e6
@@ -278,7 +361,10 @@ class NetemNode(Node):
             r = radio.at(self.clock.now_s())
             out["radio"] = {"d_m": r.d_m, "mean_dBm": r.mean_dBm}
         fates = getattr(self.model, "fates", None)
-        if fates is not None and fates.rx_dBm:
+        if self.table is not None:
+            if self.table.last_rx_dBm is not None:
+                shown["rx_dBm"] = self.table.last_rx_dBm
+        elif fates is not None and fates.rx_dBm:
             shown["rx_dBm"] = fates.rx_dBm[-1]
         if "rx_dBm" in shown:
             out.setdefault("radio", {})["rx_dBm"] = shown["rx_dBm"]
@@ -298,20 +384,26 @@ class NetemNode(Node):
             r.flush()
         for s in (self._release_err, self._residence, self._kernel_residence):
             s.fold()
-        for d, st in self.model.stats.items():
+        for d, st in self.stats.items():
             self._delay[d].add_many(st.delay_s)
             st.delay_s.clear()
         fates = getattr(self.model, "fates", None)
-        if fates is not None and len(fates) >= FATE_CHUNK:
-            self._write_fate_part(fates)
+        if self.table is not None:
+            self.table.keep_ahead({d: w.newest if w.newest >= 0 else None for d, w in zip(Direction, self._seq,
+                                                                                     strict=True)})
+            cols = self.table.take_settled(FATE_CHUNK)
+            if cols is not None:
+                self._write_fate_part(cols)
+        elif fates is not None and len(fates) >= FATE_CHUNK:
+            self._write_fate_part(fates.take_arrays())
         horizon = self.clock.now_s() - ARRIVAL_HORIZON_S  # a long blackout releases nothing
         for q in self._unreleased:
             while q and q[0][1] < horizon:
                 q.popleft()
 
-    def _write_fate_part(self, fates) -> None:
+    def _write_fate_part(self, cols: dict[str, np.ndarray]) -> None:
         part = self.run_dir / f"fates{self.tag}.part{len(self._fate_parts):04d}.npz"
-        np.savez(part, **fates.take_arrays())
+        np.savez(part, **cols)  # type: ignore[arg-type]  # numpy's stub takes the first keyword for allow_pickle
         self._fate_parts.append(part)
 
     def _count_unread(self) -> None:
@@ -338,18 +430,21 @@ class NetemNode(Node):
             sock.close()
         fates = getattr(self.model, "fates", None)
         if fates is not None:
-            self._write_fate_part(fates)
+            last = fates.take_arrays() if self.table is None else self.table.take_all()
+            if last is not None:
+                self._write_fate_part(last)
             chunks = []
             for part in self._fate_parts:
                 with np.load(part) as z:
                     chunks.append({k: z[k] for k in z.files})
-            write_trace_columns(self.run_dir / f"fates{self.tag}.npz", concat_columns(chunks),
+            cols = concat_columns(chunks)
+            write_trace_columns(self.run_dir / f"fates{self.tag}.npz", cols if self.table is None else time_order(cols),
                                 {"scenario": self.run_spec.name, "seed": self.seed, "model": self.channel.model,
                                  "clock": "wall"})
             for part in self._fate_parts:
                 part.unlink()
         dirs = {}
-        for d, st in self.model.stats.items():
+        for d, st in self.stats.items():
             dirs[d.label] = {"offered": st.offered, "delivered": st.delivered, "lost": dict(st.lost),
                              "loss": st.loss_ratio, "delay_us": self._delay[d].summary_us()}
         # Every datagram taken from a sender and relayed had exactly this length (any other is

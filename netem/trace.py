@@ -138,6 +138,27 @@ def concat_columns(chunks: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]
     return out
 
 
+_PER_ATTEMPT = ("rx_offset", "rx_dBm", "ack_dBm")  # the columns not one per record (rx_offset: rebuilt)
+
+
+def take_rows(cols: dict[str, np.ndarray], rows: np.ndarray) -> dict[str, np.ndarray]:
+    """FateLog columns of the records ``rows`` (indices, in the order given), each with its powers."""
+    count = np.diff(np.append(cols["rx_offset"], len(cols["rx_dBm"])))  # powers per record
+    starts = cols["rx_offset"][rows]
+    k = count[rows]
+    att = np.repeat(starts - np.cumsum(k) + k, k) + np.arange(int(k.sum()))  # each kept power's index
+    out = {name: cols[name][rows] for name in COLUMNS if name not in _PER_ATTEMPT}
+    out["rx_offset"] = np.cumsum(k) - k
+    out["rx_dBm"], out["ack_dBm"] = cols["rx_dBm"][att], cols["ack_dBm"][att]
+    return out
+
+
+def time_order(cols: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Records sorted by offer time, master->slave first at equal instants (the order a model
+    offered frame by frame decides them in)."""
+    return take_rows(cols, np.lexsort((cols["direction"], cols["t_enqueue_s"])))
+
+
 def write_trace_columns(path: str | Path, cols: dict[str, np.ndarray], meta: dict[str, Any]) -> Path:
     path = Path(path)
     full_meta = {"format": FORMAT, "version": VERSION, "outcomes": list(OUTCOMES), **meta}

@@ -16,12 +16,12 @@ from testbed.scenario import load_scenario
 B = 50  # S3's traffic.payload_B: the length of the run's state datagrams
 
 
-def _netem(tmp_path, master_port: int):
+def _netem(tmp_path, master_port: int, orchestrated: bool = False, duration_s: float = 20.0):
     ports = free_udp_ports(3)
     scn = load_scenario("S3", [f"realtime.master_port={master_port}", f"realtime.netem_master_port={ports[0]}",
                                f"realtime.netem_slave_port={ports[1]}", f"realtime.slave_port={ports[2]}",
-                               "channel.model=bernoulli", "channel.loss=0.5"], seed=5)
-    node = build_node("netem", scn, tmp_path)
+                               "channel.model=bernoulli", "channel.loss=0.5", f"duration_s={duration_s}"], seed=5)
+    node = build_node("netem", scn, tmp_path, orchestrated)
     node.loop.run_until_complete(node.setup())
     return node
 
@@ -69,6 +69,45 @@ def test_the_netem_refuses_what_receivers_refuse_and_its_draws_stay_the_twins(tm
         _close(attacked)
     finally:
         sender.close()
+
+
+def test_a_planned_netem_gives_each_frame_the_twins_fate_whatever_reached_it(tmp_path):
+    """Orchestrated (a common epoch), the netem relays bernoulli by its fate table: three datagrams
+    lost before it (a socket overflow) change no other frame's fate, where a netem offering frame
+    by frame shifts every later draw by three; a datagram off the run's schedule is refused."""
+    sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sender.bind(("127.0.0.1", 0))
+    real = [encode_master(MasterState(k, k * 1e-3, 0.3, 0.0), 0, B) for k in range(60)]
+    gapped = real[:10] + real[13:59]
+    off_schedule = encode_master(MasterState(59, 0.0595, 0.3, 0.0), 0, B)  # seq 59's tick is 0.059
+    past_end = encode_master(MasterState(60, 0.060, 0.3, 0.0), 0, B)  # a 0.06 s run has ticks 0-59
+    outcomes = {}
+    try:
+        for name, orchestrated, stream in (("planned", True, real), ("planned_gap", True, [*gapped, off_schedule, past_end]),
+                                           ("offered", False, real), ("offered_gap", False, gapped)):
+            (tmp_path / name).mkdir()
+            node = _netem(tmp_path / name, sender.getsockname()[1], orchestrated, duration_s=0.06)
+            assert (node.table is not None) == orchestrated
+            _feed(node, sender, stream)
+            if orchestrated:
+                cols = node.table.take_all()
+                outcomes[name] = dict(zip(cols["seq"].tolist(), cols["outcome"].tolist(), strict=True))
+            else:
+                outcomes[name] = dict(zip(node.model.fates.seq, node.model.fates.outcome, strict=True))
+            if name == "planned_gap":
+                # off its seq's tick: relayed with that seq's fate (a sender of ours never does it);
+                # past the run's last tick: refused
+                c = node.counters
+                assert (c["off_schedule_m2s"], c["bad_schedule_m2s"], c["received_m2s"]) == (1, 1, 57)
+                assert node.stats[0].offered == 57
+            _close(node)
+    finally:
+        sender.close()
+    later = range(13, 59)
+    assert [outcomes["planned_gap"][k] for k in later] == [outcomes["planned"][k] for k in later]
+    assert outcomes["planned_gap"][59] == outcomes["planned"][59]  # off its tick: its seq's fate
+    assert outcomes["planned"] == outcomes["offered"]  # the same draws, planned or offered
+    assert [outcomes["offered_gap"][k] for k in later] != [outcomes["offered"][k] for k in later]
 
 
 def test_loss_outside_the_channel_is_never_negative_and_refusals_reach_the_summary(tmp_path):

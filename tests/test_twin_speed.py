@@ -30,6 +30,8 @@ SCENARIOS = [
     # lands on the receiver's ticks with phase 0 (k ms + 5 ms vs (k + 5) ms: the 1 ps rule)
     ("defaults", ["channel.model=delay", "channel.delay_s=0.005", "traffic.slave_phase=0"]),
     ("defaults", ["channel.model=ideal"]),
+    ("burst", []),  # Gilbert-Elliott: a chain stepped per frame (its plan once raised NotImplementedError)
+    ("burst", ["channel.schedule.burst.p_gb=[[0, 0.01], [1, 0.2]]", "channel.delay_s=0.002"]),
 ]
 
 

@@ -52,6 +52,18 @@ class GilbertElliottChannel(PerPacketLossChannel):
         self.bad[d] = bad
         self._settle(frame, now_s, u_loss < (l_b if bad else l_g))
 
+    def _plan_lost(self, d: Direction, t_s: np.ndarray) -> tuple[np.ndarray, None]:
+        # `offer`'s two uniforms per frame, in the same order; the chain is sequential, so a loop
+        u = self._draws[d].uniforms(2 * len(t_s)).tolist()
+        lost = np.zeros(len(t_s), dtype=bool)
+        bad = self.bad[d]
+        for i, t in enumerate(t_s.tolist()):
+            p_gb, p_bg, l_g, l_b = self._at(t)
+            bad = (u[2 * i] >= p_bg) if bad else (u[2 * i] < p_gb)
+            lost[i] = u[2 * i + 1] < (l_b if bad else l_g)
+        self.bad[d] = bad
+        return lost, None
+
 
 def make_burst(
     cfg: ChannelConfig, rngs: dict[Direction, np.random.Generator], rate_hz: float

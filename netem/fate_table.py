@@ -1,0 +1,159 @@
+"""Every frame's fate decided ahead, from the model's own `plan`: the netem relays by lookup.
+
+For the per-packet models (ideal, delay, bernoulli, burst, phy: those with ``plan``) a frame's
+fate depends only on its direction's intended offer instants and the seed, never on its payload or
+on when the host got round to reading it. The twin decides them all at once (testbed/twin.py,
+`_plan_ticks`); the real-time netem does the same here, with the same call on the same instants
+(common/traffic.py `tick_times`, the cores' own floats), a direction at a time and a chunk at a
+time ahead of its sender. What the netem does per datagram is then a table read -- no draw, no
+object, no model call on the hot path (docs/realtime.md, "The datagram path") -- and two things
+hold that the model offered frame by frame could not promise:
+
+* a datagram lost before the netem (a socket overflow, a sender's failed send) no longer shifts
+  every later draw of its direction: frame k has the twin's fate whatever reached the netem;
+* a restarted netem gives every frame after the restart the twin's fate too.
+
+Directions are planned independently, which is exact because a per-packet model's draws, delay
+line and schedules are per direction (netem/models/simple.py). The table keeps only the frames a
+sender may still send: a direction's rows up to its newest accepted sequence number are settled
+(a receiver's window, common/wire.py, refuses anything older), written out as fate records of the
+frames that were offered, and forgotten.
+"""
+
+from __future__ import annotations
+
+from array import array
+
+import numpy as np
+
+from common.traffic import TrafficParams, tick_times
+from netem.fates import DELIVERED, OUTCOMES
+from netem.link import ChannelModel, Direction, DirectionStats
+from netem.trace import concat_columns, take_rows
+
+PLAN_CHUNK_S = 0.5  # planned per direction at a time (2.5 ms of numpy at 5 kHz, in a flush)
+PLAN_AHEAD_S = 1.5  # kept planned ahead of a sender's newest frame: more than flush_s, so the hot
+# path plans only for a sender that jumped ahead (a burst after a stall); a frame beyond it is planned then
+_LABEL = {"m2s": Direction.M2S, "s2m": Direction.S2M}
+_DELIVERED = OUTCOMES.index(DELIVERED)
+
+
+class PlannedDirection:
+    """One direction's frames from ``base`` (its first unsettled sequence number) to ``base + n``.
+
+    The hot path reads ``t_offer``, ``t_deliver`` (NaN: lost) and ``outcome`` at ``seq - base`` and
+    marks ``offered``; they are flat arrays (array module: 8 bytes a frame, a read returns a float)
+    so that a lookup is one index operation."""
+
+    def __init__(self, d: Direction, t0_s: float, period_s: float, duration_s: float) -> None:
+        self.direction = d
+        self.t0_s, self.period_s, self.duration_s = t0_s, period_s, duration_s
+        self.base = 0
+        self.n = 0  # planned past base
+        self.done = False  # every tick of the run is planned
+        self.t_offer = array("d")
+        self.t_deliver = array("d")
+        self.outcome = bytearray()
+        self.offered = bytearray()
+        self.rx_dBm = array("d")  # the frame's (last attempt's) received power; empty: no radio
+        self.chunks: list[dict[str, np.ndarray]] = []  # planned fate columns not yet settled, oldest first
+
+    @property
+    def end(self) -> int:
+        """One past the newest planned sequence number."""
+        return self.base + self.n
+
+
+class FateTable:
+    """The fates of a run's frames, planned ahead of the senders (see the module docstring)."""
+
+    def __init__(self, model: ChannelModel, traffic: TrafficParams, duration_s: float) -> None:
+        self._plan = model.plan  # type: ignore[attr-defined]
+        self._log = model.fates  # type: ignore[attr-defined]  # plan records into it; taken at once
+        self.dirs: dict[Direction, PlannedDirection] = {
+            _LABEL[lbl]: PlannedDirection(_LABEL[lbl], traffic.t0_s(lbl), traffic.period_s, duration_s)
+            for lbl in traffic.sending}
+        self.stats = {d: DirectionStats() for d in Direction}  # of the frames offered, as a model counts them
+        self._settled: list[dict[str, np.ndarray]] = []  # fate records of offered frames, not yet taken
+        self.last_rx_dBm: float | None = None
+        for p in self.dirs.values():
+            self.plan_to(p, p.end + int(PLAN_AHEAD_S / p.period_s))
+
+    def plan_to(self, p: PlannedDirection, seq: int) -> None:
+        """Plan direction ``p`` in chunks until ``seq`` is planned (or the run's ticks end)."""
+        chunk = max(1, int(round(PLAN_CHUNK_S / p.period_s)))
+        while not p.done and p.end <= seq:
+            t = tick_times(p.t0_s, p.period_s, p.duration_s, p.end)[:chunk]
+            if len(t) < chunk:
+                p.done = True
+            if not len(t):
+                return
+            k = p.end + np.arange(len(t))
+            td = self._plan(np.full(len(t), int(p.direction)), k, t)
+            cols = self._log.take_arrays()
+            p.chunks.append(cols)
+            p.t_offer.extend(t.tolist())
+            p.t_deliver.extend(td.tolist())
+            p.outcome.extend(cols["outcome"].tobytes())
+            p.offered.extend(bytes(len(t)))
+            if len(cols["rx_dBm"]):  # one power per attempt; a frame's last attempt's is the one shown
+                last = np.append(cols["rx_offset"][1:], len(cols["rx_dBm"])) - 1
+                p.rx_dBm.extend(cols["rx_dBm"][last].astype(np.float64).tolist())
+            p.n += len(t)
+
+    def count_offered(self, d: Direction, i: int) -> bool:
+        """Frame ``base + i`` of ``d`` reached the netem: count it as the model counts an offer;
+        whether it is delivered."""
+        p = self.dirs[d]
+        p.offered[i] = 1
+        st = self.stats[d]
+        st.offered += 1
+        if p.rx_dBm:
+            self.last_rx_dBm = p.rx_dBm[i]
+        o = p.outcome[i]
+        if o != _DELIVERED:
+            st.count_loss(OUTCOMES[o])
+            return False
+        return True
+
+    def keep_ahead(self, newest: dict[Direction, int | None]) -> None:
+        """At a flush: settle each direction's rows up to its newest accepted sequence number
+        (``newest[d]``; None: none yet) and keep it planned ``PLAN_AHEAD_S`` past that."""
+        for d, p in self.dirs.items():
+            k = newest.get(d)
+            if k is None:
+                continue
+            self._settle(p, k + 1)
+            self.plan_to(p, k + int(PLAN_AHEAD_S / p.period_s))
+
+    def _settle(self, p: PlannedDirection, upto: int) -> None:
+        """Move whole chunks below sequence number ``upto`` out of ``p``: their offered frames'
+        fate records to `take_settled`, the rest forgotten."""
+        while p.chunks:
+            cols = p.chunks[0]
+            m = len(cols["seq"])
+            if p.base + m > upto:
+                return
+            offered = np.frombuffer(p.offered, dtype=np.uint8, count=m).astype(bool)
+            self._settled.append(take_rows(cols, np.flatnonzero(offered)))
+            p.chunks.pop(0)
+            for a in (p.t_offer, p.t_deliver, p.outcome, p.offered):
+                del a[:m]
+            if p.rx_dBm:
+                del p.rx_dBm[:m]
+            p.base += m
+            p.n -= m
+
+    def take_settled(self, at_least: int = 0) -> dict[str, np.ndarray] | None:
+        """The settled fate records (every row once), if there are ``at_least`` of them."""
+        if not self._settled or sum(len(c["seq"]) for c in self._settled) < at_least:
+            return None
+        out = concat_columns(self._settled)
+        self._settled.clear()
+        return out
+
+    def take_all(self) -> dict[str, np.ndarray] | None:
+        """At the end: every offered frame's fate record not yet taken."""
+        for p in self.dirs.values():
+            self._settle(p, p.end)
+        return self.take_settled()
