@@ -50,6 +50,14 @@ def test_sim_json_reports_six_indices_region_and_loss(capsys):
         assert out["packets"][d]["offered"] == 3000
 
 
+@pytest.mark.parametrize("name", ["S3", "bernoulli20", "burst", "walk-away", "fig8-ramp", "saturated", "paper",
+                                  "replay-example", "defaults"])
+def test_every_shipped_scenario_runs_in_the_twin(name, capsys):
+    # burst's planned fates once raised NotImplementedError here (and in thresholds --loss-model burst)
+    assert main(["sim", name, "--duration", "1", "--seed", "2", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["region"] in ("acceptable", "marginal", "unacceptable")
+
+
 def test_sim_out_writes_trace_plot_summary(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["sim", "S3", "--duration", "2", "--out", str(out)]) == 0

@@ -349,6 +349,18 @@ def test_offer_in_the_past_is_refused():
     assert m.next_deadline_s() is None
 
 
+def test_an_offer_a_picosecond_behind_the_clock_is_the_same_instant():
+    # The twin advances to t + 1 ps to deliver what is due a rounding error after a tick, then the
+    # tick offers at its own float (`teleop sim saturated --duration 1 --seed 2` raised here).
+    m = model()
+    t = 0.3782
+    m.advance(t + 1e-12)
+    m.offer(Frame(M2S, 0, t + 4e-17, 50), t + 4e-17)
+    m.advance(1.0)
+    assert m.stats[M2S].delivered == 1
+    assert m.fates.t_enqueue_s == [t + 1e-12]  # taken at the channel's instant, which never runs back
+
+
 def test_scheduled_distance_is_followed():
     """radio.* schedules (netem/schedule.py) are read every RADIO_STEP_S of virtual time."""
     from netem.schedule import Schedule

@@ -83,8 +83,9 @@ def test_a_planned_netem_gives_each_frame_the_twins_fate_whatever_reached_it(tmp
     past_end = encode_master(MasterState(60, 0.060, 0.3, 0.0), 0, B)  # a 0.06 s run has ticks 0-59
     outcomes = {}
     try:
-        for name, orchestrated, stream in (("planned", True, real), ("planned_gap", True, [*gapped, off_schedule, past_end]),
-                                           ("offered", False, real), ("offered_gap", False, gapped)):
+        runs = (("planned", True, real), ("planned_gap", True, [*gapped, off_schedule, past_end]),
+                ("offered", False, real), ("offered_gap", False, gapped))
+        for name, orchestrated, stream in runs:
             (tmp_path / name).mkdir()
             node = _netem(tmp_path / name, sender.getsockname()[1], orchestrated, duration_s=0.06)
             assert (node.table is not None) == orchestrated

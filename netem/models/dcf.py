@@ -36,6 +36,7 @@ import math
 
 import numpy as np
 
+from common.traffic import SIMULTANEOUS_S
 from netem.config import ChannelConfig
 from netem.fates import OUTCOMES, FateLog
 from netem.link import Delivery, Direction, DirectionStats, Frame
@@ -124,8 +125,13 @@ class DcfChannel:
 
     def offer(self, frame: Frame, now_s: float) -> None:
         if now_s < self._t_last:
-            raise ValueError(f"dcf: frame offered at {now_s!r} s, before the last advance or offer "
-                             f"({self._t_last!r} s)")
+            if self._t_last - now_s > 2 * SIMULTANEOUS_S:  # 1 ps, and the rounding of t + 1 ps
+                raise ValueError(f"dcf: frame offered at {now_s!r} s, before the last advance or offer "
+                                 f"({self._t_last!r} s)")
+            # The same instant (within 1 ps, the twin's rule): the twin delivers what is due a
+            # rounding error after a tick before that tick offers, so its offer can land a hair
+            # before the channel's clock, which never runs back.
+            now_s = self._t_last
         self._t_last = now_s  # offers are time-ordered, so the first pending one is the earliest
         self._frames[self._next_idx] = frame
         self._next_idx += 1
