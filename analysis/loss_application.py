@@ -8,6 +8,7 @@ configuration puts on it at any time, so the ramp's windows can be set against t
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -31,15 +32,23 @@ class LossApplication:
     model: str = "bernoulli"
     burst_len: float = 4.0
     radio: Any = None  # netem.config.RadioParams, for phy
+    # Overrides back to the default of the scenario's own loss settings this model does not read
+    # (`replaced_settings`): the loss model replaces the channel's loss, so S3's or burst's own
+    # loss settings are not a mistake here, and would otherwise be refused as unread.
+    resets: tuple[str, ...] = ()
 
     def describe(self) -> str:
         if self.model == "bernoulli":
-            return "Bernoulli loss, independent per packet, the same mean loss in both directions"
-        if self.model == "burst":
-            return (f"Gilbert-Elliott burst loss (mean burst {self.burst_len:g} packets), the same "
+            text = "Bernoulli loss, independent per packet, the same mean loss in both directions"
+        elif self.model == "burst":
+            text = (f"Gilbert-Elliott burst loss (mean burst {self.burst_len:g} packets), the same "
                     "stationary loss in both directions")
-        return ("the phy shadowing channel (Eq. 5, one draw per packet) at the distance whose "
-                "drop probability is the loss, both directions")
+        else:
+            text = ("the phy shadowing channel (Eq. 5, one draw per packet) at the distance whose "
+                    "drop probability is the loss, both directions")
+        if self.resets:
+            text += f" (in place of the scenario's {', '.join(r.split('=')[0] for r in self.resets)})"
+        return text
 
     def max_level(self) -> float:
         if self.model == "burst":  # p_gb <= 1: the classic chain's loss is at most 1 / (1 + p_bg)
@@ -69,7 +78,7 @@ class LossApplication:
     def level_overrides(self, level: float) -> list[str]:
         """Overrides that put a constant mean loss ``level`` on the channel."""
         self._check(level, "--levels")
-        base = ["channel.schedule={}"]
+        base = ["channel.schedule={}", *self.resets]
         if self.model == "bernoulli":
             return [*base, "channel.model=bernoulli", f"channel.loss={level!r}",
                     "channel.loss_m2s=null", "channel.loss_s2m=null"]
@@ -84,7 +93,7 @@ class LossApplication:
     def ramp_overrides(self, loss_max: float, ramp_s: float) -> list[str]:
         """Overrides for one trial of ``ramp_s`` whose configured loss rises linearly 0 -> loss_max."""
         self._check(loss_max, "--ramp-max")
-        base = ["channel.schedule={}", f"duration_s={ramp_s!r}"]
+        base = ["channel.schedule={}", *self.resets, f"duration_s={ramp_s!r}"]
         if self.model == "bernoulli":
             return [*base, "channel.model=bernoulli", "channel.loss_m2s=null", "channel.loss_s2m=null",
                     f"channel.schedule.loss=[[0, 0.0], [{ramp_s!r}, {loss_max!r}]]"]
@@ -97,6 +106,21 @@ class LossApplication:
                     "channel.burst.loss_bad=1", f"channel.schedule.burst.p_gb={pts!r}"]
         pts = [[float(t), float(self._distance(x))] for t, x in zip(ts, levels, strict=True)]
         return [*base, "channel.model=phy", "channel.radio.pt_dBm=null", f"channel.schedule.radio.d_m={pts!r}"]
+
+
+def replaced_settings(channel: Any, model: str, user_overrides: list[str] | tuple[str, ...]) -> tuple[str, ...]:
+    """Overrides putting back to their defaults the settings of ``channel`` (the scenario's, a
+    netem.config.ChannelConfig) that the loss ``model`` does not read, except the radio (where the
+    system is: Table VI's geometry stays on record) and those the user set on the command line (a
+    setting of theirs the model ignores stays a mistake, refused in one line)."""
+    from netem.config import ChannelConfig, settings
+    from netem.schedule import model_reads
+
+    default = dict(settings(ChannelConfig()))
+    mine = {o.split("=", 1)[0].strip() for o in user_overrides}
+    return tuple(f"channel.{name}={json.dumps(default[name])}" for name, value in settings(channel)
+                 if not name.startswith("radio.") and value != default[name] and not model_reads(model, name)
+                 and f"channel.{name}" not in mine)
 
 
 def configured_loss(cfg: Any, t_s: np.ndarray) -> np.ndarray:

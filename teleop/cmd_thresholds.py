@@ -132,7 +132,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def plan_from_args(args: argparse.Namespace):
-    from analysis.loss_application import LossApplication
+    from analysis.loss_application import LossApplication, replaced_settings
     from analysis.thresholds import Plan, stepped_levels
     from common.errors import ConfigError
     from testbed.scenario import load_scenario
@@ -144,7 +144,8 @@ def plan_from_args(args: argparse.Namespace):
     from testbed.scenario import check_drive
 
     check_drive(scn)
-    loss = LossApplication(args.loss_model, args.burst_len, scn.channel.radio)
+    loss = LossApplication(args.loss_model, args.burst_len, scn.channel.radio,
+                           replaced_settings(scn.channel, args.loss_model, overrides))
     top = loss.max_level()
     if args.levels is None:
         levels = [lv for lv in stepped_levels("0:0.95:0.05") if lv <= top]

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from analysis.executors import SerialExecutor
-from analysis.loss_application import LossApplication, configured_loss
+from analysis.loss_application import LossApplication, configured_loss, replaced_settings
 from analysis.thresholds import (
     Plan,
     analyse,
@@ -152,6 +152,23 @@ def test_a_ramp_rises_linearly_from_zero(model):
 def test_fig8_schedule_of_the_base_is_cleared():
     scn = load_scenario("fig8-ramp", LossApplication().level_overrides(0.3))
     assert configured_loss(scn.channel, np.array([0.0, 9.9])) == pytest.approx([0.3, 0.3])
+
+
+@pytest.mark.parametrize("name, model, own", [("burst", "bernoulli", "burst.p_gb"), ("bernoulli20", "burst", "loss"),
+                                              ("bernoulli20", "phy", "loss")])
+def test_the_loss_model_replaces_the_scenarios_own_loss_settings_not_the_users(name, model, own):
+    # `teleop thresholds burst` refused the scenario's own channel.burst.p_gb as a setting that
+    # Bernoulli loss does not read: the loss model replaces the channel's loss, so it is reset.
+    base = load_scenario(name)
+    app = LossApplication(model, 4.0, base.channel.radio, replaced_settings(base.channel, model, []))
+    assert any(r.startswith(f"channel.{own}=") for r in app.resets) and own in app.describe()
+    for ov in (app.level_overrides(0.3), app.ramp_overrides(0.5, 20.0)):
+        assert load_scenario(name, ov).channel.model == model
+    # one the user sets on the command line is theirs: still refused, in one line
+    mine = [f"channel.{own}=0.3"]
+    with pytest.raises(ConfigError, match=f"channel.{own}"):
+        load_scenario(name, [*mine, *LossApplication(model, 4.0, base.channel.radio, replaced_settings(
+            load_scenario(name, mine).channel, model, mine)).level_overrides(0.3)])
 
 
 def test_end_to_end_both_methods_tiny_and_deterministic(tmp_path):
