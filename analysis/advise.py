@@ -25,6 +25,16 @@ def advise(radio: RadioParams, n: float, fm: float, fu: float, model: LossModel,
     for name, v in (("--distance", d_m), ("--pt-mw", pt_mW)):
         if v is not None and not (math.isfinite(v) and v > 0):
             raise ConfigError(name, v, "must be a positive number")
+    try:
+        return _advise(radio, n, fm, fu, model, d_m, pt_mW)
+    except OverflowError:  # the power a distance needs, or the distance a power reaches, past a float
+        given = [(k, v) for k, v in (("--distance", d_m), ("--pt-mw", pt_mW)) if v is not None]
+        raise ConfigError("/".join(k for k, _ in given), "/".join(f"{v:g}" for _, v in given),
+                          f"out of range: at n = {n:g} the answer is beyond a float's range") from None
+
+
+def _advise(radio: RadioParams, n: float, fm: float, fu: float, model: LossModel,
+            d_m: float | None, pt_mW: float | None) -> dict[str, Any]:
     out: dict[str, Any] = {"model": model.name, "model_label": model.label, "n": n, "F_M": fm, "F_U": fu}
     if d_m is not None:
         p_m = power_for(radio, n, d_m, fm, model)
@@ -75,7 +85,7 @@ def describe(a: dict[str, Any]) -> list[str]:
         d = a["max_d_m"]
 
         def f(x: float | None) -> str:
-            return "nowhere (loss at d0 already above)" if x is None else f"{x:.1f} m"
+            return "nowhere (loss at d0 already above)" if x is None else f"{x:.1f} m" if x < 1e7 else f"{x:.4g} m"
 
         lines.append(f"  at {a['pt_mW']:g} mW: acceptable up to {f(d['acceptable'])}, marginal up to "
                      f"{f(d['marginal'])}, unacceptable beyond")

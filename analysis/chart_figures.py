@@ -118,7 +118,8 @@ def fig2_figure(radio: RadioParams, n: float, pts_mW: Sequence[float], models: S
 
     w = style.width_in(width)
     fig, ax = style.subplots(width=w, height_in=w * (1.05 if w < 5 else 0.6))
-    d_hi = max(distance_for(radio, n, max(pts_mW), 0.95, models[0]), 10.0)
+    d_95 = distance_for(radio, n, max(pts_mW), 0.95, models[0])  # NaN: 95 % lost at d0 already
+    d_hi = max(d_95, 10.0) if math.isfinite(d_95) else 10.0
     d = np.linspace(radio.d0_m, d_hi, 400)
     styles = {"eq5": "-", "retry": "--"}
     colors = [f"C{i}" for i in range(10)]
@@ -163,7 +164,9 @@ def plot_fig11(stem: Path, radio: RadioParams, ns: Sequence[float], fm: float, f
 
 
 def _mw_to_dbm(mw: Any) -> Any:
-    return 10.0 * np.log10(np.maximum(mw, 1e-3))
+    # 0 mW is -inf dBm: floored below the smallest power a chart takes (1e-6 mW, teleop charts), so
+    # the right axis never collapses to one value
+    return 10.0 * np.log10(np.maximum(mw, 1e-9))
 
 
 def _dbm_to_mw(dbm: Any) -> Any:
@@ -255,7 +258,8 @@ def _fig11_regions(ax: Any, radio: RadioParams, n: float, fm: float, fu: float, 
     from analysis import style
 
     rc = style.REGION_COLORS
-    d_top = distance_for(radio, n, pt_max_mW, fu, model) * 1.15
+    d_fu = distance_for(radio, n, pt_max_mW, fu, model)  # NaN: even at d0 the loss is above F_U
+    d_top = (d_fu if math.isfinite(d_fu) else radio.d0_m) * 1.15  # then the chart is all unacceptable
     d = np.linspace(0.0, d_top, 300)
     p_m = np.array([power_for(radio, n, x, fm, model) for x in d])
     p_u = np.array([power_for(radio, n, x, fu, model) for x in d])

@@ -22,6 +22,10 @@ from common.schema import spec
 from netem.mac_params import MacParams
 from netem.schedule import MODEL_SETTINGS, Schedule, check_model_settings, model_reads, reads_list
 
+# Powers and gains given in dB are taken linear (10^(x/10)) on the way in: beyond +-100 dB (10 MW,
+# or a gain of 10^10) a value is a typo, and past ~3000 dB the conversion itself overflows.
+DB_BOUND = 100.0
+
 
 @dataclass(frozen=True)
 class RadioParams:
@@ -31,18 +35,21 @@ class RadioParams:
     pt_dBm: float | None = field(
         default=None,
         metadata=spec(
+            ge=-DB_BOUND, le=DB_BOUND,
             doc="transmit power in dBm; when set it wins over pt_mW (which is then derived from it)"
         ),
     )
     gt_dBi: float = field(
-        default=2.0, metadata=spec(doc="transmit antenna gain (dBi; NS2 takes it linear)")
+        default=2.0, metadata=spec(ge=-DB_BOUND, le=DB_BOUND, doc="transmit antenna gain (dBi; NS2 takes it linear)")
     )
-    gr_dBi: float = field(default=2.0, metadata=spec(doc="receive antenna gain (dBi)"))
+    gr_dBi: float = field(default=2.0, metadata=spec(ge=-DB_BOUND, le=DB_BOUND, doc="receive antenna gain (dBi)"))
+    # Friis at d0 squares the wavelength and d0: past these bounds (no radio link is there) a float
+    # underflows to 0 and Eq. 3 divides by it or takes its log
     freq_Hz: float = field(
-        default=2.4e9, metadata=spec(gt=0, doc="carrier frequency (paper: unstated)")
+        default=2.4e9, metadata=spec(ge=1e3, le=1e12, doc="carrier frequency (paper: unstated)")
     )
     L: float = field(default=1.0, metadata=spec(ge=1, doc="system loss factor, linear (NS2 L_)"))
-    d0_m: float = field(default=1.0, metadata=spec(gt=0, doc="reference distance"))
+    d0_m: float = field(default=1.0, metadata=spec(ge=1e-3, le=1e4, doc="reference distance"))
     n: float = field(default=2.3, metadata=spec(gt=0, doc="path loss exponent"))
     sigma_dB: float = field(default=4.0, metadata=spec(ge=0, doc="shadowing deviation"))
     pmin_dBm: float = field(

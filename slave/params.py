@@ -79,7 +79,8 @@ class PlantParams:
     contact_m: float = field(default=0.35, metadata=spec(ge=0, doc="spring contact position"))
     # Numerics (not in the paper; see docs/plant.md).
     p_cr_Pa: float = field(default=1e4, metadata=spec(gt=0, doc="orifice regularisation pressure"))
-    substep_s: float = field(default=1e-4, metadata=spec(gt=0, le=1e-3, doc="RK4 step"))
+    # >= 0.1 us: a 20 s trial is then 2e8 RK4 steps (~40 s); 1e-9, a typo for 1e-4, would run for hours
+    substep_s: float = field(default=1e-4, metadata=spec(ge=1e-7, le=1e-3, doc="RK4 step"))
     x0_m: float = field(default=0.30, metadata=spec(ge=0, doc="initial piston position"))
     friction: FrictionParams = field(default_factory=FrictionParams)
 

@@ -7,6 +7,7 @@ F_M and F_U come from a ``teleop thresholds --json`` file (``--thresholds FILE``
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 from teleop.cli import add_json_arg, output_dir, positive_float, print_json
@@ -52,7 +53,14 @@ def f_from_args(args: argparse.Namespace) -> tuple[float, float, str]:
     return fm, fu, label
 
 
-def float_list(text: str, what: str) -> list[float]:
+# What the charts can draw: beyond these the powers and distances leave a float's range (or the
+# log axes' finite limits), and no radio environment or transmitter is there anyway.
+N_MAX = 10.0  # path loss exponents: ~1.6 (corridors) to ~6 (obstructed buildings)
+PT_RANGE_MW = (1e-6, 1e9)  # -60 dBm to 90 dBm
+
+
+def float_list(text: str, what: str, lo: float = 0.0, hi: float = math.inf) -> list[float]:
+    """Comma-separated positive numbers in [lo, hi] (lo = 0: any positive)."""
     from common.errors import ConfigError
 
     try:
@@ -61,6 +69,8 @@ def float_list(text: str, what: str) -> list[float]:
         raise ConfigError(what, text, "expected comma-separated numbers") from None
     if not vals or any(not v > 0 for v in vals):
         raise ConfigError(what, text, "expected positive numbers")
+    if any(not lo <= v <= hi for v in vals):
+        raise ConfigError(what, text, f"expected numbers in [{lo:g}, {hi:g}]")
     return vals
 
 
@@ -85,7 +95,8 @@ def run(args: argparse.Namespace) -> int:
 
     scn = load_scenario(args.scenario, args.overrides)
     fm, fu, label = f_from_args(args)
-    rep = write_charts(scn, fm, fu, label, float_list(args.ns, "--n"), float_list(args.pts, "--pt-mw"),
+    rep = write_charts(scn, fm, fu, label, float_list(args.ns, "--n", hi=N_MAX),
+                       float_list(args.pts, "--pt-mw", *PT_RANGE_MW),
                       args.loss_model, args.fig2_n, args.out)
     if args.json:
         print_json(rep)

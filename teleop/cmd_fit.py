@@ -46,9 +46,16 @@ def run(args: argparse.Namespace) -> int:
         from teleop.cmd_plot import check_figure_path
 
         check_figure_path(args.plot, "--plot")  # before the fit: a wrong suffix is a one-line error
-    base = load_scenario(args.base, args.overrides)
+    # --d0 is the base radio's d0_m: it gets that setting's bounds (Friis at d0 needs a real one)
+    d0_set = [] if args.d0 is None else [f"channel.radio.d0_m={args.d0!r}"]
+    try:
+        base = load_scenario(args.base, [*args.overrides, *d0_set])
+    except ConfigError as e:
+        if d0_set and e.path == "channel.radio.d0_m":
+            raise ConfigError("--d0", args.d0, e.why) from None
+        raise
     r = base.channel.radio
-    d0 = args.d0 or r.d0_m
+    d0 = r.d0_m
     m = read_measurements(args.file, args.kind)
     if m.kind == "power":
         fit = fit_power(m, d0, args.confidence)

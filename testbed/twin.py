@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from common.errors import ConfigError
 from common.rng import stream
 from common.traffic import SIMULTANEOUS_S, TrafficParams
 from master.core import MASTER_TRACE_COLUMNS, MasterCore
@@ -327,6 +328,16 @@ def indices_from_traces(scn: Scenario, master: dict[str, np.ndarray], slave: dic
 
 
 SEGMENT_S = 10.0  # a trial that keeps no traces runs in segments of this much virtual time
+MIN_TICKS = 2  # of each core: the indices interpolate the slave's samples onto the master's
+
+
+def check_trial_length(traffic: TrafficParams, duration_s: float) -> None:
+    """Refuse, in one line, a trial too short for its indices: fewer than MIN_TICKS ticks of the
+    slave (the later of the two cores to tick)."""
+    shortest = traffic.slave_t0_s + (MIN_TICKS - 1) * traffic.period_s + SIMULTANEOUS_S
+    if duration_s <= shortest:
+        raise ConfigError("duration_s", duration_s, f"too short for a trial: the indices need {MIN_TICKS} ticks of "
+                          f"each core, more than {shortest:.4g} s at {traffic.rate_hz:g} Hz")
 
 
 def run_trial(scn: Scenario, seed: int | None = None, duration_s: float | None = None,
@@ -336,6 +347,7 @@ def run_trial(scn: Scenario, seed: int | None = None, duration_s: float | None =
     ``master``/``slave`` are then empty."""
     seed = scn.seed if seed is None else seed
     T = scn.duration_s if duration_s is None else duration_s
+    check_trial_length(scn.traffic, T)
     cores = build_cores(scn, seed)
     warm_up()  # numba's cache load is start-up, not the trial: wall_s (and "x real time") is the run
     w0 = time.perf_counter()

@@ -56,6 +56,11 @@ def test_bad_requests():
         advise(RADIO, 2.0, 0.2, 0.4, MODELS[0])
     with pytest.raises(ConfigError):
         advise(RADIO, -1.0, 0.2, 0.4, MODELS[0], d_m=10.0)
+    # the power 1e300 m needs is past a float: one line naming the input, not an OverflowError
+    with pytest.raises(ConfigError, match="--distance.*out of range"):
+        advise(RADIO, 2.3, 0.2, 0.4, MODELS[0], d_m=1e300)
+    with pytest.raises(ConfigError, match="--distance/--pt-mw"):
+        advise(RADIO, 0.01, 0.2, 0.4, MODELS[0], d_m=1e5, pt_mW=1e200)
 
 
 def test_cli_json(capsys):

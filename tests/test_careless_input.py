@@ -99,6 +99,10 @@ def test_advise_uses_and_reports_the_scenario_n_and_warns_on_absurd_numbers(caps
     (["thresholds", "S3", "--jobs", "-1"], "--jobs"),
 ])
 def test_negative_counts_and_exponents_are_refused(argv, names, capsys):
+    _refused_in_one_line(argv, names, capsys)
+
+
+def _refused_in_one_line(argv: list[str], names: str, capsys) -> None:
     try:
         rc = main(argv)
     except SystemExit as e:
@@ -106,3 +110,25 @@ def test_negative_counts_and_exponents_are_refused(argv, names, capsys):
     assert rc == 2
     err = capsys.readouterr().err
     assert names in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("argv, names", [  # each raised a traceback before (a fuzz of the command line)
+    (["charts", "--n", "1e9", "--fm", "0.1", "--fu", "0.2"], "--n"),  # OverflowError in Eq. 5
+    (["charts", "--pt-mw", "1e-300", "--fm", "0.1", "--fu", "0.2"], "--pt-mw"),
+    (["advise", "--n", "2.3", "--distance", "1e300"], "--distance"),  # the power it needs overflowed
+    (["sim", "S3", "--duration", "0.0001"], "duration_s"),  # no slave tick: np.interp on nothing
+    (["sim", "S3", "--set", "channel.radio.gt_dBi=1e9"], "gt_dBi"),
+    # Friis at d0 underflowed to 0 and Eq. 3 divided by it, or took its log
+    (["sim", "S3", "--set", "channel.radio.d0_m=1e-300"], "d0_m"),
+    (["sim", "S3", "--set", "channel.radio.freq_Hz=1e300"], "freq_Hz"),
+    (["fit", "no-such-file.csv", "--d0", "1e-300"], "--d0"),  # the bound first, the file after
+])
+def test_out_of_range_numbers_are_one_line(argv, names, capsys):
+    _refused_in_one_line(argv, names, capsys)
+
+
+def test_a_power_too_small_to_reach_d0_charts_as_all_unacceptable(tmp_path, capsys):
+    # every distance NaN (the loss at d0 already above F_U): matplotlib refused NaN axis limits
+    assert main(["charts", "--pt-mw", "1e-4", "--fm", "0.1", "--fu", "0.2", "--loss-model", "eq5",
+                 "--out", str(tmp_path), "--json"]) == 0
+    assert (tmp_path / "fig11-eq5.png").stat().st_size > 0

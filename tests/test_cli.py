@@ -21,6 +21,9 @@ def run_cli(*args: str) -> subprocess.CompletedProcess:
         ("sim", "S3", "--set", "plant.ks_N_per_m=abc"),
         ("sim", "S3", "--set", "plant.bogus=1"),
         ("sim", "nosuchscenario"),
+        ("sim", "S3", "--set", "channel.radio.gt_dBi=1e9"),  # 10^(1e8) overflowed: a traceback
+        ("sim", "S3", "--set", "channel.radio.pt_dBm=1e9"),
+        ("sim", "S3", "--set", "plant.substep_s=1e-9"),  # a typo for 1e-4 ran for hours
     ],
 )
 def test_user_mistakes_are_one_line_exit_2(args):
