@@ -22,6 +22,15 @@ from slave.plant import S_P1, S_P2, S_V, S_X, Plant, sensor_force_N, step_sense
 SLAVE_TRACE_COLUMNS = ("t_s", "xs_m", "vs_m_per_s", "fs_N", "u_V", "xm_rx_m", "p1_Pa", "p2_Pa", "m2s_rx", "watchdog")
 
 
+def substeps(period_s: float, substep_s: float) -> int:
+    """RK4 substeps per control period; the step must divide the period into whole substeps."""
+    n_sub = round(period_s / substep_s)
+    if n_sub < 1 or abs(n_sub * substep_s - period_s) > 1e-9:
+        raise ConfigError("plant.substep_s", substep_s,
+                          f"must divide the control period {period_s * 1e3:g} ms into whole substeps")
+    return n_sub
+
+
 class SlaveCore(PeriodicCore):
     def __init__(self, control: ControlParams, plant: Plant, period_s: float, t0_s: float = 0.0,
                  record: bool = True) -> None:
@@ -37,10 +46,7 @@ class SlaveCore(PeriodicCore):
         self._seq = 0
         self.u = 0.0
         self.trace: list[tuple] | None = [] if record else None
-        n_sub = round(period_s / plant.params.substep_s)
-        if n_sub < 1 or abs(n_sub * plant.params.substep_s - period_s) > 1e-9:
-            raise ConfigError("plant.substep_s", plant.params.substep_s,
-                              f"must divide the control period {period_s * 1e3:g} ms into whole substeps")
+        n_sub = substeps(period_s, plant.params.substep_s)
         self._n_sub = n_sub
         self._h = period_s / n_sub
         self._p = plant.p

@@ -183,6 +183,7 @@ def run_testbed(scn: Scenario, out_dir: Path | None = None, quiet: bool = True, 
     check_drive(scn)
     check_packet_size(scn)  # before any child starts: one line, not three children failing alike
     check_priority(scn.realtime.priority)
+    scn.realtime.check_testbed_ports()
     run_dir, on_arrival, warning = _prepare(scn, out_dir)
     log = (lambda msg: None) if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
     if warning:

@@ -122,6 +122,12 @@ def _refused_in_one_line(argv: list[str], names: str, capsys) -> None:
     (["sim", "S3", "--set", "channel.radio.d0_m=1e-300"], "d0_m"),
     (["sim", "S3", "--set", "channel.radio.freq_Hz=1e300"], "freq_Hz"),
     (["fit", "no-such-file.csv", "--d0", "1e-300"], "--d0"),  # the bound first, the file after
+    # a run that could not work: nothing ran (housekeeping always due), every datagram foreign
+    # (nobody knows an ephemeral port), a 30-year wait for the start
+    (["run", "S3", "--set", "realtime.flush_s=1e-9"], "flush_s"),
+    (["run", "S3", "--set", "realtime.master_port=0"], "master_port"),
+    (["run", "S3", "--set", "realtime.start_delay_s=1e9"], "start_delay_s"),
+    (["run", "S3", "--set", "traffic.rate_hz=20000"], "substep_s"),  # was the slave's, at its start: exit 1
 ])
 def test_out_of_range_numbers_are_one_line(argv, names, capsys):
     _refused_in_one_line(argv, names, capsys)

@@ -18,6 +18,8 @@ LATE_GRACE_MIN_S = 30.0
 @dataclass(frozen=True)
 class RealtimeParams:
     host: str = field(default="127.0.0.1", metadata=spec(doc="address every process binds and sends to"))
+    # 0: an ephemeral port, for a role run on its own (tests); `teleop run` needs real ones
+    # (RealtimeParams.check_testbed_ports)
     master_port: int = field(default=47101, metadata=spec(ge=0, le=65535, doc="master's own port"))
     netem_master_port: int = field(default=47102, metadata=spec(ge=0, le=65535, doc="netem port facing the master"))
     netem_slave_port: int = field(default=47103, metadata=spec(ge=0, le=65535, doc="netem port facing the slave"))
@@ -25,7 +27,7 @@ class RealtimeParams:
     spin_us: float = field(default=40.0, metadata=spec(ge=0, le=1000, doc="netem: busy-wait before each release"))
     tick_spin_us: float = field(default=0.0, metadata=spec(ge=0, le=1000, doc="master/slave: busy-wait per tick"))
     rcvbuf_B: int = field(default=4 << 20, metadata=spec(ge=65536, doc="SO_RCVBUF of every socket"))
-    start_delay_s: float = field(default=0.3, metadata=spec(ge=0, doc="from all-ready to the common start"))
+    start_delay_s: float = field(default=0.3, metadata=spec(ge=0, le=10, doc="from all-ready to the common start"))
     placement: str = field(default="auto", metadata=spec(doc="auto | shared (one vCPU) | spread (netem apart)"))
     priority: str = field(default="auto", metadata=spec(doc="auto | fifo | normal: SCHED_FIFO for the hot threads "
                                                             "(netem above master/slave) when allowed"))
@@ -35,8 +37,11 @@ class RealtimeParams:
         "how much longer than its duration a run that fell behind the clock may take to finish its "
         "ticks (with conservative sync a slow host makes a run slow, not wrong); default: twice the "
         "duration, at least 30 s; 0: stop on time")))
-    flush_s: float = field(default=0.1, metadata=spec(gt=0, doc="how often traces are flushed to disk"))
-    status_s: float = field(default=0.25, metadata=spec(gt=0, doc="how often processes report to the dashboard"))
+    # Housekeeping more often than every 10 ms would be due all the time: the hot loop runs a
+    # callback a whole period overdue before its next deadline, so the ticks would never come
+    # (flush_s = 1e-9 ran nothing)
+    flush_s: float = field(default=0.1, metadata=spec(ge=0.01, doc="how often traces are flushed to disk"))
+    status_s: float = field(default=0.25, metadata=spec(ge=0.01, doc="how often processes report to the dashboard"))
     wait_budget_ms: float = field(default=100.0, metadata=spec(ge=0, le=10000, doc=(
         "master/slave: longest wait for the fate of a packet the twin's tick would have had "
         "(conservative sync, docs/realtime.md); 0: never wait; a device-driven master never waits")))
@@ -57,6 +62,14 @@ class RealtimeParams:
         if self.late_grace_s is not None:
             return self.late_grace_s
         return max(LATE_GRACE_MIN_S, 2.0 * duration_s)
+
+    def check_testbed_ports(self, path: str = "realtime") -> None:
+        """The three processes send to each other's configured ports and take datagrams only from
+        them: an ephemeral port (0), which nobody else would know, cannot work there."""
+        for name in ("master_port", "netem_master_port", "netem_slave_port", "slave_port"):
+            if getattr(self, name) == 0:
+                raise ConfigError(f"{path}.{name}", 0, "the testbed's processes must know each other's ports: "
+                                                       "give a real one (1-65535)")
 
     def check(self, path: str) -> None:
         ports = {"master_port": self.master_port, "netem_master_port": self.netem_master_port,
