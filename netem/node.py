@@ -15,7 +15,10 @@ delivered frames go out at their emulated delivery times on the hot loop's timer
 is already past: the sender ran late), stamped with that time (t_due_s) so the receiver applies them
 at the tick the twin would. Each release records offered (intended), emulated, read and actual time.
 The model decides fates exactly as in the twin: per-direction generators drawn in sequence order
-(docs/realtime.md says when the two can differ).
+(docs/realtime.md says when the two can differ). For the per-packet models the netem does not even
+offer frame by frame: it plans their fates ahead with the model's own `plan`, as the twin does, and
+relays each datagram by a table read (netem/fate_table.py), so frame k has the twin's fate whatever
+reached the netem.
 """
 
 from __future__ import annotations
