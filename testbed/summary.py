@@ -159,7 +159,9 @@ def _direction_accounting(d: str, proc: dict[str, Any], ticks: dict[str, Any], s
     late_in = 0 if segments or far_end is None else _released_after_stop(releases, rx[far], d, far_end)
     return {
         "sent": sent[d], "received": received[d], "longest_gap_s": gap,
-        "modelled": ch.get("loss"), "measured": 1 - received[d] / sent[d] if sent[d] else None,
+        # lost / sent, the channel's own expression: 1 - received / sent printed its 16.455 % as
+        # "16.45" beside the channel's "16.46" (make run, S3)
+        "modelled": ch.get("loss"), "measured": (sent[d] - received[d]) / sent[d] if sent[d] else None,
         "lost_in_channel": lost_channel, "lost_by_cause": ch.get("lost", {}),
         "lost_outside_channel": lost_outside, "arrived_beyond_sent": max(0, -balance),
         # refused as corrupt, absurd, replayed or out of the seq window (docs/realtime.md)

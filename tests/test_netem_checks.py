@@ -132,6 +132,24 @@ def test_loss_outside_the_channel_is_never_negative_and_refusals_reach_the_summa
     assert p["s2m"]["lost_outside_channel"] == 0 and p["s2m"]["arrived_beyond_sent"] == 0
 
 
+def test_a_loss_with_no_packet_lost_outside_the_channel_prints_as_the_channels(tmp_path):
+    import json
+
+    from testbed.summary import summarise_run
+
+    scn = load_scenario("S3", duration_s=0.1)
+    recs = {"master": {"counters": {"sent": 20000, "received": 20000}},
+            "slave": {"counters": {"sent": 20000, "received": 16709}},
+            "netem": {"counters": {"received_m2s": 20000, "received_s2m": 20000},
+                      "directions": {"m2s": {"offered": 20000, "delivered": 16709, "lost": {"phy": 3291},
+                                             "loss": 3291 / 20000},
+                                     "s2m": {"offered": 20000, "delivered": 20000, "lost": {}, "loss": 0.0}}}}
+    for role, r in recs.items():
+        (tmp_path / f"{role}.json").write_text(json.dumps(r))
+    p = summarise_run(tmp_path, scn)["packets"]["m2s"]
+    assert p["measured"] == p["modelled"]  # 16.455 %: both print 16.46, not 16.45 beside 16.46
+
+
 def test_the_netem_counts_what_its_senders_left_unread_in_its_sockets_at_its_stop():
     """A sender behind the clock sends after the netem's last read: those datagrams are counted per
     direction (testbed/summary.py then explains them), a stranger's are not."""
