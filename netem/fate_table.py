@@ -34,7 +34,7 @@ from netem.trace import concat_columns, take_rows
 PLAN_CHUNK_S = 0.5  # planned per direction at a time (2.5 ms of numpy at 5 kHz, in a flush)
 PLAN_AHEAD_S = 1.5  # kept planned ahead of a sender's newest frame: more than flush_s, so the hot
 # path plans only for a sender that jumped ahead (a burst after a stall); a frame beyond it is planned then
-_LABEL = {"m2s": Direction.M2S, "s2m": Direction.S2M}
+_LABEL = {d.label: d for d in Direction}
 _DELIVERED = OUTCOMES.index(DELIVERED)
 
 
