@@ -31,6 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from common.errors import ConfigError, InputFileError
 from common.schema import spec
+from common.traffic import SIMULTANEOUS_S, TrafficParams
 
 INDEX_NAMES = ("ise_x", "iae_x", "mmo_x", "ise_F", "iae_F", "mmo_F")
 
@@ -136,6 +137,18 @@ class Indices:
         if bind["upper"]:
             return "unacceptable"
         return "marginal" if bind["lower"] else "acceptable"
+
+
+MIN_TICKS = 2  # of each core: the indices interpolate the slave's samples onto the master's
+
+
+def check_trial_length(traffic: TrafficParams, duration_s: float) -> None:
+    """Refuse, in one line, a trial too short for its indices: fewer than MIN_TICKS ticks of the
+    slave (the later of the two cores to tick)."""
+    shortest = traffic.slave_t0_s + (MIN_TICKS - 1) * traffic.period_s + SIMULTANEOUS_S
+    if duration_s <= shortest:
+        raise ConfigError("duration_s", duration_s, f"too short for a trial: the indices need {MIN_TICKS} ticks of "
+                          f"each core, more than {shortest:.4g} s at {traffic.rate_hz:g} Hz")
 
 
 def short_trial_warning(duration_s: float, params: IndexParams) -> str | None:

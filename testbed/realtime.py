@@ -34,6 +34,7 @@ from common.schema import to_plain
 from netem.channel_sim import releases_on_arrival, saturation_warning
 from testbed.external import write_external_records
 from testbed.external_session import _external_stats, _open_external, _started_roles
+from testbed.indices import check_trial_length
 from testbed.nodes import check_packet_size
 from testbed.placement import placement_cpus, placement_warning
 from testbed.scenario import Scenario, check_drive, load_scenario
@@ -184,6 +185,7 @@ def run_testbed(scn: Scenario, out_dir: Path | None = None, quiet: bool = True, 
     check_packet_size(scn)  # before any child starts: one line, not three children failing alike
     check_priority(scn.realtime.priority)
     scn.realtime.check_testbed_ports()
+    check_trial_length(scn.traffic, scn.duration_s)  # as teleop sim: a run too short to judge is a mistake
     run_dir, on_arrival, warning = _prepare(scn, out_dir)
     log = (lambda msg: None) if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
     if warning:

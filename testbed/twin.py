@@ -22,7 +22,6 @@ from typing import Any
 
 import numpy as np
 
-from common.errors import ConfigError
 from common.rng import stream
 from common.traffic import SIMULTANEOUS_S, TrafficParams
 from master.core import MASTER_TRACE_COLUMNS, MasterCore
@@ -33,7 +32,7 @@ from netem.fates import FateLog, NullFateLog
 from netem.link import ChannelModel, Delivery, Direction, DirectionStats, Frame
 from slave.core import SLAVE_TRACE_COLUMNS, SlaveCore
 from slave.plant import Plant, warm_up
-from testbed.indices import IndexAccumulator, Indices, compute_indices, short_trial_warning
+from testbed.indices import IndexAccumulator, Indices, check_trial_length, compute_indices, short_trial_warning
 from testbed.scenario import Scenario
 
 
@@ -328,16 +327,7 @@ def indices_from_traces(scn: Scenario, master: dict[str, np.ndarray], slave: dic
 
 
 SEGMENT_S = 10.0  # a trial that keeps no traces runs in segments of this much virtual time
-MIN_TICKS = 2  # of each core: the indices interpolate the slave's samples onto the master's
 
-
-def check_trial_length(traffic: TrafficParams, duration_s: float) -> None:
-    """Refuse, in one line, a trial too short for its indices: fewer than MIN_TICKS ticks of the
-    slave (the later of the two cores to tick)."""
-    shortest = traffic.slave_t0_s + (MIN_TICKS - 1) * traffic.period_s + SIMULTANEOUS_S
-    if duration_s <= shortest:
-        raise ConfigError("duration_s", duration_s, f"too short for a trial: the indices need {MIN_TICKS} ticks of "
-                          f"each core, more than {shortest:.4g} s at {traffic.rate_hz:g} Hz")
 
 
 def run_trial(scn: Scenario, seed: int | None = None, duration_s: float | None = None,

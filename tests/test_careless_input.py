@@ -117,6 +117,7 @@ def _refused_in_one_line(argv: list[str], names: str, capsys) -> None:
     (["charts", "--pt-mw", "1e-300", "--fm", "0.1", "--fu", "0.2"], "--pt-mw"),
     (["advise", "--n", "2.3", "--distance", "1e300"], "--distance"),  # the power it needs overflowed
     (["sim", "S3", "--duration", "0.0001"], "duration_s"),  # no slave tick: np.interp on nothing
+    (["run", "S3", "--duration", "0.001"], "duration_s"),  # ran, and was called host-limited
     (["sim", "S3", "--set", "channel.radio.gt_dBi=1e9"], "gt_dBi"),
     # Friis at d0 underflowed to 0 and Eq. 3 divided by it, or took its log
     (["sim", "S3", "--set", "channel.radio.d0_m=1e-300"], "d0_m"),
