@@ -21,6 +21,7 @@ import numpy as np
 from common.histogram import sample_percentiles
 from common.records import read_columns_csv
 from common.roles import PERIODIC_ROLES, ROLES
+from common.rt.periodic import SENDS
 from common.traffic import DRAIN_S
 from testbed.scenario import Scenario
 
@@ -92,13 +93,17 @@ def summarise_run(run_dir: Path, scn: Scenario) -> dict[str, Any]:
     ran_s = min(scn.duration_s, min(float(t["intended_s"].max()) for t in have) + 1 / rate) if have else 0.0
     wall_ran_s = max(float(t["actual_s"].max()) for t in have) + 1 / rate if have else 0.0
     records = sorted(proc) == sorted(ROLES)
-    out: dict[str, Any] = {"scenario": scn.name, "seed": scn.seed, "duration_s": scn.duration_s,
-                           "channel": scn.channel.model, "rate_hz": rate, "run_dir": str(run_dir),
-                           "complete": records and min(n_ticks.values()) >= expected,
-                           "records_complete": records, "ran_s": ran_s, "wall_ran_s": wall_ran_s,
-                           "netem_segments": 1 + len(segments)}
     m = _read(run_dir / "master.csv")
     s = _read(run_dir / "slave.csv")
+    # A silent station (traffic.directions) ticks but sends nothing, so its timing trace is empty:
+    # its ticks are its core trace's rows (a run with one direction was "not complete", 3 s of 3 s)
+    core_rows = {"master": len(m.get("t_s", ())), "slave": len(s.get("t_s", ()))}
+    ticked = {r: n if scn.traffic.sends(SENDS[r]) else core_rows[r] for r, n in n_ticks.items()}
+    out: dict[str, Any] = {"scenario": scn.name, "seed": scn.seed, "duration_s": scn.duration_s,
+                           "channel": scn.channel.model, "rate_hz": rate, "run_dir": str(run_dir),
+                           "complete": records and min(ticked.values()) >= expected,
+                           "records_complete": records, "ran_s": ran_s, "wall_ran_s": wall_ran_s,
+                           "netem_segments": 1 + len(segments)}
     if len(m.get("t_s", ())) > 2 and len(s.get("t_s", ())) > 2:
         idx = indices_from_traces(scn, m, s)
         out["indices"] = idx.as_dict()
@@ -200,6 +205,11 @@ def achieved_rate_fraction(n: int, expected: int, wall_ran_s: float, duration_s:
     return 1.0 if n >= expected else min(n / (min(wall_ran_s, duration_s + 1) * rate_hz), 1.0)
 
 
+def _rate_text(role_timing: dict[str, Any]) -> str:
+    frac = role_timing["achieved_rate_fraction"]
+    return "- (silent)" if frac is None else f"{frac * 100:.2f} %"
+
+
 def _timing(proc: dict[str, Any], n_ticks: dict[str, int], expected: int, wall_ran_s: float,
             scn: Scenario) -> dict[str, Any]:
     """Send rate, lateness and CPU per process."""
@@ -209,7 +219,9 @@ def _timing(proc: dict[str, Any], n_ticks: dict[str, int], expected: int, wall_r
     for role in PERIODIC_ROLES:
         p = proc.get(role, {})
         n = n_ticks[role]
-        frac = achieved_rate_fraction(n, expected, wall_ran_s, scn.duration_s, rate)
+        # None: a silent station (traffic.directions) has no send rate, not a rate of 0 %
+        frac = (achieved_rate_fraction(n, expected, wall_ran_s, scn.duration_s, rate)
+                if scn.traffic.sends(SENDS[role]) else None)
         timing[role] = {"sent": n, "achieved_rate_fraction": frac,
                         "send_error_us": p.get("send_error_us"), "late_ticks": p.get("late_ticks"),
                         "cpu_fraction": p.get("cpu_fraction")}
@@ -469,8 +481,7 @@ def print_summary(s: dict[str, Any]) -> None:
     t = s["timing"]
     n = t["netem"]
     rel = n.get("release_error_us") or {}
-    c.print(f"timing: master rate {t['master']['achieved_rate_fraction'] * 100:.2f} %  "
-            f"slave rate {t['slave']['achieved_rate_fraction'] * 100:.2f} %  "
+    c.print(f"timing: master rate {_rate_text(t['master'])}  slave rate {_rate_text(t['slave'])}  "
             f"ticks a period late {_late_percent(s, 'master'):.1f} % / {_late_percent(s, 'slave'):.1f} %  "
             f"netem release error p50 {rel.get('p50') or 0:.0f} us p99 {rel.get('p99') or 0:.0f} us  "
             f"cpu {t['cpu_total_cores'] * 100:.0f} % of a core")

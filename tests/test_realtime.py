@@ -84,6 +84,16 @@ def test_wall_clock_run_draws_the_twins_packet_fates(tmp_path, port_overrides):
         assert all(w[k] == t[k] for k in w), "the real-time netem decided a fate the twin did not"
 
 
+def test_a_run_with_one_direction_is_complete_and_its_silent_station_has_no_send_rate(tmp_path, port_overrides):
+    # the silent slave's timing trace is empty: the run was "not complete" after 1.5 s of 1.5 s
+    s = run_realtime("S3", [*port_overrides, "traffic.directions=m2s"], seed=2, duration_s=1.5, out_dir=tmp_path)
+    assert s["complete"] and s["ran_s"] == pytest.approx(1.5)
+    assert not any("fell behind" in r for r in s["validity"]["reasons"])
+    assert s["timing"]["slave"]["achieved_rate_fraction"] is None and s["packets"]["s2m"]["sent"] == 0
+    assert 0 < s["timing"]["master"]["achieved_rate_fraction"] <= 1  # a rate; how close to 1 is the host's
+    assert s["packets"]["m2s"]["sent"] == 1500 and s["packets"]["m2s"]["unexplained"] == 0
+
+
 def test_sigint_stops_everything_within_two_seconds_with_complete_records(tmp_path, port_overrides):
     cmd = [sys.executable, "-m", "teleop", "run", "S3", "--duration", "30", "--out", str(tmp_path), "--quiet",
            *sum((["--set", o] for o in port_overrides), [])]
