@@ -34,6 +34,7 @@ from common.schema import to_plain
 from netem.channel_sim import releases_on_arrival, saturation_warning
 from testbed.external import write_external_records
 from testbed.external_session import _external_stats, _open_external, _started_roles
+from slave.core import substeps
 from testbed.indices import check_trial_length
 from testbed.nodes import check_packet_size
 from testbed.placement import placement_cpus, placement_warning
@@ -186,6 +187,9 @@ def run_testbed(scn: Scenario, out_dir: Path | None = None, quiet: bool = True, 
     check_priority(scn.realtime.priority)
     scn.realtime.check_testbed_ports()
     check_trial_length(scn.traffic, scn.duration_s)  # as teleop sim: a run too short to judge is a mistake
+    # the slave's RK4 step must divide the period: its process would refuse it at its start (exit 1)
+    # teleop channel (no plant) takes any rate, so this is the testbed's check, not the scenario's
+    substeps(scn.traffic.period_s, scn.plant.substep_s)
     run_dir, on_arrival, warning = _prepare(scn, out_dir)
     log = (lambda msg: None) if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
     if warning:

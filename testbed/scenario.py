@@ -31,7 +31,6 @@ from master.operator import OperatorParams, Spring
 from master.recording import check_operator_drive
 from netem.config import ChannelConfig
 from netem.schedule import model_reads, reads_list
-from slave.core import substeps
 from slave.params import PlantParams
 from testbed.indices import IndexParams
 
@@ -87,7 +86,6 @@ class Scenario:
     def check(self, path: str) -> None:
         if self.expected_region not in (None, "acceptable", "marginal", "unacceptable"):
             raise ConfigError("expected_region", self.expected_region, "expected acceptable, marginal or unacceptable")
-        substeps(self.traffic.period_s, self.plant.substep_s)  # as the slave will: before any process starts
 
 
 def check_drive(scn: Scenario) -> None:

@@ -66,6 +66,13 @@ def test_rate_seed_and_set_reach_the_run(capsys):
     assert a["directions"] == b["directions"]  # same seed, same numbers
 
 
+def test_any_rate_runs_without_a_plant(capsys):
+    # 3 kHz: the plant's 0.1 ms step does not divide 0.333 ms, which refuses the twin and the
+    # testbed, not the channel alone (an NS2 configuration at any rate)
+    s, _ = run_json(capsys, "S3", "--duration", "0.5", "--rate-hz", "3000")
+    assert s["directions"]["m2s"]["offered"] == 1500
+
+
 def test_saturation_is_announced_and_shows_where_packets_went(capsys):
     s, err = run_json(
         capsys,
