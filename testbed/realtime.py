@@ -32,9 +32,9 @@ from common.roles import START_ORDER
 from common.rt.loop import check_priority, open_udp, quiet_tick_epoch_ns, rcvbuf_errors
 from common.schema import to_plain
 from netem.channel_sim import releases_on_arrival, saturation_warning
+from slave.core import substeps
 from testbed.external import write_external_records
 from testbed.external_session import _external_stats, _open_external, _started_roles
-from slave.core import substeps
 from testbed.indices import check_trial_length
 from testbed.nodes import check_packet_size
 from testbed.placement import placement_cpus, placement_warning
