@@ -164,6 +164,16 @@ class NetemNode(Node):
         planned = table.dirs.get(direction) if table is not None else None
         held, release, notify = self._held[direction], self._release, self.notify
 
+        def notice(seq: int, t_tick: float, t_del: float, dropped: bool) -> None:
+            """Tell the receiver the fate of a frame not released just now, so it knows the frame is
+            not late; in the same socket's order as the releases: a receiver holding evidence of seq
+            k has had everything released before it."""
+            try:
+                out[direction].sendto(encode_notice(seq, t_tick, t_del, dropped, ns()), notice_dest)
+            except OSError:
+                self.count(f"send_errors_{label}")
+            counters[k_notice] = counters.get(k_notice, 0) + 1
+
         def read() -> None:
             got = recv_one()
             if got is None:
@@ -224,12 +234,8 @@ class NetemNode(Node):
                     else:
                         held.append((t_del, seq, t_tick, data, of_ns(t_ns), now))
                         self.pump(t_pump)
-                if notify and (not arrives or t_del > t_pump):  # as below
-                    try:
-                        out[direction].sendto(encode_notice(seq, t_tick, t_del, not arrives, ns()), notice_dest)
-                    except OSError:
-                        self.count(f"send_errors_{label}")
-                    counters[k_notice] = counters.get(k_notice, 0) + 1
+                if notify and (not arrives or t_del > t_pump):
+                    notice(seq, t_tick, t_del, not arrives)
                 return
             unreleased((seq, of_ns(t_ns), now))
             t_off = t_tick if causal else now
@@ -237,17 +243,10 @@ class NetemNode(Node):
             t_pump = now_s()
             self.pump(t_pump)  # a zero-delay frame leaves before the next datagram is read
             if fates is not None and fates.seq and fates.seq[-1] == seq and fates.direction[-1] == direction:
-                # Not released just now: tell the receiver, so it knows the frame is not late.
-                # In the same socket's order as the releases: a receiver holding evidence of seq k
-                # has had everything released before it.
-                dropped = fates.outcome[-1] != delivered
+                dropped = fates.outcome[-1] != delivered  # its fate is the model's newest record
                 t_del = fates.t_deliver_s[-1]
                 if dropped or t_del > t_pump:
-                    try:
-                        out[direction].sendto(encode_notice(seq, t_tick, t_del, dropped, ns()), notice_dest)
-                    except OSError:
-                        self.count(f"send_errors_{label}")
-                    counters[k_notice] = counters.get(k_notice, 0) + 1
+                    notice(seq, t_tick, t_del, dropped)
 
         return read
 
@@ -288,29 +287,16 @@ class NetemNode(Node):
         due = self.model.advance(now_s() if now is None else now)
         if not due:
             return
-        out, dest, unreleased = self.out, self._dest, self._unreleased
-        release, release_err = self.releases.append, self._release_err.append
+        unreleased, send = self._unreleased, self._send
         for dv in due:
             f = dv.frame
             d = f.direction
-            t_due = dv.t_s
-            try:
-                out[d].sendto(with_due(f.payload, t_due), dest[d])  # type: ignore[arg-type]
-            except OSError:  # far side not up (ICMP) or buffer full: counted, the run goes on
-                self.count(f"send_errors_{d.label}")
-            actual = now_s()
             q, arrived, read = unreleased[d], f.t_offer_s, f.t_offer_s
             while q and q[0][0] < f.seq:
                 q.popleft()  # dropped by the channel
             if q and q[0][0] == f.seq:
                 _, arrived, read = q.popleft()
-            release((d, f.seq, f.t_offer_s, t_due, read, actual))
-            # The relay's own lateness: against the earliest it could have sent the frame, its
-            # emulated delivery or its arrival (a late sender's frame is due before it arrives).
-            release_err(actual - (t_due if t_due > read else read))
-            if t_due <= f.t_offer_s:  # zero delay: how long the relay held the datagram
-                self._residence.append(actual - read)  # read by the process -> sent
-                self._kernel_residence.append(actual - arrived)  # in the kernel's queue too
+            send(d, f.seq, f.t_offer_s, dv.t_s, f.payload, arrived, read)  # type: ignore[arg-type]
 
     def _release_held(self, now: float) -> None:
         """The planned deliveries due by ``now``, in delivery-time order (master->slave first at
@@ -330,20 +316,27 @@ class NetemNode(Node):
 
     def _release(self, d: Direction, seq: int, t_tick: float, t_del: float, data: bytes, arrived: float,
                  read: float) -> None:
-        """Send one planned delivery, and record it as `pump` records a model's."""
-        try:
-            self.out[d].sendto(with_due(data, t_del), self._dest[d])
-        except OSError:  # far side not up (ICMP) or buffer full: counted, the run goes on
-            self.count(f"send_errors_{d.label}")
-        actual = self.clock.now_s()
-        self.releases.append((d, seq, t_tick, t_del, read, actual))
-        self._release_err.append(actual - (t_del if t_del > read else read))
+        """Send one planned delivery, and count it delivered as a model's queue does."""
+        self._send(d, seq, t_tick, t_del, data, arrived, read)
         st = self.stats[d]
         st.delivered += 1
         st.delay_s.append(t_del - t_tick)
-        if t_del <= t_tick:  # zero delay: how long the relay held the datagram
-            self._residence.append(actual - read)
-            self._kernel_residence.append(actual - arrived)
+
+    def _send(self, d: Direction, seq: int, t_tick: float, t_due: float, data: bytes, arrived: float,
+              read: float) -> None:
+        """Send a delivered frame stamped with its emulated delivery ``t_due``, and record the release."""
+        try:
+            self.out[d].sendto(with_due(data, t_due), self._dest[d])
+        except OSError:  # far side not up (ICMP) or buffer full: counted, the run goes on
+            self.count(f"send_errors_{d.label}")
+        actual = self.clock.now_s()
+        self.releases.append((d, seq, t_tick, t_due, read, actual))
+        # The relay's own lateness: against the earliest it could have sent the frame, its
+        # emulated delivery or its arrival (a late sender's frame is due before it arrives).
+        self._release_err.append(actual - (t_due if t_due > read else read))
+        if t_due <= t_tick:  # zero delay: how long the relay held the datagram
+            self._residence.append(actual - read)  # read by the process -> sent
+            self._kernel_residence.append(actual - arrived)  # in the kernel's queue too
 
     def status(self) -> dict[str, Any]:
         # flush() moves the delays and fates out of the model: what was last seen is held, so the

@@ -329,7 +329,6 @@ def indices_from_traces(scn: Scenario, master: dict[str, np.ndarray], slave: dic
 SEGMENT_S = 10.0  # a trial that keeps no traces runs in segments of this much virtual time
 
 
-
 def run_trial(scn: Scenario, seed: int | None = None, duration_s: float | None = None,
               keep_traces: bool = True) -> TrialResult:
     """One trial. ``keep_traces=False``: the summary only, in memory that does not grow with the

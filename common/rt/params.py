@@ -13,6 +13,7 @@ EXTERNAL_ROLES = ("none", "master", "slave")
 
 
 LATE_GRACE_MIN_S = 30.0
+TESTBED_PORTS = ("master_port", "netem_master_port", "netem_slave_port", "slave_port")  # the UDP ports of the three
 
 
 @dataclass(frozen=True)
@@ -66,14 +67,13 @@ class RealtimeParams:
     def check_testbed_ports(self, path: str = "realtime") -> None:
         """The three processes send to each other's configured ports and take datagrams only from
         them: an ephemeral port (0), which nobody else would know, cannot work there."""
-        for name in ("master_port", "netem_master_port", "netem_slave_port", "slave_port"):
+        for name in TESTBED_PORTS:
             if getattr(self, name) == 0:
                 raise ConfigError(f"{path}.{name}", 0, "the testbed's processes must know each other's ports: "
                                                        "give a real one (1-65535)")
 
     def check(self, path: str) -> None:
-        ports = {"master_port": self.master_port, "netem_master_port": self.netem_master_port,
-                 "netem_slave_port": self.netem_slave_port, "slave_port": self.slave_port}
+        ports = {name: getattr(self, name) for name in TESTBED_PORTS}
         seen: dict[int, str] = {}
         for name, port in ports.items():
             if port and port in seen:

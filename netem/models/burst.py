@@ -44,13 +44,10 @@ class GilbertElliottChannel(PerPacketLossChannel):
         d = frame.direction
         st = self.stats[d]
         st.offered += 1
-        p_gb, p_bg, l_g, l_b = self._at(now_s)
         dr = self._draws[d]
         u_move, u_loss = dr.uniform(), dr.uniform()
-        bad = self.bad[d]
-        bad = (u_move >= p_bg) if bad else (u_move < p_gb)
-        self.bad[d] = bad
-        self._settle(frame, now_s, u_loss < (l_b if bad else l_g))
+        self.bad[d], lost = _step(self.bad[d], u_move, u_loss, *self._at(now_s))
+        self._settle(frame, now_s, lost)
 
     def _plan_lost(self, d: Direction, t_s: np.ndarray) -> tuple[np.ndarray, None]:
         # `offer`'s two uniforms per frame, in the same order; the chain is sequential, so a loop
@@ -58,11 +55,17 @@ class GilbertElliottChannel(PerPacketLossChannel):
         lost = np.zeros(len(t_s), dtype=bool)
         bad = self.bad[d]
         for i, t in enumerate(t_s.tolist()):
-            p_gb, p_bg, l_g, l_b = self._at(t)
-            bad = (u[2 * i] >= p_bg) if bad else (u[2 * i] < p_gb)
-            lost[i] = u[2 * i + 1] < (l_b if bad else l_g)
+            bad, lost[i] = _step(bad, u[2 * i], u[2 * i + 1], *self._at(t))
         self.bad[d] = bad
         return lost, None
+
+
+def _step(bad: bool, u_move: float, u_loss: float, p_gb: float, p_bg: float, l_g: float,
+          l_b: float) -> tuple[bool, bool]:
+    """One packet of one direction's chain: it moves first (G->B with p_gb, B->G with p_bg), then
+    the packet is lost with its new state's loss. The new state, and whether the packet is lost."""
+    bad = (u_move >= p_bg) if bad else (u_move < p_gb)
+    return bad, u_loss < (l_b if bad else l_g)
 
 
 def make_burst(
