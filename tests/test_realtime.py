@@ -94,6 +94,20 @@ def test_a_run_with_one_direction_is_complete_and_its_silent_station_has_no_send
     assert s["packets"]["m2s"]["sent"] == 1500 and s["packets"]["m2s"]["unexplained"] == 0
 
 
+def test_a_model_offered_frame_by_frame_sends_its_fate_notices(tmp_path, port_overrides):
+    # retry spends airtime: the netem holds every frame it delivers and notifies each one it holds or
+    # drops, through the offer / advance path (the per-packet models take the fate table instead)
+    s = run_realtime("S3", [*port_overrides, "channel.model=retry"], seed=2, duration_s=1.5, out_dir=tmp_path)
+    net = json.loads((tmp_path / "netem.json").read_text())
+    for d in ("m2s", "s2m"):
+        lost, offered = sum(net["directions"][d]["lost"].values()), net["directions"][d]["offered"]
+        # every dropped frame is notified whatever the host did; a held one unless its sender ran so
+        # late that it was due already when read
+        assert 0 < lost <= net["counters"][f"notices_{d}"] <= offered
+        assert s["packets"][d]["unexplained"] == 0
+    assert s["reference"]["available"]
+
+
 def test_sigint_stops_everything_within_two_seconds_with_complete_records(tmp_path, port_overrides):
     cmd = [sys.executable, "-m", "teleop", "run", "S3", "--duration", "30", "--out", str(tmp_path), "--quiet",
            *sum((["--set", o] for o in port_overrides), [])]
