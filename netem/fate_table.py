@@ -22,8 +22,6 @@ frames that were offered, and forgotten.
 
 from __future__ import annotations
 
-from array import array
-
 import numpy as np
 
 from common.traffic import TrafficParams, tick_times
@@ -39,23 +37,17 @@ _DELIVERED = OUTCOMES.index(DELIVERED)
 
 
 class PlannedDirection:
-    """One direction's frames from ``base`` (its first unsettled sequence number) to ``base + n``.
+    """One direction's frames from ``base`` (its first unsettled sequence number) to ``base + n``:
+    row ``int(direction)`` of the table's arrays (``FateTable.t_offer`` ...), column ``seq - base``."""
 
-    The hot path reads ``t_offer``, ``t_deliver`` (NaN: lost) and ``outcome`` at ``seq - base`` and
-    marks ``offered``; they are flat arrays (array module: 8 bytes a frame, a read returns a float)
-    so that a lookup is one index operation."""
-
-    def __init__(self, d: Direction, t0_s: float, period_s: float, duration_s: float) -> None:
+    def __init__(self, table: FateTable, d: Direction, t0_s: float, period_s: float, duration_s: float) -> None:
+        self._table = table
         self.direction = d
+        self.row = int(d)
         self.t0_s, self.period_s, self.duration_s = t0_s, period_s, duration_s
         self.base = 0
         self.n = 0  # planned past base
         self.done = False  # every tick of the run is planned
-        self.t_offer = array("d")
-        self.t_deliver = array("d")
-        self.outcome = bytearray()
-        self.offered = bytearray()
-        self.rx_dBm = array("d")  # the frame's (last attempt's) received power; empty: no radio
         self.chunks: list[dict[str, np.ndarray]] = []  # planned fate columns not yet settled, oldest first
 
     @property
@@ -63,15 +55,32 @@ class PlannedDirection:
         """One past the newest planned sequence number."""
         return self.base + self.n
 
+    @property
+    def t_offer(self) -> np.ndarray:
+        return self._table.t_offer[self.row, :self.n]
+
 
 class FateTable:
-    """The fates of a run's frames, planned ahead of the senders (see the module docstring)."""
+    """The fates of a run's frames, planned ahead of the senders (see the module docstring).
+
+    The hot path (netem/relay_kernel.py) reads, per direction row and column ``seq - base``:
+    ``t_offer`` (the tick the frame was planned at), ``t_deliver`` (NaN: lost), ``outcome``
+    (netem.fates.OUTCOMES) and ``rx_dBm`` (the frame's last attempt's received power; NaN: no
+    radio), and marks ``offered``. Flat numpy arrays, two rows, grown as a plan needs and shifted
+    left as rows are settled, so that the compiled relay indexes them directly."""
+
+    t_offer: np.ndarray
+    t_deliver: np.ndarray
+    rx_dBm: np.ndarray
+    outcome: np.ndarray
+    offered: np.ndarray
 
     def __init__(self, model: ChannelModel, traffic: TrafficParams, duration_s: float) -> None:
         self._plan = model.plan  # type: ignore[attr-defined]
         self._log = model.fates  # type: ignore[attr-defined]  # plan records into it; taken at once
+        self._grow(0)
         self.dirs: dict[Direction, PlannedDirection] = {
-            _LABEL[lbl]: PlannedDirection(_LABEL[lbl], traffic.t0_s(lbl), traffic.period_s, duration_s)
+            _LABEL[lbl]: PlannedDirection(self, _LABEL[lbl], traffic.t0_s(lbl), traffic.period_s, duration_s)
             for lbl in traffic.sending}
         self.stats = {d: DirectionStats() for d in Direction}  # of the frames offered, as a model counts them
         self._settled: list[dict[str, np.ndarray]] = []  # fate records of offered frames, not yet taken
@@ -79,9 +88,25 @@ class FateTable:
         for p in self.dirs.values():
             self.plan_to(p, p.end + int(PLAN_AHEAD_S / p.period_s))
 
+    def _grow(self, cap: int) -> None:
+        """Room for ``cap`` planned rows per direction (the planned ones kept)."""
+        m = self.t_offer.shape[1] if hasattr(self, "t_offer") else 0
+
+        def grown(dtype: type) -> np.ndarray:
+            return np.zeros((2, cap), dtype)
+
+        t_offer, t_deliver, rx_dBm = grown(np.float64), grown(np.float64), grown(np.float64)
+        outcome, offered = grown(np.uint8), grown(np.uint8)
+        if m:
+            t_offer[:, :m], t_deliver[:, :m], rx_dBm[:, :m] = self.t_offer, self.t_deliver, self.rx_dBm
+            outcome[:, :m], offered[:, :m] = self.outcome, self.offered
+        self.t_offer, self.t_deliver, self.rx_dBm, self.outcome, self.offered = (
+            t_offer, t_deliver, rx_dBm, outcome, offered)
+
     def plan_to(self, p: PlannedDirection, seq: int) -> None:
         """Plan direction ``p`` in chunks until ``seq`` is planned (or the run's ticks end)."""
         chunk = max(1, int(round(PLAN_CHUNK_S / p.period_s)))
+        r = p.row
         while not p.done and p.end <= seq:
             t = tick_times(p.t0_s, p.period_s, p.duration_s, p.end)[:chunk]
             if len(t) < chunk:
@@ -92,25 +117,30 @@ class FateTable:
             td = self._plan(np.full(len(t), int(p.direction)), k, t)
             cols = self._log.take_arrays()
             p.chunks.append(cols)
-            p.t_offer.extend(t.tolist())
-            p.t_deliver.extend(td.tolist())
-            p.outcome.extend(cols["outcome"].tobytes())
-            p.offered.extend(bytes(len(t)))
+            a, b = p.n, p.n + len(t)
+            if b > self.t_offer.shape[1]:
+                self._grow(max(b, 2 * self.t_offer.shape[1]))
+            self.t_offer[r, a:b] = t
+            self.t_deliver[r, a:b] = td
+            self.outcome[r, a:b] = cols["outcome"]
+            self.offered[r, a:b] = 0
             if len(cols["rx_dBm"]):  # one power per attempt; a frame's last attempt's is the one shown
                 last = np.append(cols["rx_offset"][1:], len(cols["rx_dBm"])) - 1
-                p.rx_dBm.extend(cols["rx_dBm"][last].astype(np.float64).tolist())
-            p.n += len(t)
+                self.rx_dBm[r, a:b] = cols["rx_dBm"][last]
+            else:
+                self.rx_dBm[r, a:b] = np.nan
+            p.n = b
 
     def count_offered(self, d: Direction, i: int) -> bool:
         """Frame ``base + i`` of ``d`` reached the netem: count it as the model counts an offer;
         whether it is delivered."""
-        p = self.dirs[d]
-        p.offered[i] = 1
+        r = self.dirs[d].row
+        self.offered[r, i] = 1
         st = self.stats[d]
         st.offered += 1
-        if p.rx_dBm:
-            self.last_rx_dBm = p.rx_dBm[i]
-        o = p.outcome[i]
+        if not np.isnan(self.rx_dBm[r, i]):
+            self.last_rx_dBm = float(self.rx_dBm[r, i])
+        o = int(self.outcome[r, i])
         if o != _DELIVERED:
             st.count_loss(OUTCOMES[o])
             return False
@@ -134,13 +164,11 @@ class FateTable:
             m = len(cols["seq"])
             if p.base + m > upto:
                 return
-            offered = np.frombuffer(p.offered, dtype=np.uint8, count=m).astype(bool)
-            self._settled.append(take_rows(cols, np.flatnonzero(offered)))
+            r = p.row
+            self._settled.append(take_rows(cols, np.flatnonzero(self.offered[r, :m])))
             p.chunks.pop(0)
-            for a in (p.t_offer, p.t_deliver, p.outcome, p.offered):
-                del a[:m]
-            if p.rx_dBm:
-                del p.rx_dBm[:m]
+            for a in (self.t_offer, self.t_deliver, self.rx_dBm, self.outcome, self.offered):
+                a[r, :p.n - m] = a[r, m:p.n]  # numpy copies overlapping slices safely
             p.base += m
             p.n -= m
 

@@ -18,7 +18,8 @@ The model decides fates exactly as in the twin: per-direction generators drawn i
 (docs/realtime.md says when the two can differ). For the per-packet models the netem does not even
 offer frame by frame: it plans their fates ahead with the model's own `plan`, as the twin does, and
 relays each datagram by a table read (netem/fate_table.py), so frame k has the twin's fate whatever
-reached the netem.
+reached the netem; that relay, checks included, is one compiled loop (netem/relay_kernel.py,
+netem/relay.py) and the reader below serves only the models offered frame by frame.
 """
 
 from __future__ import annotations
@@ -57,6 +58,7 @@ from netem.config import ChannelConfig
 from netem.fate_table import FateTable
 from netem.fates import DELIVERED, OUTCOMES
 from netem.link import Direction, Frame
+from netem.relay import CompiledRelay
 from netem.trace import concat_columns, time_order, write_trace_columns
 
 RELEASE_COLUMNS = ("direction", "seq", "offered_s", "emulated_s", "read_s", "actual_s")
@@ -108,7 +110,7 @@ class NetemNode(Node):
         self.table = (FateTable(self.model, run.traffic, run.duration_s)
                       if self.causal and own and hasattr(self.model, "plan") else None)
         self.stats = self.model.stats if self.table is None else self.table.stats
-        self._held: tuple[deque, deque] = (deque(), deque())  # planned deliveries not yet due, per direction
+        self.relay: CompiledRelay | None = None  # the table's relay, compiled (netem/relay_kernel.py)
         self._shown: dict[str, Any] = {}  # status(): the last delay p50 and drawn power, held when none is new
 
     def end_s(self) -> float:
@@ -127,14 +129,35 @@ class NetemNode(Node):
         ext = EXTERNAL_SENDS.get(getattr(self.rt, "external", "none"))
         if ext is not None:
             self.inputs[ext] = CsvRecorder(self.run_dir / f"netem_in_{ext}{self.tag}.csv", INPUT_COLUMNS[ext])
-        for d, port, expect in ((Direction.M2S, self.rt.netem_master_port, MSG_MASTER_STATE),
-                                (Direction.S2M, self.rt.netem_slave_port, MSG_SLAVE_STATE)):
+        inputs, expects = {}, {Direction.M2S: MSG_MASTER_STATE, Direction.S2M: MSG_SLAVE_STATE}
+        for d, port in ((Direction.M2S, self.rt.netem_master_port), (Direction.S2M, self.rt.netem_slave_port)):
             fds = self.run_spec.sockets  # inherited from the orchestrator: (master side, slave side)
             sock = open_udp(self.rt.host, port, self.rt.rcvbuf_B, fds[d] if fds else None)
             self.ports.append(sock.getsockname()[1])
             self.out[1 - d] = sock
-            self.readers.append((sock, self._reader(d, expect, KernelRxStamps(sock, rx_B))))
+            inputs[d] = sock
+            stamps = KernelRxStamps(sock, rx_B)
+            if self.table is None:
+                self.readers.append((sock, self._reader(d, expects[d], stamps)))
+        if self.table is not None:  # planned fates: the relay is one compiled loop (netem/relay.py)
+            self.relay = CompiledRelay(
+                self.table, size_B=self.traffic.payload_B, rx_B=rx_B, period_s=self.traffic.period_s,
+                inputs=inputs, outputs={d: self.out[d] for d in Direction}, sources=self.addr,
+                dests={d: self._dest[d] for d in Direction}, expect=expects,
+                limits=LIMITS if self.run_spec.limits is None else self.run_spec.limits.table(),
+                notify=self.notify, spin_s=self.spin_s, end_cap_s=self._end_cap_s(), drain_s=DRAIN_S,
+                future_s=FUTURE_TICK_S, offset_ns=stamps.offset_ns, window=self._seq[0].window)
+            self.waiter = self._serve
         self.releases = CsvRecorder(self.run_dir / f"netem_releases{self.tag}.csv", RELEASE_COLUMNS)
+
+    def _end_cap_s(self) -> float:
+        """The latest a netem relaying for senders behind the clock stays up."""
+        return self.duration_s + DRAIN_S + self.rt.grace_s(self.duration_s)
+
+    def _serve(self, until_s: float, wake_fd: int) -> None:
+        hot = self.hot
+        end = self.relay.serve(until_s, wake_fd, self.clock.t0_ns, hot.end_s)  # type: ignore[union-attr]
+        hot.end_s = end  # type: ignore[union-attr]
 
     def _reader(self, direction: Direction, expect: int, stamps: KernelRxStamps):
         """The callback for one socket: one datagram in, checked, offered, and whatever is due out.
@@ -146,23 +169,20 @@ class NetemNode(Node):
         payload_B = self.traffic.payload_B
         unreleased = self._unreleased[direction].append
         counters = self.counters
-        k_received, k_foreign, k_type, k_future, k_seq, k_replay, k_notice, k_sched, k_off = (
+        k_received, k_foreign, k_type, k_future, k_seq, k_replay, k_notice = (
             f"{k}_{label}" for k in ("received", "foreign", "bad_type", "bad_future", "bad_seq", "bad_replay",
-                                     "notices", "bad_schedule", "off_schedule"))
+                                     "notices"))
         recv_one, of_ns, now_s = stamps.recv_one, self.clock.of_ns, self.clock.now_s
         model, causal = self.model, self.causal
         limits = LIMITS if self.run_spec.limits is None else self.run_spec.limits.table()
         window = self._seq[direction]
-        end_cap = self.duration_s + DRAIN_S + self.rt.grace_s(self.duration_s)
+        end_cap = self._end_cap_s()
         fates = getattr(model, "fates", None) if self.notify else None
         delivered = OUTCOMES.index(DELIVERED)
         out, notice_dest = self.out, self._dest[direction]  # out[direction] is bound after this reader
         ns = time.monotonic_ns
         record_in = self.inputs[label].append if label in self.inputs else None
         payload = _PAYLOAD.unpack_from
-        table = self.table
-        planned = table.dirs.get(direction) if table is not None else None
-        held, release, notify = self._held[direction], self._release, self.notify
 
         def notice(seq: int, t_tick: float, t_del: float, dropped: bool) -> None:
             """Tell the receiver the fate of a frame not released just now, so it knows the frame is
@@ -203,16 +223,6 @@ class NetemNode(Node):
             if verdict == SEQ_STALE:  # a sender never repeats a seq: a replay or a duplicate
                 counters[k_replay] = counters.get(k_replay, 0) + 1
                 return
-            if table is not None:
-                if planned is None:  # a direction this run's traffic does not send in
-                    counters[k_sched] = counters.get(k_sched, 0) + 1
-                    return
-                i = seq - planned.base  # >= 0: everything below base is older than the window's newest
-                if i >= planned.n:  # ahead of the plan (a burst after a stall): plan it now
-                    table.plan_to(planned, seq)
-                    if i >= planned.n:  # past the run's last tick
-                        counters[k_sched] = counters.get(k_sched, 0) + 1
-                        return
             counters[k_received] = counters.get(k_received, 0) + 1
             if record_in is not None:  # an external sender: its payload is its only trace
                 a, b = payload(data, PAYLOAD_OFFSET)
@@ -220,23 +230,6 @@ class NetemNode(Node):
             hot = self.hot
             if hot is not None and hot.end_s - now < DRAIN_S:  # senders behind the clock: keep relaying
                 hot.end_s = min(now + DRAIN_S, end_cap)
-            if planned is not None:  # the fate is in the table: the hot path is this lookup
-                arrives = table.count_offered(direction, i)  # type: ignore[union-attr]  # planned: a table
-                t_del = planned.t_deliver[i]
-                t_plan = planned.t_offer[i]
-                if t_tick != t_plan:  # not its seq's tick (no sender of ours): the seq's fate, from its own instant
-                    counters[k_off] = counters.get(k_off, 0) + 1
-                    t_del = t_tick + (t_del - t_plan)  # its planned delay; exactly t_tick for none
-                t_pump = now_s()
-                if arrives:
-                    if not held and t_del <= t_pump:
-                        release(direction, seq, t_tick, t_del, data, of_ns(t_ns), now)
-                    else:
-                        held.append((t_del, seq, t_tick, data, of_ns(t_ns), now))
-                        self.pump(t_pump)
-                if notify and (not arrives or t_del > t_pump):
-                    notice(seq, t_tick, t_del, not arrives)
-                return
             unreleased((seq, of_ns(t_ns), now))
             t_off = t_tick if causal else now
             model.offer(Frame(direction, seq, t_off, payload_B, data), t_off)
@@ -268,12 +261,7 @@ class NetemNode(Node):
                 self.count(f"discarded_while_down_{d.label}", n)
 
     def next_deadline_s(self) -> float | None:
-        if self.table is None:
-            return self.model.next_deadline_s()
-        a, b = self._held
-        if a:
-            return b[0][0] if b and b[0][0] < a[0][0] else a[0][0]
-        return b[0][0] if b else None
+        return self.model.next_deadline_s() if self.relay is None else None  # the relay holds its own
 
     def on_deadline(self) -> None:
         self.pump()
@@ -281,9 +269,6 @@ class NetemNode(Node):
     def pump(self, now: float | None = None) -> None:
         """Send every frame the model has delivered by now."""
         now_s = self.clock.now_s
-        if self.table is not None:
-            self._release_held(now_s() if now is None else now)
-            return
         due = self.model.advance(now_s() if now is None else now)
         if not due:
             return
@@ -297,30 +282,6 @@ class NetemNode(Node):
             if q and q[0][0] == f.seq:
                 _, arrived, read = q.popleft()
             send(d, f.seq, f.t_offer_s, dv.t_s, f.payload, arrived, read)  # type: ignore[arg-type]
-
-    def _release_held(self, now: float) -> None:
-        """The planned deliveries due by ``now``, in delivery-time order (master->slave first at
-        ties, as the models' queues hand them out)."""
-        a, b = self._held
-        release, inf = self._release, float("inf")
-        while True:
-            ta = a[0][0] if a else inf
-            tb = b[0][0] if b else inf
-            if ta <= tb and ta <= now:
-                d, (t_del, seq, t_tick, data, arrived, read) = Direction.M2S, a.popleft()
-            elif tb <= now:
-                d, (t_del, seq, t_tick, data, arrived, read) = Direction.S2M, b.popleft()
-            else:
-                return
-            release(d, seq, t_tick, t_del, data, arrived, read)
-
-    def _release(self, d: Direction, seq: int, t_tick: float, t_del: float, data: bytes, arrived: float,
-                 read: float) -> None:
-        """Send one planned delivery, and count it delivered as a model's queue does."""
-        self._send(d, seq, t_tick, t_del, data, arrived, read)
-        st = self.stats[d]
-        st.delivered += 1
-        st.delay_s.append(t_del - t_tick)
 
     def _send(self, d: Direction, seq: int, t_tick: float, t_due: float, data: bytes, arrived: float,
               read: float) -> None:
@@ -343,6 +304,8 @@ class NetemNode(Node):
         # last lines of a run (after the last flush) do not report "no delay" or "no power".
         shown = self._shown
         out: dict[str, Any] = {}
+        if self.relay is not None:
+            self._collect()
         for d, st in self.stats.items():
             recent = st.delay_s[-500:]
             if recent:
@@ -371,10 +334,27 @@ class NetemNode(Node):
                                    "max": err.hist.max * 1e6 if err.hist.n else None}
         return out
 
+    def _collect(self) -> None:
+        """What the compiled relay did since the last call, in the node's terms: its release
+        records, timing samples, counters and the model's statistics."""
+        rows = self.relay.take_rows()  # type: ignore[union-attr]
+        if len(rows):
+            append = self.releases.append
+            for r in rows[:, :6].tolist():
+                append(tuple(r))
+            t_tick, t_due, read, actual, arrived = rows[:, 2], rows[:, 3], rows[:, 4], rows[:, 5], rows[:, 6]
+            self._release_err.buf.extend((actual - np.maximum(t_due, read)).tolist())
+            zero = t_due <= t_tick  # zero delay: how long the relay held the datagram
+            self._residence.buf.extend((actual - read)[zero].tolist())
+            self._kernel_residence.buf.extend((actual - arrived)[zero].tolist())
+        self.counters.update(self.relay.counters())  # type: ignore[union-attr]
+
     def flush(self) -> None:
         """Keep memory bounded on long runs: fold timing samples into histograms, move the model's
         delay lists into histograms, stream the fate log to disk in chunks, forget arrival stamps
         of frames the channel dropped."""
+        if self.relay is not None:
+            self._collect()
         self.releases.flush()
         for r in self.inputs.values():
             r.flush()
@@ -384,10 +364,9 @@ class NetemNode(Node):
             self._delay[d].add_many(st.delay_s)
             st.delay_s.clear()
         fates = getattr(self.model, "fates", None)
-        if self.table is not None:
-            self.table.keep_ahead({d: w.newest if w.newest >= 0 else None for d, w in zip(Direction, self._seq,
-                                                                                     strict=True)})
-            cols = self.table.take_settled(FATE_CHUNK)
+        if self.relay is not None:
+            self.relay.table.keep_ahead(self.relay.newest())
+            cols = self.relay.table.take_settled(FATE_CHUNK)
             if cols is not None:
                 self._write_fate_part(cols)
         elif fates is not None and len(fates) >= FATE_CHUNK:
@@ -405,7 +384,7 @@ class NetemNode(Node):
     def _count_unread(self) -> None:
         """Count what the senders sent that was still in the sockets when the netem stopped (a
         sender behind the clock): lost outside the channel, and said so (``unread_at_stop_<dir>``)."""
-        for (sock, _), d in zip(self.readers, (Direction.M2S, Direction.S2M), strict=True):
+        for d, sock in ((Direction.M2S, self.out[Direction.S2M]), (Direction.S2M, self.out[Direction.M2S])):
             n = 0
             while True:
                 try:

@@ -11,11 +11,13 @@ import sys
 import pytest
 
 from common import aot
+from netem import relay_kernel
 from netem.models import dcf_core
 from slave import plant
 
-BUILT = [k for k in (dcf_core.KERNELS, plant.KERNELS) if k.module is not None]
-NEED_BUILD = pytest.mark.skipif(len(BUILT) < 2, reason="no ahead-of-time build here (make builds it)")
+ALL = (dcf_core.KERNELS, relay_kernel.KERNELS, plant.KERNELS)
+BUILT = [k for k in ALL if k.module is not None]
+NEED_BUILD = pytest.mark.skipif(len(BUILT) < len(ALL), reason="no ahead-of-time build here (make builds it)")
 
 
 @NEED_BUILD
@@ -34,6 +36,7 @@ def test_a_build_from_another_source_is_not_run(monkeypatch, kernels):
 def test_the_exported_names_are_the_built_functions():
     assert dcf_core.run is dcf_core.KERNELS.module.run
     assert plant.step_sense is plant.KERNELS.module.step_sense
+    assert relay_kernel.relay is relay_kernel.KERNELS.module.relay  # the netem's compiled relay
     from slave import core
 
     assert core.step_sense is plant.KERNELS.module.step_sense  # what the slave core calls per tick
@@ -74,7 +77,7 @@ TIMING = ("load_s", "run_s", "wall_s", "packets_per_wall_s", "kernel", "realtime
     ["sim", "S6", "--duration", "5", "--seed", "2"],
 ])
 def test_aot_and_jit_give_the_same_results(argv):
-    if len(BUILT) < 2:
+    if len(BUILT) < len(ALL):
         pytest.skip("no ahead-of-time build here (make builds it)")
     built, jit = _run(None, argv), _run("jit", argv)
     if "kernel" in built:

@@ -27,6 +27,14 @@ def _netem(tmp_path, master_port: int, orchestrated: bool = False, duration_s: f
 
 
 def _feed(node, sender: socket.socket, datagrams: list[bytes]) -> None:
+    if node.relay is not None:  # planned fates: the compiled relay, served a moment per datagram
+        wake, _other = socket.socketpair()
+        with wake, _other:
+            for d in datagrams:
+                sender.sendto(d, ("127.0.0.1", node.ports[0]))
+                node.relay.serve(node.clock.now_s() + 0.002, wake.fileno(), node.clock.t0_ns, 1e9)
+        node.flush()
+        return
     read = node.readers[0][1]  # the master-facing socket's callback
     for d in datagrams:
         sender.sendto(d, ("127.0.0.1", node.ports[0]))
@@ -166,7 +174,7 @@ def test_the_netem_counts_what_its_senders_left_unread_in_its_sockets_at_its_sto
     rx_m, rx_s, master, slave, stranger = (udp() for _ in range(5))
     try:
         node = object.__new__(NetemNode)  # only what _count_unread reads
-        node.readers = [(rx_m, None), (rx_s, None)]
+        node.out = [rx_s, rx_m]  # out[d] is the socket frames of d leave by: the other side's
         node.addr = {Direction.M2S: master.getsockname(), Direction.S2M: slave.getsockname()}
         node.counters = {}
         for _ in range(3):

@@ -68,6 +68,9 @@ class HotLoop:
         self.on_deadline = on_deadline
         self.sched = sched
         self._readers: dict[int, Callable[[], None]] = {}
+        # An owner that waits on its sockets itself (the netem's compiled relay): called with the
+        # run time to return by and the stop socket's fd, which it must wait on too.
+        self.waiter: Callable[[float, int], None] | None = None
         self._periodic: list[list] = []  # [next_s, period_s, fn]
         self._wake_r, self._wake_w = socket.socketpair()
         self._wake_r.setblocking(False)
@@ -177,6 +180,9 @@ class HotLoop:
             t_wake = end_s if nd is None else min(nd - spin_s, end_s)
             for p in periodic:
                 t_wake = min(t_wake, p[0])
+            if self.waiter is not None:
+                self.waiter(t_wake, wake)
+                continue
             if not sockets:
                 sleep(min(max(t_wake - now, 0.0), SLEEP_CAP_S))
                 continue
@@ -406,7 +412,7 @@ class KernelRxStamps:
             self.stamped = True
         except OSError:
             self.stamped = False
-        self._offset_ns = time.time_ns() - time.monotonic_ns()
+        self.offset_ns = time.time_ns() - time.monotonic_ns()
         self._cmsg = socket.CMSG_SPACE(_TIMESPEC.size)
 
     def recv_one(self) -> tuple[bytes, tuple, int] | None:
@@ -424,7 +430,7 @@ class KernelRxStamps:
         for level, kind, payload in anc:
             if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(payload) >= _TIMESPEC.size:
                 sec, nsec = _TIMESPEC.unpack_from(payload)
-                return sec * 1_000_000_000 + nsec - self._offset_ns
+                return sec * 1_000_000_000 + nsec - self.offset_ns
         return time.monotonic_ns()
 
     def recv_all(self) -> list[tuple[bytes, tuple, int]]:

@@ -85,6 +85,7 @@ class Node:
         self.counters: dict[str, int] = {}
         self.ports: list[int] = []
         self.readers: list[tuple[Any, Any]] = []  # (socket, callback) the hot loop waits on
+        self.waiter: Any = None  # or one that waits on its sockets itself (common.rt.loop.HotLoop.waiter)
         self.loop = asyncio.new_event_loop()  # the shell's: nothing on it is time-critical
         self.clock = RunClock(time.monotonic_ns())
         self.spin_s = self.rt.spin_us * 1e-6
@@ -167,6 +168,7 @@ class Node:
                                  sched_policy(self.role, self.rt.priority))
         for sock, fn in self.readers:
             hot.add_reader(sock, fn)
+        hot.waiter = self.waiter
         # The three flush at different instants: on one vCPU their flushes would otherwise stack up
         # (each ~0.3 ms at 1 kHz) and make the ticks after them late.
         phase = FLUSH_PHASE[self.role]

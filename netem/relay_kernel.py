@@ -1,0 +1,402 @@
+"""The netem's relay of planned fates, compiled: two sockets, the fate table, the receivers' checks.
+
+Where every frame's fate is planned ahead (netem/fate_table.py) the netem's work per datagram is a
+receive, the checks a receiver makes, a table read and a send. In Python that took ~65 us of CPU
+per datagram at 5 kHz, against ~20 us for a bare relay (docs/realtime.md, "Timing targets"); here
+it is one numba function that waits on the sockets itself (ppoll with a nanosecond timeout, a spin
+for the last ``spin_s`` before a held frame's delivery), receives with the kernel's arrival stamp
+(recvmsg, SO_TIMESTAMPNS), checks, looks up, sends (libc through numba's ExternalFunction, bound
+by name, so the ahead-of-time build holds no address of this process), and returns to Python only
+when the hot loop has housekeeping due (``until_s``), on a stop, or when it needs Python: a sender
+past the planned rows (``R_PLAN``), a full ring of held frames (``R_ROOM``) or a full release
+record (``R_ROWS``). The datagram that caused such a return waits in its buffer (``G_PENDING``) and
+is finished by the next call, so nothing is counted twice or lost.
+
+What it does to a datagram is what netem/node.py's reader does for a model without a plan, step for
+step and in the same order, so every refusal is counted under the same name
+(docs/realtime.md, "What a receiver accepts"): the source address, the header and length
+(common/wire.py ``peek_header``), the message type, the times, the payload's finiteness and the
+run's limits (``decode``), a tick too far ahead of the clock, the sequence window with its
+re-synchronisation (``SeqWindow``), the schedule. tests/test_relay_kernel.py holds the checks
+against common/wire.py's on fuzzed datagrams and sequences.
+
+State lives in flat arrays the Python side (netem/relay.py) owns and reads between calls (Drake's
+context): ``st`` the integer state (counters, windows, ring indices), ``ft`` the float state, and
+the buffers. Slot names below; a direction's slots start at ``d * DIR_SLOTS``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from common.aot import Kernels
+
+# --- st: per direction (d * DIR_SLOTS + slot) ---
+# counters, in the order of ``COUNTER_NAMES`` (netem/relay.py names them ``<name>_<direction>``)
+C_RECEIVED, C_FOREIGN, C_TYPE, C_FUTURE, C_SEQ, C_REPLAY, C_NOTICES, C_SCHEDULE, C_OFF, C_SEND_ERR = range(10)
+C_SHORT, C_OVERSIZED, C_MAGIC, C_VERSION, C_TIME, C_NONFINITE, C_RANGE = range(10, 17)
+N_COUNTERS = 17
+COUNTER_NAMES = ("received", "foreign", "bad_type", "bad_future", "bad_seq", "bad_replay", "notices",
+                 "bad_schedule", "off_schedule", "send_errors", "bad_short", "bad_oversized", "bad_magic",
+                 "bad_version", "bad_time", "bad_nonfinite", "bad_range")
+S_OFFERED, S_DELIVERED = 17, 18
+S_LOST = 19  # + outcome index (netem.fates.OUTCOMES; 0 is delivered and stays 0): 19..23
+W_NEWEST, W_CAND, W_CAND_N, W_RESYNCS, W_WINDOW = 24, 25, 26, 27, 28  # common.wire.SeqWindow
+T_BASE, T_N, T_PLANNED, T_DONE, T_LAST = 29, 30, 31, 32, 33  # its planned rows; its newest offered seq
+H_HEAD, H_COUNT = 34, 35  # its ring of held frames
+FD_IN, FD_OUT, EXPECT = 36, 37, 38  # the socket its frames arrive on, the one they leave by; msg type
+DIR_SLOTS = 40
+# --- st: global ---
+G_ROWS = 80  # release records written (rows[:G_ROWS])
+G_PENDING = 81  # 1 + the direction of a datagram waiting in its buffer for a plan or for room; 0 none
+G_P_SEQ = 82
+G_NOTIFY, G_SIZE, G_T0_NS, G_OFFSET_NS, G_SPIN_NS, G_WAKE_FD, G_FAMILY = 83, 84, 85, 86, 87, 88, 89
+ST_LEN = 96
+# --- ft: per direction (d * F_DIR + slot), then global ---
+F_T_NEWEST, F_LIM_A, F_LIM_B = 0, 1, 2
+F_DIR = 4
+F_END, F_END_CAP, F_P_TICK, F_P_ARRIVED, F_P_READ, F_PERIOD, F_DRAIN, F_FUTURE = 8, 9, 10, 11, 12, 13, 14, 15
+FT_LEN = 16
+# --- io: the syscalls' structures (int64 words) ---
+IO_MSG, IO_IOV, IO_TS, IO_TO, IO_POLL = 0, 8, 10, 12, 14  # msghdr (7), iovec (2), now, timeout, 3 pollfd
+IO_LEN = 17
+# --- addr[d, part]: 64-byte byte buffers per direction ---
+A_NAME, A_SRC, A_DEST, A_CTRL = 0, 1, 2, 3  # received sender, expected sender, destination, cmsg
+A_PARTS, A_B = 4, 64
+ROW_COLS = 7  # direction, seq, offered (t_tick), emulated (t_due), read, actual, kernel arrival
+# return codes
+R_UNTIL, R_STOP, R_PLAN, R_ROOM, R_ROWS = 0, 1, 2, 3, 4
+SEQ_NEW, SEQ_STALE, SEQ_JUMP = 0, 1, 2  # as common.wire's
+RESYNC_PACKETS = 4  # common.wire.RESYNC_PACKETS
+HEADER_B, MESSAGE_B = 32, 48  # common.wire: through t_due_s; the message
+MAGIC_0, MAGIC_1, WIRE_VERSION, MSG_NOTICE = 84, 69, 3, 3  # b"TE", common.wire's version and notice type
+SOL_SOCKET, SCM_TIMESTAMPNS, CLOCK_MONOTONIC, POLLIN = 1, 35, 1, 1
+MSG_DONTWAIT = 0x40
+
+_SIG = ("i8(i8[::1], f8[::1], i8[::1], u1[:, ::1], i8[:, ::1], f8[:, ::1], u1[:, :, ::1], i8[:, ::1], "
+        "f8[:, ::1], f8[:, ::1], f8[:, ::1], u1[:, ::1], u1[:, ::1], f8[:, :, ::1], i8[:, ::1], u1[:, :, ::1], "
+        "f8[:, :, ::1], f8[:, ::1], f8)")
+KERNELS = Kernels(__file__, "netem._relay_aot", {
+    "relay": _SIG,
+    "check_datagram": "i8(u1[::1], i8, i8, i8, f8, f8)",
+    "seq_check": "i8(i8[::1], f8[::1], i8, i8, f8)",
+})
+njit = KERNELS.njit()
+
+if KERNELS.module is None:  # the JIT runs, or the build: libc's calls, bound by name
+    from numba import types
+
+    _i32, _ip = types.int32, types.intp
+    _recvmsg: Any = types.ExternalFunction("recvmsg", _ip(_i32, _ip, _i32))
+    _sendto: Any = types.ExternalFunction("sendto", _ip(_i32, _ip, _ip, _i32, _ip, types.uint32))
+    _clock_gettime: Any = types.ExternalFunction("clock_gettime", _i32(_i32, _ip))
+    _ppoll: Any = types.ExternalFunction("ppoll", _i32(_ip, _ip, _ip, _ip))
+
+
+@njit(cache=True, inline="always")
+def _now_ns(io):
+    _clock_gettime(CLOCK_MONOTONIC, io.ctypes.data + IO_TS * 8)
+    return io[IO_TS] * 1_000_000_000 + io[IO_TS + 1]
+
+
+@njit(cache=True, inline="always")
+def _run_s(st, t_ns):
+    return (t_ns - st[G_T0_NS]) * 1e-9  # common.clock.RunClock, the same two operations
+
+
+@njit(cache=True)
+def check_datagram(buf, n, size_B, expect, lim_a, lim_b):
+    """0 for a datagram a receiver takes, else the counter slot of its refusal, in common/wire.py's
+    order: ``peek_header`` (length, magic, version, type, a notice's length, a state's length,
+    times), the type the netem expects, then ``decode``'s payload checks."""
+    if n < HEADER_B:
+        return C_SHORT
+    if n > size_B:
+        return C_OVERSIZED
+    if buf[0] != MAGIC_0 or buf[1] != MAGIC_1:
+        return C_MAGIC
+    if buf[2] != WIRE_VERSION:
+        return C_VERSION
+    mtype = buf[3]
+    if mtype < 1 or mtype > 3:
+        return C_TYPE
+    if mtype == MSG_NOTICE:
+        if n < MESSAGE_B:
+            return C_SHORT
+    elif n != size_B:
+        return C_SHORT if n < size_B else C_OVERSIZED
+    w = buf[:HEADER_B].view(np.float64)
+    t_tick, t_due = w[2], w[3]
+    if not (math.isfinite(t_tick) and math.isfinite(t_due)) or t_due < t_tick:
+        return C_TIME
+    if mtype != expect:
+        return C_TYPE
+    p = buf[HEADER_B:MESSAGE_B].view(np.float64)
+    a, b = p[0], p[1]
+    if not (math.isfinite(a) and math.isfinite(b)):
+        return C_NONFINITE
+    if abs(a) > lim_a or abs(b) > lim_b:
+        return C_RANGE
+    return 0
+
+
+@njit(cache=True)
+def seq_check(st, ft, d, seq, now_s):
+    """common.wire.SeqWindow.check for direction ``d``'s window, held in ``st``/``ft``."""
+    o, f = d * DIR_SLOTS, d * F_DIR
+    window = st[o + W_WINDOW]
+    dd = seq - st[o + W_NEWEST]
+    if dd <= 0:
+        return SEQ_STALE
+    if dd > window:
+        elapsed = now_s - ft[f + F_T_NEWEST]
+        allowance = window + (int(elapsed / ft[F_PERIOD]) if elapsed > 0 else 0)
+        if dd > allowance:
+            c, cn = st[o + W_CAND], st[o + W_CAND_N]
+            cn = cn + 1 if cn and c < seq <= c + window else 1
+            st[o + W_CAND], st[o + W_CAND_N] = seq, cn
+            if cn < RESYNC_PACKETS:
+                return SEQ_JUMP
+            st[o + W_RESYNCS] += 1
+    st[o + W_NEWEST] = seq
+    ft[f + F_T_NEWEST] = now_s
+    st[o + W_CAND_N] = 0
+    return SEQ_NEW
+
+
+@njit(cache=True, inline="always")
+def _send(st, fd, ptr, n, addr, d):
+    return _sendto(fd, ptr, n, 0, addr[d, A_DEST].ctypes.data, 28 if st[G_FAMILY] == 6 else 16)
+
+
+@njit(cache=True)
+def _release(st, io, addr, rows, d, seq, t_tick, t_due, buf, words, arrived, read):
+    """Send one delivered frame stamped with its emulated delivery, and record the release."""
+    o = d * DIR_SLOTS
+    words[3] = t_due  # t_due_s, bytes 24-31 (common.wire.with_due)
+    if _send(st, st[o + FD_OUT], buf.ctypes.data, st[G_SIZE], addr, d) < 0:
+        st[o + C_SEND_ERR] += 1  # the far side not up (ICMP) or a full buffer: the run goes on
+    actual = _run_s(st, _now_ns(io))
+    k = st[G_ROWS]
+    r = rows[k]
+    r[0], r[1], r[2], r[3], r[4], r[5], r[6] = d, seq, t_tick, t_due, read, actual, arrived
+    st[G_ROWS] = k + 1
+    st[o + S_DELIVERED] += 1
+
+
+@njit(cache=True)
+def _notice(st, io, addr, ni, nf, d, seq, t_tick, t_del, dropped):
+    """A fate notice to direction ``d``'s receiver (common.wire.encode_notice): 48 bytes."""
+    o = d * DIR_SLOTS
+    w, x = ni[d], nf[d]
+    w[0] = MAGIC_0 | (MAGIC_1 << 8) | (WIRE_VERSION << 16) | (MSG_NOTICE << 24) | ((seq & 0xFFFFFFFF) << 32)
+    w[1] = _now_ns(io)
+    x[2] = t_tick
+    x[3] = t_tick if dropped else t_del
+    x[4] = 1.0 if dropped else 0.0
+    x[5] = 0.0
+    if _sendto(st[o + FD_OUT], w.ctypes.data, MESSAGE_B, 0, addr[d, A_DEST].ctypes.data,
+               28 if st[G_FAMILY] == 6 else 16) < 0:
+        st[o + C_SEND_ERR] += 1
+    st[o + C_NOTICES] += 1
+
+
+@njit(cache=True)
+def _pump(st, io, addr, rows, hf, hs, hd, hdf, now):
+    """Release every held frame due by ``now``, in delivery order (master->slave first at ties, as
+    the models' queues hand them out). R_ROWS when the release record is full."""
+    cap = hs.shape[1]
+    while True:
+        ta = hf[0, st[H_HEAD], 0] if st[H_COUNT] else np.inf
+        tb = hf[1, st[DIR_SLOTS + H_HEAD], 0] if st[DIR_SLOTS + H_COUNT] else np.inf
+        if ta <= tb and ta <= now:
+            d = 0
+        elif tb <= now:
+            d = 1
+        else:
+            return R_UNTIL
+        if st[G_ROWS] >= rows.shape[0]:
+            return R_ROWS
+        o = d * DIR_SLOTS
+        h = st[o + H_HEAD]
+        st[o + H_HEAD] = (h + 1) % cap
+        st[o + H_COUNT] -= 1
+        f = hf[d, h]
+        _release(st, io, addr, rows, d, hs[d, h], f[1], f[0], hd[d, h], hdf[d, h], f[2], f[3])
+
+
+@njit(cache=True)
+def _place(st, ft, io, rx, rxf, addr, ni, nf, to, td, oc, of, hf, hs, hd, hdf, rows, d, seq):
+    """A checked datagram of direction ``d`` in its buffer: its planned fate, then release, hold
+    or drop (netem/node.py's reader, the table's branch). R_PLAN / R_ROOM leave it pending."""
+    o, g = d * DIR_SLOTS, G_PENDING
+    i = seq - st[o + T_BASE]  # >= 0: everything below base is older than the window's newest
+    if i >= st[o + T_N]:
+        if not st[o + T_DONE]:
+            st[g], st[G_P_SEQ] = d + 1, seq  # ahead of the plan (a burst after a stall): plan it now
+            return R_PLAN
+        st[o + C_SCHEDULE] += 1  # past the run's last tick
+        return R_UNTIL
+    t_tick, arrived, read = ft[F_P_TICK], ft[F_P_ARRIVED], ft[F_P_READ]
+    outcome = oc[d, i]
+    cap = hs.shape[1]
+    if outcome == 0 and st[o + H_COUNT] >= cap:
+        st[g], st[G_P_SEQ] = d + 1, seq
+        return R_ROOM
+    if st[G_ROWS] >= rows.shape[0]:
+        st[g], st[G_P_SEQ] = d + 1, seq
+        return R_ROWS
+    st[o + C_RECEIVED] += 1
+    if ft[F_END] - read < ft[F_DRAIN]:  # senders behind the clock: keep relaying
+        ft[F_END] = min(read + ft[F_DRAIN], ft[F_END_CAP])
+    of[d, i] = 1
+    st[o + S_OFFERED] += 1
+    st[o + T_LAST] = seq
+    arrives = outcome == 0
+    if not arrives:
+        st[o + S_LOST + outcome] += 1
+    t_del, t_plan = td[d, i], to[d, i]
+    if t_tick != t_plan:  # not its seq's tick (no sender of ours): the seq's fate, from its own instant
+        st[o + C_OFF] += 1
+        t_del = t_tick + (t_del - t_plan)  # its planned delay; exactly t_tick for none
+    t_pump = _run_s(st, _now_ns(io))
+    r = R_UNTIL
+    if arrives:
+        if st[o + H_COUNT] == 0 and t_del <= t_pump:
+            _release(st, io, addr, rows, d, seq, t_tick, t_del, rx[d], rxf[d], arrived, read)
+        else:
+            h = (st[o + H_HEAD] + st[o + H_COUNT]) % cap
+            st[o + H_COUNT] += 1
+            f = hf[d, h]
+            f[0], f[1], f[2], f[3] = t_del, t_tick, arrived, read
+            hs[d, h] = seq
+            hd[d, h, :st[G_SIZE]] = rx[d, :st[G_SIZE]]
+            r = _pump(st, io, addr, rows, hf, hs, hd, hdf, t_pump)
+    if st[G_NOTIFY] and (not arrives or t_del > t_pump):
+        _notice(st, io, addr, ni, nf, d, seq, t_tick, t_del, not arrives)
+    return r
+
+
+@njit(cache=True)
+def _from_sender(st, addr, d):
+    """The received sender's address is the one direction ``d`` takes frames from."""
+    a, b = addr[d, A_NAME], addr[d, A_SRC]
+    for j in range(4):  # family and port
+        if a[j] != b[j]:
+            return False
+    lo, hi = (8, 24) if st[G_FAMILY] == 6 else (4, 8)
+    for j in range(lo, hi):  # noqa: SIM110 -- numba compiles no generator inside all()
+        if a[j] != b[j]:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _receive(st, io, rx, addr, d):
+    """One datagram from direction ``d``'s socket: (length, kernel arrival ns), length -1 if none.
+    One retry: an ICMP error queued on the socket fails one call (the Python reader skips it too)."""
+    o = d * DIR_SLOTS
+    m = IO_MSG
+    for _ in range(2):
+        io[m] = addr[d, A_NAME].ctypes.data
+        io[m + 1] = A_B  # msg_namelen (the word's upper half is padding)
+        io[m + 2] = io.ctypes.data + IO_IOV * 8
+        io[m + 3] = 1
+        io[m + 4] = addr[d, A_CTRL].ctypes.data
+        io[m + 5] = A_B
+        io[m + 6] = 0
+        io[IO_IOV] = rx[d].ctypes.data
+        io[IO_IOV + 1] = rx.shape[1]
+        n = _recvmsg(st[o + FD_IN], io.ctypes.data + m * 8, MSG_DONTWAIT)
+        if n >= 0:
+            c = addr[d, A_CTRL].view(np.int64)  # cmsghdr: len, level | type << 32, then a timespec
+            if io[m + 5] >= 32 and c[0] >= 32 and c[1] == SOL_SOCKET | (SCM_TIMESTAMPNS << 32):
+                return n, c[2] * 1_000_000_000 + c[3] - st[G_OFFSET_NS]
+            return n, _now_ns(io)
+    return -1, 0
+
+
+@njit(cache=True)
+def _read(st, ft, io, rx, rxi, rxf, addr, ni, nf, to, td, oc, of, hf, hs, hd, hdf, rows, d):
+    """Read, check and place one datagram of direction ``d`` (one per readiness)."""
+    o, f = d * DIR_SLOTS, d * F_DIR
+    n, t_ns = _receive(st, io, rx, addr, d)
+    if n < 0:
+        return R_UNTIL
+    now = _run_s(st, _now_ns(io))  # model time must not run backwards across the two sockets
+    if not _from_sender(st, addr, d):
+        st[o + C_FOREIGN] += 1
+        return R_UNTIL
+    kind = check_datagram(rx[d], n, st[G_SIZE], st[o + EXPECT], ft[f + F_LIM_A], ft[f + F_LIM_B])
+    if kind:
+        st[o + kind] += 1
+        return R_UNTIL
+    seq = (rxi[d, 0] >> 32) & 0xFFFFFFFF
+    t_tick = rxf[d, 2]
+    if t_tick > now + ft[F_FUTURE]:  # would hold the direction's FIFO back for ever
+        st[o + C_FUTURE] += 1
+        return R_UNTIL
+    v = seq_check(st, ft, d, seq, now)
+    if v == SEQ_JUMP:
+        st[o + C_SEQ] += 1
+        return R_UNTIL
+    if v == SEQ_STALE:  # a sender never repeats a seq: a replay or a duplicate
+        st[o + C_REPLAY] += 1
+        return R_UNTIL
+    if not st[o + T_PLANNED]:  # a direction this run's traffic does not send in
+        st[o + C_SCHEDULE] += 1
+        return R_UNTIL
+    ft[F_P_TICK], ft[F_P_ARRIVED], ft[F_P_READ] = t_tick, _run_s(st, t_ns), now
+    return _place(st, ft, io, rx, rxf, addr, ni, nf, to, td, oc, of, hf, hs, hd, hdf, rows, d, seq)
+
+
+@njit(cache=True)
+def relay(st, ft, io, rx, rxi, rxf, addr, ni, nf, to, td, oc, of, hf, hs, hd, hdf, rows, until_s):
+    """Serve both sockets and release held frames until run time ``until_s``; a return code."""
+    if st[G_PENDING]:
+        d = st[G_PENDING] - 1
+        st[G_PENDING] = 0
+        r = _place(st, ft, io, rx, rxf, addr, ni, nf, to, td, oc, of, hf, hs, hd, hdf, rows, d, st[G_P_SEQ])
+        if r != R_UNTIL:
+            return r
+    p = IO_POLL
+    spin = st[G_SPIN_NS] * 1e-9
+    while True:
+        now = _run_s(st, _now_ns(io))
+        r = _pump(st, io, addr, rows, hf, hs, hd, hdf, now)
+        if r != R_UNTIL:
+            return r
+        if now >= until_s:
+            return R_UNTIL
+        if st[G_ROWS] >= rows.shape[0]:
+            return R_ROWS
+        t_held = np.inf
+        if st[H_COUNT]:
+            t_held = hf[0, st[H_HEAD], 0]
+        if st[DIR_SLOTS + H_COUNT]:
+            t_held = min(t_held, hf[1, st[DIR_SLOTS + H_HEAD], 0])
+        if t_held - spin <= now:  # the last stretch before a release is spun, sockets unread
+            target = st[G_T0_NS] + int(t_held * 1e9)
+            while _now_ns(io) < target:
+                pass
+            continue
+        wait_ns = int((min(until_s, t_held - spin) - now) * 1e9)
+        io[IO_TO], io[IO_TO + 1] = wait_ns // 1_000_000_000, wait_ns % 1_000_000_000
+        io[p] = st[FD_IN] | (POLLIN << 32)
+        io[p + 1] = st[DIR_SLOTS + FD_IN] | (POLLIN << 32)
+        io[p + 2] = st[G_WAKE_FD] | (POLLIN << 32)
+        if _ppoll(io.ctypes.data + p * 8, 3, io.ctypes.data + IO_TO * 8, 0) <= 0:
+            continue  # the timeout, or a signal
+        if (io[p + 2] >> 48) & 0xFFFF:
+            return R_STOP
+        for d in range(2):
+            if (io[p + d] >> 48) & 0xFFFF:
+                r = _read(st, ft, io, rx, rxi, rxf, addr, ni, nf, to, td, oc, of, hf, hs, hd, hdf, rows, d)
+                if r != R_UNTIL:
+                    return r
+
+
+KERNELS.rebind(globals())  # the exported kernels are the built ones, when there is a current build
