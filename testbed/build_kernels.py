@@ -2,9 +2,10 @@
 
 ``make`` runs this after installing and whenever a kernel's source changes (common/aot.py says
 why): the ``dcf`` channel's event loop (netem/models/dcf_core.py), the netem's relay of planned
-fates (netem/relay_kernel.py) and the hydraulic plant (slave/plant.py). Without numba's AOT compiler or a C compiler it says so in one line and exits
-0: the JIT then runs, slower to start and otherwise the same. Any other failure is a bug and exits
-non-zero, so that ``make`` stops on it.
+fates (netem/relay_kernel.py) and the hydraulic plant (slave/plant.py). Without numba's AOT
+compiler or a C compiler it says so in one line and exits 0: the JIT then runs, slower to start
+and otherwise the same. Any other failure is a bug and exits non-zero, so that ``make`` stops on
+it.
 """
 
 from __future__ import annotations
