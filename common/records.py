@@ -1,20 +1,24 @@
 """Traces on disk, CSV with units in the column names (t_s, xm_m, fs_N, ...).
 
-`CsvRecorder` writes them as the run goes: rows formatted as they come and flushed to CSV every few hundred ms.
+`CsvRecorder` writes them as the run goes: rows formatted a few at a time and flushed to CSV every
+few hundred ms.
 
 A run that is killed loses at most one flush interval, and every flushed file is valid CSV (rows
 are written whole, then flushed), so a SIGTERM'd run's traces stay parseable.
 
-Each row is formatted when it is appended (~1-3 us) rather than in a batch at the flush: a
-real-time process then never stops for the milliseconds half a second of 5 kHz rows takes to
-format. (Handing the batch to another thread instead was measured and is worse: that thread holds
-the GIL while it formats, and on one vCPU under SCHED_FIFO the hot thread then waits behind it --
+Rows are formatted ``CsvRecorder.BATCH`` (16) at a time, one format call for the batch, rather
+than one by one as they come (~1-3 us each, ~3x that right after a wake-up) or all of a flush at
+once: a real-time process then never stops for the milliseconds a flush's worth of 5 kHz rows
+takes to format (a dozen ticks a period late each time, measured), and pays about half per row.
+(Handing the batches to another thread instead was measured and is worse: that thread holds the
+GIL while it formats, and on one vCPU under SCHED_FIFO the hot thread then waits behind it --
 one-way latency p90 went from 50 us to ~1 ms.)
 """
 
 from __future__ import annotations
 
 import csv
+import itertools
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -26,24 +30,46 @@ from common.errors import InputFileError
 
 
 class CsvRecorder:
+    """A CSV trace written as the run goes: rows appended on the hot path, formatted a batch at a
+    time (``BATCH`` rows, one format call: about half of what one row at a time costs right after
+    a wake-up, docs/realtime.md), written at each ``flush``; so a killed run keeps every row up to
+    its last flush, and the file always parses."""
+
+    BATCH = 16
+
     def __init__(self, path: Path, columns: tuple[str, ...], fmt: str = "%.9g", row_fmt: str | None = None) -> None:
         """``fmt`` formats every column; ``row_fmt`` (a whole line, e.g. with a ``%s`` column) overrides it."""
         self.path = path
         self.columns = columns
         self._fmt = row_fmt if row_fmt is not None else ",".join([fmt] * len(columns)) + "\n"
-        self._lines: list[str] = []
+        self._rows: list[tuple] = []  # appended, not yet formatted
+        self._lines: list[str] = []  # formatted, not yet written
         self._fh = path.open("w", buffering=1 << 16)
         self._fh.write(",".join(columns) + "\n")
         self._fh.flush()
-        self.rows_written = 0
 
     def append(self, row: tuple) -> None:
-        self._lines.append(self._fmt % row)
+        rows = self._rows
+        rows.append(row)
+        if len(rows) >= self.BATCH:
+            self._format()
+
+    def append_rows(self, rows: np.ndarray) -> None:
+        """Many numeric rows at once (one per line of ``rows``), formatted at once."""
+        self._format()
+        if len(rows):
+            self._lines.append((self._fmt * len(rows)) % tuple(rows.ravel().tolist()))
+
+    def _format(self) -> None:
+        rows = self._rows
+        if rows:
+            self._lines.append((self._fmt * len(rows)) % tuple(itertools.chain.from_iterable(rows)))
+            rows.clear()
 
     def flush(self) -> None:
+        self._format()
         if self._lines:
             self._fh.write("".join(self._lines))
-            self.rows_written += len(self._lines)
             self._lines.clear()
         self._fh.flush()
 

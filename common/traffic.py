@@ -42,11 +42,14 @@ DRAIN_S = 0.25
 SIMULTANEOUS_S = 1e-12
 
 
-def tick_times(t0_s: float, period_s: float, t_end_s: float, k0: int = 0) -> np.ndarray:
+def tick_times(t0_s: float, period_s: float, t_end_s: float, k0: int = 0, n_max: int | None = None) -> np.ndarray:
     """A core's tick instants ``t0 + k * period`` from tick ``k0`` on, before ``t_end_s`` (less
     `SIMULTANEOUS_S`: k * period a rounding error short of the end is not a tick), computed with
-    the cores' own float expression (master/core.py, slave/core.py), so they are the same floats."""
+    the cores' own float expression (master/core.py, slave/core.py), so they are the same floats;
+    at most ``n_max`` of them (the netem plans a chunk at a time: not the rest of the run each time)."""
     n = max(0, math.ceil((t_end_s - t0_s) / period_s) - k0 + 1)
+    if n_max is not None:
+        n = min(n, n_max)
     t = t0_s + np.arange(k0, k0 + n) * period_s
     return t[t < t_end_s - SIMULTANEOUS_S]
 

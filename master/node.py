@@ -16,7 +16,7 @@ from common.messages import MasterState, SlaveState
 from common.rng import stream
 from common.rt.node import NodeRun
 from common.rt.periodic import PeriodicNode
-from common.wire import MSG_SLAVE_STATE, encode_master
+from common.wire import MSG_SLAVE_STATE
 from master.core import MASTER_TRACE_COLUMNS, MasterCore
 from master.device import MasterParams
 from master.operator import OperatorParams, Spring, make_source
@@ -109,8 +109,11 @@ class MasterNode(PeriodicNode):
             out["bridge"] = self.bridge.source.stats()
         return out
 
-    def encode(self, msg: MasterState, t_ns: int) -> bytes:
-        return encode_master(msg, t_ns, self.size_B)
+    def payload(self, msg: MasterState) -> tuple[float, float]:
+        return msg.xm_m, msg.vm_m_per_s
+
+    def message(self, seq: int, t_s: float, a: float, b: float) -> SlaveState:
+        return SlaveState(seq, t_s, a, b)
 
     def deliver(self, msg: SlaveState, now_s: float) -> bool:
         return self.core.on_slave_state(msg, now_s)

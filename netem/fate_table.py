@@ -29,7 +29,11 @@ from netem.fates import DELIVERED, OUTCOMES
 from netem.link import ChannelModel, Direction, DirectionStats
 from netem.trace import concat_columns, take_rows
 
-PLAN_CHUNK_S = 0.5  # planned per direction at a time (2.5 ms of numpy at 5 kHz, in a flush)
+# Planned per direction at a time, one chunk per direction every PLAN_CHUNK_S in a run (the netem's
+# own housekeeping: ~0.3 ms a call at 5 kHz). Half a second at a time took 1.4 ms of a SCHED_FIFO
+# netem, and the master and the slave it shares a vCPU with then ran 5-50 ms behind (measured).
+PLAN_CHUNK_S = 0.1
+PLAN_BULK_S = 0.5  # the chunk when it plans all it takes at once (at set-up, a sender far ahead)
 PLAN_AHEAD_S = 1.5  # kept planned ahead of a sender's newest frame: more than flush_s, so the hot
 # path plans only for a sender that jumped ahead (a burst after a stall); a frame beyond it is planned then
 _LABEL = {d.label: d for d in Direction}
@@ -63,7 +67,7 @@ class PlannedDirection:
 class FateTable:
     """The fates of a run's frames, planned ahead of the senders (see the module docstring).
 
-    The hot path (netem/relay_kernel.py) reads, per direction row and column ``seq - base``:
+    The hot path (common/rt/kernels.py) reads, per direction row and column ``seq - base``:
     ``t_offer`` (the tick the frame was planned at), ``t_deliver`` (NaN: lost), ``outcome``
     (netem.fates.OUTCOMES) and ``rx_dBm`` (the frame's last attempt's received power; NaN: no
     radio), and marks ``offered``. Flat numpy arrays, two rows, grown as a plan needs and shifted
@@ -83,7 +87,10 @@ class FateTable:
             _LABEL[lbl]: PlannedDirection(self, _LABEL[lbl], traffic.t0_s(lbl), traffic.period_s, duration_s)
             for lbl in traffic.sending}
         self.stats = {d: DirectionStats() for d in Direction}  # of the frames offered, as a model counts them
-        self._settled: list[dict[str, np.ndarray]] = []  # fate records of offered frames, not yet taken
+        # settled chunks not yet taken, each with which of its frames were offered; the records are
+        # cut out when taken (every FATE_CHUNK records: one cut, not one per chunk at each flush)
+        self._settled: list[tuple[dict[str, np.ndarray], np.ndarray]] = []
+        self._settled_n = 0  # offered frames among them
         self.last_rx_dBm: float | None = None
         for p in self.dirs.values():
             self.plan_to(p, p.end + int(PLAN_AHEAD_S / p.period_s))
@@ -103,12 +110,16 @@ class FateTable:
         self.t_offer, self.t_deliver, self.rx_dBm, self.outcome, self.offered = (
             t_offer, t_deliver, rx_dBm, outcome, offered)
 
-    def plan_to(self, p: PlannedDirection, seq: int) -> None:
-        """Plan direction ``p`` in chunks until ``seq`` is planned (or the run's ticks end)."""
-        chunk = max(1, int(round(PLAN_CHUNK_S / p.period_s)))
+    def plan_to(self, p: PlannedDirection, seq: int, max_chunks: int | None = None) -> None:
+        """Plan direction ``p`` in chunks until ``seq`` is planned (or the run's ticks end), at
+        most ``max_chunks`` of ``PLAN_CHUNK_S`` (None: as many as it takes, of ``PLAN_BULK_S``;
+        a frame's fate does not depend on the chunk it was planned in)."""
+        chunk = max(1, int(round((PLAN_BULK_S if max_chunks is None else PLAN_CHUNK_S) / p.period_s)))
         r = p.row
-        while not p.done and p.end <= seq:
-            t = tick_times(p.t0_s, p.period_s, p.duration_s, p.end)[:chunk]
+        left = -1 if max_chunks is None else max_chunks
+        while not p.done and p.end <= seq and left != 0:
+            left -= 1
+            t = tick_times(p.t0_s, p.period_s, p.duration_s, p.end, chunk)
             if len(t) < chunk:
                 p.done = True
             if not len(t):
@@ -146,27 +157,29 @@ class FateTable:
             return False
         return True
 
-    def keep_ahead(self, newest: dict[Direction, int | None]) -> None:
-        """At a flush: settle each direction's rows up to its newest accepted sequence number
-        (``newest[d]``; None: none yet) and keep it planned ``PLAN_AHEAD_S`` past that."""
+    def keep_ahead(self, newest: dict[Direction, int | None], max_chunks: int | None = None) -> None:
+        """Settle each direction's rows up to its newest accepted sequence number (``newest[d]``;
+        None: none yet) and keep it planned ``PLAN_AHEAD_S`` past that, planning at most
+        ``max_chunks`` chunks a direction (None: all it takes; 0: settle only)."""
         for d, p in self.dirs.items():
             k = newest.get(d)
             if k is None:
                 continue
             self._settle(p, k + 1)
-            self.plan_to(p, k + int(PLAN_AHEAD_S / p.period_s))
+            self.plan_to(p, k + int(PLAN_AHEAD_S / p.period_s), max_chunks)
 
     def _settle(self, p: PlannedDirection, upto: int) -> None:
         """Move whole chunks below sequence number ``upto`` out of ``p``: their offered frames'
         fate records to `take_settled`, the rest forgotten."""
-        while p.chunks:
-            cols = p.chunks[0]
-            m = len(cols["seq"])
-            if p.base + m > upto:
-                return
-            r = p.row
-            self._settled.append(take_rows(cols, np.flatnonzero(self.offered[r, :m])))
-            p.chunks.pop(0)
+        r, m = p.row, 0
+        while p.chunks and p.base + m + len(p.chunks[0]["seq"]) <= upto:
+            cols = p.chunks.pop(0)
+            k = len(cols["seq"])
+            offered = self.offered[r, m:m + k].astype(bool)
+            self._settled.append((cols, offered))
+            self._settled_n += int(np.count_nonzero(offered))
+            m += k
+        if m:
             for a in (self.t_offer, self.t_deliver, self.rx_dBm, self.outcome, self.offered):
                 a[r, :p.n - m] = a[r, m:p.n]  # numpy copies overlapping slices safely
             p.base += m
@@ -174,11 +187,13 @@ class FateTable:
 
     def take_settled(self, at_least: int = 0) -> dict[str, np.ndarray] | None:
         """The settled fate records (every row once), if there are ``at_least`` of them."""
-        if not self._settled or sum(len(c["seq"]) for c in self._settled) < at_least:
+        if not self._settled or self._settled_n < at_least:
             return None
-        out = concat_columns(self._settled)
+        cols = concat_columns([c for c, _ in self._settled])
+        offered = np.concatenate([o for _, o in self._settled])
         self._settled.clear()
-        return out
+        self._settled_n = 0
+        return take_rows(cols, np.flatnonzero(offered))
 
     def take_all(self) -> dict[str, np.ndarray] | None:
         """At the end: every offered frame's fate record not yet taken."""

@@ -18,7 +18,7 @@ The model decides fates exactly as in the twin: per-direction generators drawn i
 (docs/realtime.md says when the two can differ). For the per-packet models the netem does not even
 offer frame by frame: it plans their fates ahead with the model's own `plan`, as the twin does, and
 relays each datagram by a table read (netem/fate_table.py), so frame k has the twin's fate whatever
-reached the netem; that relay, checks included, is one compiled loop (netem/relay_kernel.py,
+reached the netem; that relay, checks included, is one compiled loop (common/rt/kernels.py,
 netem/relay.py) and the reader below serves only the models offered frame by frame.
 """
 
@@ -55,7 +55,7 @@ from common.wire import (
 )
 from netem.channel_sim import build_model, causal
 from netem.config import ChannelConfig
-from netem.fate_table import FateTable
+from netem.fate_table import PLAN_CHUNK_S, FateTable
 from netem.fates import DELIVERED, OUTCOMES
 from netem.link import Direction, Frame
 from netem.relay import CompiledRelay
@@ -110,7 +110,7 @@ class NetemNode(Node):
         self.table = (FateTable(self.model, run.traffic, run.duration_s)
                       if self.causal and own and hasattr(self.model, "plan") else None)
         self.stats = self.model.stats if self.table is None else self.table.stats
-        self.relay: CompiledRelay | None = None  # the table's relay, compiled (netem/relay_kernel.py)
+        self.relay: CompiledRelay | None = None  # the table's relay, compiled (common/rt/kernels.py)
         self._shown: dict[str, Any] = {}  # status(): the last delay p50 and drawn power, held when none is new
 
     def end_s(self) -> float:
@@ -153,6 +153,17 @@ class NetemNode(Node):
     def _end_cap_s(self) -> float:
         """The latest a netem relaying for senders behind the clock stays up."""
         return self.duration_s + DRAIN_S + self.rt.grace_s(self.duration_s)
+
+    def hot_made(self, hot: Any) -> None:
+        if self.relay is not None:
+            # The plan kept ahead of the senders a chunk at a time, apart from the flush: this thread
+            # is SCHED_FIFO on the vCPU the master and the slave share, and holds the frames due
+            # while it plans. Not more often: each return from the compiled relay to Python cost
+            # the netem ~8 us per datagram at 5 kHz with one every 5 ms, and the run its real time.
+            hot.every(PLAN_CHUNK_S, self._plan_ahead)
+
+    def _plan_ahead(self) -> None:
+        self.relay.table.keep_ahead(self.relay.newest(), max_chunks=1)  # type: ignore[union-attr]
 
     def _serve(self, until_s: float, wake_fd: int) -> None:
         hot = self.hot
@@ -337,17 +348,21 @@ class NetemNode(Node):
     def _collect(self) -> None:
         """What the compiled relay did since the last call, in the node's terms: its release
         records, timing samples, counters and the model's statistics."""
+        self._take_releases()
+        self.relay.sync_stats()  # type: ignore[union-attr]
+        self.counters.update(self.relay.counters())  # type: ignore[union-attr]
+
+    def _take_releases(self) -> None:
+        """The compiled relay's release records since the last call, into netem_releases.csv
+        (formatted) and the timing samples."""
         rows = self.relay.take_rows()  # type: ignore[union-attr]
         if len(rows):
-            append = self.releases.append
-            for r in rows[:, :6].tolist():
-                append(tuple(r))
+            self.releases.append_rows(rows[:, :6])
             t_tick, t_due, read, actual, arrived = rows[:, 2], rows[:, 3], rows[:, 4], rows[:, 5], rows[:, 6]
             self._release_err.buf.extend((actual - np.maximum(t_due, read)).tolist())
             zero = t_due <= t_tick  # zero delay: how long the relay held the datagram
             self._residence.buf.extend((actual - read)[zero].tolist())
             self._kernel_residence.buf.extend((actual - arrived)[zero].tolist())
-        self.counters.update(self.relay.counters())  # type: ignore[union-attr]
 
     def flush(self) -> None:
         """Keep memory bounded on long runs: fold timing samples into histograms, move the model's
@@ -365,7 +380,7 @@ class NetemNode(Node):
             st.delay_s.clear()
         fates = getattr(self.model, "fates", None)
         if self.relay is not None:
-            self.relay.table.keep_ahead(self.relay.newest())
+            self.relay.table.keep_ahead(self.relay.newest(), max_chunks=0)  # planned by _plan_ahead
             cols = self.relay.table.take_settled(FATE_CHUNK)
             if cols is not None:
                 self._write_fate_part(cols)

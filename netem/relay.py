@@ -1,4 +1,4 @@
-"""The netem's compiled relay (netem/relay_kernel.py) from the node's side: the arrays it works in,
+"""The netem's compiled relay (common/rt/kernels.py) from the node's side: the arrays it works in,
 set up from the run, the calls that keep it going, and what its arrays say in the node's terms
 (counters by name, the model's per-direction statistics, release records)."""
 
@@ -6,30 +6,18 @@ from __future__ import annotations
 
 import math
 import socket
-import struct
 from collections.abc import Mapping
 
 import numpy as np
 
-from netem import relay_kernel as rk
+from common.rt import kernels as rk
+from common.rt.tick import sockaddr, words8
 from netem.fate_table import FateTable
 from netem.fates import OUTCOMES
 from netem.link import Direction
 
 ROWS = 1 << 14  # release records kept between two flushes (0.1 s at 5 kHz each way is 1 000)
 HELD = 64  # held frames per direction to start with; doubled whenever a ring fills
-
-
-def sockaddr(host: str, port: int) -> bytes:
-    """The C ``sockaddr_in`` / ``sockaddr_in6`` of a numeric address, as the kernel writes it."""
-    if ":" in host:
-        return (struct.pack("<H", socket.AF_INET6) + struct.pack(">H", port) + bytes(4)
-                + socket.inet_pton(socket.AF_INET6, host) + bytes(4))
-    return struct.pack("<H", socket.AF_INET) + struct.pack(">H", port) + socket.inet_aton(host) + bytes(8)
-
-
-def _words(n_B: int) -> int:
-    return -(-n_B // 8) * 8  # a byte width that 8-byte views of the buffer can cover
 
 
 class CompiledRelay:
@@ -52,12 +40,12 @@ class CompiledRelay:
         st = self.st = np.zeros(rk.ST_LEN, np.int64)
         ft = self.ft = np.zeros(rk.FT_LEN)
         self.io = np.zeros(rk.IO_LEN, np.int64)
-        self.rx = np.zeros((2, _words(rx_B)), np.uint8)
+        self.rx = np.zeros((2, words8(rx_B)), np.uint8)
         self.addr = np.zeros((2, rk.A_PARTS, rk.A_B), np.uint8)
         self.notices = np.zeros((2, 6), np.int64)
         self.rows = np.zeros((ROWS, rk.ROW_COLS))
         self._pending_rows: list[np.ndarray] = []  # taken when the record filled between two flushes
-        self._width = _words(size_B)
+        self._width = words8(size_B)
         self._held(HELD)
         st[rk.G_SIZE], st[rk.G_NOTIFY], st[rk.G_OFFSET_NS] = size_B, int(notify), offset_ns
         st[rk.G_SPIN_NS] = int(spin_s * 1e9)
@@ -118,21 +106,24 @@ class CompiledRelay:
 
     def take_rows(self) -> np.ndarray:
         """The release records since the last call: direction, seq, offered, emulated, read,
-        actual, kernel arrival (run seconds); and the statistics and counters brought up to date."""
+        actual, kernel arrival (run seconds); their delays go to the model's statistics."""
         parts = [*self._pending_rows, self._take()]
         self._pending_rows = []
         rows = np.concatenate(parts) if len(parts) > 1 else parts[0]
-        self._sync(rows)
+        if len(rows):
+            for d, s in self.table.stats.items():
+                mine = rows[rows[:, 0] == int(d)]
+                s.delay_s.extend((mine[:, 3] - mine[:, 2]).tolist())
         return rows
 
-    def _sync(self, rows: np.ndarray) -> None:
+    def sync_stats(self) -> None:
+        """The model's statistics (offered, delivered, lost by cause) and the last power shown,
+        from the kernel's counts."""
         st, table = self.st, self.table
         for d, s in table.stats.items():
             o = int(d) * rk.DIR_SLOTS
             s.offered, s.delivered = int(st[o + rk.S_OFFERED]), int(st[o + rk.S_DELIVERED])
             s.lost = {OUTCOMES[k]: int(st[o + rk.S_LOST + k]) for k in range(1, len(OUTCOMES)) if st[o + rk.S_LOST + k]}
-            mine = rows[rows[:, 0] == int(d)]
-            s.delay_s.extend((mine[:, 3] - mine[:, 2]).tolist())
             p = table.dirs.get(d)
             i = int(st[o + rk.T_LAST]) - (p.base if p is not None else 0)
             if p is not None and 0 <= i < p.n and not np.isnan(table.rx_dBm[p.row, i]):

@@ -8,7 +8,7 @@ from common.control import ControlParams
 from common.messages import MasterState, SlaveState
 from common.rt.node import NodeRun
 from common.rt.periodic import PeriodicNode
-from common.wire import MSG_MASTER_STATE, encode_slave
+from common.wire import MSG_MASTER_STATE
 from slave.core import SLAVE_TRACE_COLUMNS, SlaveCore
 from slave.params import PlantParams
 from slave.plant import Plant, warm_up
@@ -30,8 +30,11 @@ class SlaveNode(PeriodicNode):
         warm_up()  # compile or load the numba cache before the first deadline
         await super().setup()
 
-    def encode(self, msg: SlaveState, t_ns: int) -> bytes:
-        return encode_slave(msg, t_ns, self.size_B)
+    def payload(self, msg: SlaveState) -> tuple[float, float]:
+        return msg.xs_m, msg.fs_N
+
+    def message(self, seq: int, t_s: float, a: float, b: float) -> MasterState:
+        return MasterState(seq, t_s, a, b)
 
     def deliver(self, msg: MasterState, now_s: float) -> bool:
         return self.core.on_master_state(msg, now_s)

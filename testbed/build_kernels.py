@@ -2,7 +2,7 @@
 
 ``make`` runs this after installing and whenever a kernel's source changes (common/aot.py says
 why): the ``dcf`` channel's event loop (netem/models/dcf_core.py), the netem's relay of planned
-fates (netem/relay_kernel.py) and the hydraulic plant (slave/plant.py). Without numba's AOT
+fates (common/rt/kernels.py) and the hydraulic plant (slave/plant.py). Without numba's AOT
 compiler or a C compiler it says so in one line and exits 0: the JIT then runs, slower to start
 and otherwise the same. Any other failure is a bug and exits non-zero, so that ``make`` stops on
 it.
@@ -21,7 +21,7 @@ os.environ["TELEOP_KERNELS"] = "jit"
 
 from common.aot import build, missing_tool  # noqa: E402
 
-KERNEL_MODULES = ("netem.models.dcf_core", "netem.relay_kernel", "slave.plant")  # each defines KERNELS
+KERNEL_MODULES = ("netem.models.dcf_core", "common.rt.kernels", "slave.plant")  # each defines KERNELS
 
 
 def main() -> int:

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from netem.channel_sim import build_model, run_channel
-from netem.fate_table import PLAN_AHEAD_S, PLAN_CHUNK_S, FateTable
+from netem.fate_table import PLAN_AHEAD_S, PLAN_BULK_S, FateTable
 from netem.link import Direction
 from netem.trace import concat_columns, take_rows, time_order
 from testbed.scenario import load_scenario
@@ -77,7 +77,7 @@ def test_planned_fates_are_the_twins_for_every_frame_that_reached_the_netem(name
         np.testing.assert_array_equal(got["rx_dBm"], take_rows(twin, np.flatnonzero(keep))["rx_dBm"])
     # settled chunks leave memory: held are the newest frame's chunk, the plan ahead of it and one
     # flush of traffic, not the whole run
-    held_s = PLAN_AHEAD_S + 2 * PLAN_CHUNK_S + 0.1
+    held_s = PLAN_AHEAD_S + 2 * PLAN_BULK_S + 0.1
     assert most_ahead <= held_s / scn.traffic.period_s + 1 and held_s < T_S / 2
 
 

@@ -11,11 +11,11 @@ import sys
 import pytest
 
 from common import aot
-from netem import relay_kernel
+from common.rt import kernels as rt_kernels
 from netem.models import dcf_core
 from slave import plant
 
-ALL = (dcf_core.KERNELS, relay_kernel.KERNELS, plant.KERNELS)
+ALL = (dcf_core.KERNELS, rt_kernels.KERNELS, plant.KERNELS)
 BUILT = [k for k in ALL if k.module is not None]
 NEED_BUILD = pytest.mark.skipif(len(BUILT) < len(ALL), reason="no ahead-of-time build here (make builds it)")
 
@@ -36,7 +36,7 @@ def test_a_build_from_another_source_is_not_run(monkeypatch, kernels):
 def test_the_exported_names_are_the_built_functions():
     assert dcf_core.run is dcf_core.KERNELS.module.run
     assert plant.step_sense is plant.KERNELS.module.step_sense
-    assert relay_kernel.relay is relay_kernel.KERNELS.module.relay  # the netem's compiled relay
+    assert rt_kernels.relay is rt_kernels.KERNELS.module.relay  # the netem's compiled relay
     from slave import core
 
     assert core.step_sense is plant.KERNELS.module.step_sense  # what the slave core calls per tick

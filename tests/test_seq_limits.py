@@ -109,9 +109,11 @@ def test_the_master_node_counts_refusals_and_takes_the_real_stream(tmp_path):
         for k in range(5):
             node.on_datagram(encode_slave(SlaveState(k, k * P, 0.3, 2.0), 0, B), src, k * P + 0.0001)
         node.on_datagram(encode_slave(SlaveState(3, 3 * P, 0.3, 2.0), 0, B), src, 0.006)  # a replay
+        node.flush()  # the compiled receive's counts, under the node's names
         c = node.counters
         assert (c.get("bad_seq"), c.get("bad_range"), c.get("received"), c.get("stale")) == (1, 1, 5, 1)
         node.apply_due(0.010)
+        node.flush()
         assert node.core.fs_rx_N == 2.0 and node.core.peer.newest == 4
         assert node.counters.get("stale") == 1  # the core refused none of what the node let through
     finally:

@@ -99,6 +99,11 @@ class HotLoop:
         self._thread.start()
 
     @property
+    def wake_fd(self) -> int:
+        """The stop socket's fd: what an owner that waits on its own sockets waits on too."""
+        return self._wake_r.fileno()
+
+    @property
     def stopping(self) -> bool:
         """stop() was called: a callback that waits (conservative sync) should return."""
         return self._stopping

@@ -99,6 +99,9 @@ class Node:
     async def setup(self) -> None:
         """Bind sockets, warm numba, open recorders (before READY)."""
 
+    def hot_made(self, hot: HotLoop) -> None:
+        """The hot loop exists (the run's epoch is set), not yet running."""
+
     def started(self) -> None:
         """START has come (the epoch is set), the hot loop is not running yet."""
 
@@ -169,6 +172,7 @@ class Node:
         for sock, fn in self.readers:
             hot.add_reader(sock, fn)
         hot.waiter = self.waiter
+        self.hot_made(hot)
         # The three flush at different instants: on one vCPU their flushes would otherwise stack up
         # (each ~0.3 ms at 1 kHz) and make the ticks after them late.
         phase = FLUSH_PHASE[self.role]

@@ -5,23 +5,19 @@ the shell every process shares; docs/realtime.md, "Causal time")."""
 from __future__ import annotations
 
 import math
-import select
-import time
-from collections import deque
 from typing import Any
 
 from common.histogram import Samples
 from common.records import CsvRecorder
-from common.rt.loop import (
-    KernelRxStamps,
-    open_udp,
-)
+from common.rt.kernels import P_TM_ROWS
+from common.rt.loop import KernelRxStamps, open_udp
 from common.rt.node import Node
-from common.traffic import DRAIN_S, SIMULTANEOUS_S
-from common.wire import LIMITS, MSG_FATE_NOTICE, SEQ_JUMP, SEQ_STALE, SeqWindow, WireError, decode, rx_buffer_B
+from common.rt.tick import TickKernel
+from common.traffic import DRAIN_S
+from common.wire import LIMITS, MSG_MASTER_STATE, MSG_SLAVE_STATE, rx_buffer_B
 
 TIMING_COLUMNS = ("seq", "intended_s", "actual_s")
-WAIT_SLICE_S = 0.01  # a wait for packet fates looks at the stop flag this often
+FORMAT_EVERY = CsvRecorder.BATCH  # ticks whose rows are formatted together (``PeriodicNode._format_rows``)
 # One row per packet taken from the socket: the sender's intended tick, its actual send, the intended
 # arrival (the netem's emulated delivery), the kernel's arrival stamp, the intended tick that applied
 # it (NaN: none did, it came after the last tick) and whether that tick was later than the one the
@@ -32,6 +28,7 @@ RX_COLUMNS = ("seq", "tick_s", "sent_s", "due_s", "received_s", "applied_s", "ho
 # newest seq the receiver held evidence of when the wait ended.
 WAIT_COLUMNS = ("tick_s", "started_s", "waited_s", "overrun", "needed_seq", "evidence_seq")
 SENDS = {"master": "m2s", "slave": "s2m"}  # the direction each periodic role sends in
+SEND_TYPES = {"master": MSG_MASTER_STATE, "slave": MSG_SLAVE_STATE}  # and the message it sends
 
 
 class PeriodicNode(Node):
@@ -42,7 +39,7 @@ class PeriodicNode(Node):
     period late (a host stall) runs at once and the next ones catch up: the schedule never drifts,
     it slips and recovers (``late_ticks`` counts it).
 
-    Causal receive: datagrams drained from the socket wait in ``_pending`` until the first tick
+    Causal receive: datagrams drained from the socket wait in a queue until the first tick
     whose intended instant is at or after their intended arrival (``t_due_s``, the netem's emulated
     delivery): a catch-up tick running 50 ms late takes exactly what the twin's tick had, and
     leaves the later packets for the ticks they belong to. The twin's order at one instant is:
@@ -58,7 +55,12 @@ class PeriodicNode(Node):
     suspends waiting until new evidence comes (a peer or a netem that stopped must not cost a budget
     per tick). Every wait is recorded in <role>_waits.csv. A master driven by a device never waits:
     the human on it must not wait on the testbed.
-    Subclasses set ``core``, ``peer_addr``, ``own_port``, ``expect_type``, ``encode``, ``deliver``.
+
+    The receive (drain, checks, sequence window, queue, wait) and the send are one compiled call
+    each per tick (common/rt/tick.py): in Python they took ~90 of a master tick's ~115 us of CPU at
+    5 kHz (docs/realtime.md, "Timing targets"). The core stays the twin's.
+    Subclasses set ``core``, ``peer_addr``, ``own_port``, ``expect_type``, ``deliver``, ``payload``
+    and ``message``.
     """
 
     core: Any
@@ -68,11 +70,16 @@ class PeriodicNode(Node):
     trace_columns: tuple[str, ...]
     peer_ticks_first = False  # the peer's tick at the same instant comes before ours (twin order)
 
-    def encode(self, msg: Any, t_ns: int) -> bytes:
-        raise NotImplementedError
-
     def deliver(self, msg: Any, now_s: float) -> bool:
         """Hand a decoded message to the core; False when the core refused it as stale."""
+        raise NotImplementedError
+
+    def payload(self, msg: Any) -> tuple[float, float]:
+        """The two payload fields of a state this role sends (common/wire.py)."""
+        raise NotImplementedError
+
+    def message(self, seq: int, t_s: float, a: float, b: float) -> Any:
+        """A state of the peer's, from its seq, tick and two payload fields."""
         raise NotImplementedError
 
     async def setup(self) -> None:
@@ -88,35 +95,37 @@ class PeriodicNode(Node):
         # Every state datagram is the run's payload_B long, sent and accepted (common/wire.py): the
         # size the channel model charges airtime for is the size on the socket.
         self.size_B = self.traffic.payload_B
-        self.rx_stamps = KernelRxStamps(self.sock, rx_buffer_B(self.size_B))
+        stamps = KernelRxStamps(self.sock, rx_buffer_B(self.size_B))
         d = self.run_dir
         self.trace = CsvRecorder(d / f"{self.role}.csv", self.trace_columns)
         self.timing = CsvRecorder(d / f"{self.role}_timing.csv", TIMING_COLUMNS)
         self.rx = CsvRecorder(d / f"{self.role}_rx.csv", RX_COLUMNS)
-        # (t_due, message, kernel arrival, actual send) of packets drained and not yet applied
-        self._pending: deque[tuple[float, Any, float, float]] = deque()
-        self._prev_tick_s = -math.inf  # the last tick's intended instant (for host_late)
-        self._host_late = 0
         # Intended times are seconds since the run's epoch, which only an orchestrated run shares
         # (a process started on its own takes an epoch of its own): without it, packets are applied
         # at the next tick, as they come, and nothing waits.
-        self._causal = self.orchestrated
-        # conservative sync
-        self._budget_s = (self.run_spec.wait_budget_s
-                          if self._causal and getattr(self, "device", None) is None else 0.0)
-        self._evidence = -1  # newest peer seq with evidence (its packet, or its fate notice)
-        # the peer's newest seq whose packet arrived (``newest``), and the forward window around it
-        self._seq = SeqWindow(self.traffic.period_s)
-        self._limits = LIMITS if self.run_spec.limits is None else self.run_spec.limits.table()
-        self._held: deque[tuple[int, float, float]] = deque()  # (seq, due, tick) notified held, not arrived
-        # the master ticks at k * P, the slave at slave_t0 + k * P (common/traffic.py)
-        self._peer_t0_s = 0.0 if self.peer_ticks_first else self.traffic.slave_t0_s
-        self._suspended_at: int | None = None  # evidence at a budget overrun: no waits until it grows
+        causal = self.orchestrated
+        # conservative sync; a master driven by a device never waits
+        budget = self.run_spec.wait_budget_s if causal and getattr(self, "device", None) is None else 0.0
+        # The receive (drain, checks, the peer's sequence window, the causal queue, the wait for
+        # fates) and the send are compiled (common/rt/tick.py, common/rt/kernels.py); the core,
+        # the twin's, stays as it is and takes what they hand it.
+        self.kern = TickKernel(
+            self.sock, self.peer_addr, size_B=self.size_B, rx_B=rx_buffer_B(self.size_B), expect=self.expect_type,
+            sends=SEND_TYPES[self.role],
+            limits=LIMITS if self.run_spec.limits is None else self.run_spec.limits.table(),
+            period_s=self.traffic.period_s,
+            # the master ticks at k * P, the slave at slave_t0 + k * P (common/traffic.py)
+            peer_t0_s=0.0 if self.peer_ticks_first else self.traffic.slave_t0_s, peer_first=self.peer_ticks_first,
+            causal=causal, budget_s=budget, offset_ns=stamps.offset_ns)
+        self._sends_st = self.kern.st  # where the tick reads how many rows wait to be formatted
+        self._refused = 0  # packets the node let through and the core refused as stale (so far)
         self._waited = Samples()
-        self._wait_total_s = 0.0
         self.waits = CsvRecorder(d / f"{self.role}_waits.csv", WAIT_COLUMNS)
         if self.core.trace is not None:
             self.core.trace = self.trace  # the core appends its rows straight to the recorder
+
+    def hot_made(self, hot: Any) -> None:
+        self.kern.start(self.clock.t0_ns, hot.wake_fd)
 
     def next_deadline_s(self) -> float | None:
         nd = self.core.next_deadline_s()
@@ -125,153 +134,37 @@ class PeriodicNode(Node):
     def on_deadline(self) -> None:
         self.tick()
 
-    def drain(self) -> None:
-        """Queue every datagram waiting in the socket, with its kernel arrival time."""
-        recv_one, of_ns = self.rx_stamps.recv_one, self.clock.of_ns
-        while (got := recv_one()) is not None:
-            self.on_datagram(got[0], got[1], of_ns(got[2]))
-
     def on_datagram(self, data: bytes, addr: tuple, now: float) -> None:
-        if addr[:2] != self.peer_addr:
-            self.count("foreign")
-            return
-        try:
-            mtype, msg, t_send_ns, t_due = decode(data, self._limits, self.size_B)
-        except WireError as e:
-            self.count(f"bad_{e.kind}")
-            return
-        if mtype == MSG_FATE_NOTICE:
-            self._on_notice(msg, now)
-            return
-        if mtype != self.expect_type:
-            self.count("bad_type")
-            return
-        seq = msg.seq
-        # Before anything is taken from it: a bogus seq would otherwise lock out the real stream,
-        # or pose as evidence of fates not yet known (docs/realtime.md, "What a receiver accepts").
-        verdict = self._seq.check(seq, now)
-        if verdict == SEQ_JUMP:
-            self.count("bad_seq")
-            return
-        if verdict == SEQ_STALE:  # the channel never reorders nor duplicates: a replay
-            self.count("stale")
-            return
-        c = self.counters
-        c["received"] = c.get("received", 0) + 1
-        self._pending.append((t_due, msg, now, self.clock.of_ns(t_send_ns)))
-        held = self._held
-        while held and held[0][0] <= seq:  # FIFO: the held ones before it have arrived too
-            held.popleft()
-        if seq > self._evidence:
-            self._new_evidence(seq)
-
-    def _on_notice(self, n: Any, now: float) -> None:
-        w = self._seq
-        if n.seq - w.newest > w.allowance(now):  # as far ahead as no packet may be: not the netem's
-            self.count("bad_seq_notice")
-            return
-        self.count("notices")
-        if not n.dropped and n.seq > w.newest:
-            self._held.append((n.seq, n.t_due_s, n.t_s))
-        if n.seq > self._evidence:
-            self._new_evidence(n.seq)
-
-    def _new_evidence(self, seq: int) -> None:
-        self._evidence = seq
-        if self._suspended_at is not None and seq > self._suspended_at:
-            self._suspended_at = None  # the peer and the netem are back: wait again when needed
-
-    def needed_seq(self, t: float) -> int:
-        """The peer's newest tick whose packet the twin's tick at ``t`` could have (-1: none)."""
-        eps = SIMULTANEOUS_S
-        P = self.traffic.period_s
-        k = math.floor((t - self._peer_t0_s) / P + 1e-6)
-        tk = self._peer_t0_s + k * P
-        if tk > t + eps or (not self.peer_ticks_first and tk >= t - eps):
-            k -= 1
-        return k
-
-    def fates_known(self, t: float) -> bool:
-        """Whether every packet the twin's tick at ``t`` would have applied is here or known lost."""
-        if self._evidence < self.needed_seq(t):
-            return False
-        h = self._held
-        if h:
-            _, due, tick = h[0]
-            eps = SIMULTANEOUS_S
-            if due <= t + eps and (self.peer_ticks_first or tick < t - eps):
-                return False  # held by the channel, due by now: the netem is releasing it
-        return True
-
-    def wait_for_fates(self, t: float) -> None:
-        """Conservative sync: wait (at most the budget) until the tick at ``t`` knows its packets."""
-        if self._budget_s <= 0 or self._suspended_at is not None or self.fates_known(t):
-            return
-        ns = time.monotonic_ns
-        t0 = ns()
-        deadline = t0 + int(self._budget_s * 1e9)
-        sock, sel, hot = self.sock, select.select, self.hot
-        overrun = True
-        while (rem := deadline - ns()) > 0:
-            sel([sock], (), (), min(rem * 1e-9, WAIT_SLICE_S))  # sliced: a stop is seen promptly
-            self.drain()
-            if self.fates_known(t):
-                overrun = False
-                break
-            if hot is not None and hot.stopping:
-                break
-        waited = (ns() - t0) * 1e-9
-        self._waited.append(waited)
-        self._wait_total_s += waited
-        self.count("waits")
-        if overrun:
-            self.count("wait_overruns")
-            self._suspended_at = self._evidence
-        self.waits.append((t, self.clock.of_ns(t0), waited, 1 if overrun else 0, self.needed_seq(t), self._evidence))
+        """One datagram as if drained at run time ``now`` (the tick drains the socket itself)."""
+        self.kern.offer(data, addr[:2] == self.peer_addr, now)
 
     def apply_due(self, t: float) -> None:
-        """Hand the core every queued packet the twin's tick at ``t`` would have had, in order.
+        """Hand the core every queued packet the twin's tick at ``t`` would have had, in order."""
+        self._deliver(*self.kern.apply(t))
 
-        A direction is never reordered (the channel's FIFO), so due times and tick times grow
-        along the queue and the first packet not yet due ends the scan."""
-        q = self._pending
-        eps = SIMULTANEOUS_S
-        lim, first = (t + eps, self.peer_ticks_first) if self._causal else (math.inf, True)
-        prev = self._prev_tick_s
-        deliver, rx = self.deliver, self.rx.append
-        while q:
-            t_due, msg, received, sent = q[0]
-            if t_due > lim or (not first and msg.t_s >= t - eps):
-                break
-            q.popleft()
-            # Due by the previous tick already: it was not in the socket when that tick drained it.
-            late = self._causal and t_due <= prev + eps and (first or msg.t_s < prev - eps)
-            if not deliver(msg, t_due):  # the twin's cores see the delivery instant too
-                self.count("stale")  # replayed, duplicated or overtaken: refused by sequence number
-                continue
-            if late:
-                self._host_late += 1
-            rx((msg.seq, msg.t_s, sent, t_due, received, t, 1 if late else 0))
-        self._prev_tick_s = t
+    def _deliver(self, lo: int, hi: int) -> None:
+        """Hand the core rx rows ``[lo, hi)``: the packets the tick's intended instant is due."""
+        if hi <= lo:
+            return
+        rows = self.kern.rrx
+        deliver, message = self.deliver, self.message
+        for i in range(lo, hi):
+            seq, tick, _sent, due, _received, _applied, late, a, b, _kept = rows[i].tolist()
+            if not deliver(message(int(seq), tick, a, b), due):  # the twin's cores see the delivery instant too
+                self._refused += 1  # replayed, duplicated or overtaken: refused by sequence number
+                rows[i, 9] = 0.0
+                if late:
+                    self.kern.unlate()
 
     def tick(self) -> None:
-        self.drain()
         t = self.core.next_deadline_s()
-        self.wait_for_fates(t)
-        self.apply_due(t)
+        self._deliver(*self.kern.receive(t))
         msg = self.core.tick(t)
         if not self._sends:  # traffic.directions: this station ticks but stays silent
             return
-        t_ns = time.monotonic_ns()
-        try:
-            self.sock.sendto(self.encode(msg, t_ns), self.peer_addr)
-        except OSError:  # the peer's port unreachable (ICMP) or a full buffer: counted, not fatal
-            self.count("send_errors")
-        actual = self.clock.of_ns(t_ns)
-        c = self.counters
-        c["sent"] = c.get("sent", 0) + 1
-        self.timing.append((msg.seq, t, actual))
-        self._send_err.append(actual - t)
+        self.kern.send(msg.seq, t, *self.payload(msg))
+        if self._sends_st[P_TM_ROWS] >= FORMAT_EVERY:
+            self._format_rows()
         now = self.clock.now_s()
         if now >= self.core.next_deadline_s():
             self._late_ticks += 1  # the hot loop runs the next one at once
@@ -285,7 +178,32 @@ class PeriodicNode(Node):
         if hot is not None and self.core.next_deadline_s() < self.duration_s and hot.end_s - now < DRAIN_S:
             hot.end_s = min(now + DRAIN_S + 0.05, self.duration_s + DRAIN_S + self.rt.grace_s(self.duration_s))
 
+    def _format_rows(self) -> None:
+        """The rows of the ticks since the last call, into the traces (formatted, not yet written).
+
+        A few ticks' rows at a time (``FORMAT_EVERY``, from ``tick``): formatted in a batch they
+        cost about half of what they cost one by one right after a wake-up, and a batch of a whole
+        flush (1 500 rows at 5 kHz, ~3 ms) made the next dozen ticks a period late."""
+        rx, tm, waits = self.kern.take_rows()
+        self.rx.append_rows(rx[rx[:, 9] == 1.0, :7])
+        self.timing.append_rows(tm)
+        self.waits.append_rows(waits)
+        self._send_err.buf.extend((tm[:, 2] - tm[:, 1]).tolist())
+        self._waited.buf.extend(waits[:, 2].tolist())
+
+    def _collect(self) -> None:
+        """The rows and counts of the ticks since the last call, into the traces and counters."""
+        self._format_rows()
+        self._sync_counters()
+
+    def _sync_counters(self) -> None:
+        c = self.counters
+        c.update(self.kern.counters())
+        if self._refused:  # the core's refusals beside the node's
+            c["stale"] = self.kern.counters().get("stale", 0) + self._refused
+
     def host_status(self) -> dict[str, Any]:
+        self._sync_counters()
         c = self.counters
         # How late the ticks' sends were, so far (the dashboard's timing health before the end):
         # the histogram is folded here as at a flush, a few hundred samples at most.
@@ -298,7 +216,7 @@ class PeriodicNode(Node):
         nd = self.core.next_deadline_s()
         behind = self.clock.now_s() - nd if nd < self.duration_s else 0.0
         return {"host": {"ticks": c.get("sent", 0), "late_ticks": self._late_ticks, "received": c.get("received", 0),
-                         "host_late": self._host_late, "waits": c.get("waits", 0), "behind_s": max(0.0, behind),
+                         "host_late": self.kern.host_late, "waits": c.get("waits", 0), "behind_s": max(0.0, behind),
                          "send_error_p99_us": None if p99 is None else p99 * 1e6,
                          "send_error_max_us": worst * 1e6 if err.hist.n else None}}
 
@@ -308,23 +226,24 @@ class PeriodicNode(Node):
         return self.duration_s + DRAIN_S + 0.05
 
     def finish(self) -> dict[str, Any]:
-        self.drain()
+        self.kern.drain()
+        self._collect()
         nan = math.nan
-        for t_due, msg, received, sent in self._pending:  # after the last tick: received, never applied
-            self.rx.append((msg.seq, msg.t_s, sent, t_due, received, nan, 0))
-        self._pending.clear()
+        for t_due, seq, tick, _a, _b, received, sent in self.kern.pending().tolist():
+            self.rx.append((seq, tick, sent, t_due, received, nan, 0))  # after the last tick: never applied
         for r in (self.trace, self.timing, self.rx, self.waits):
             r.close()
         self.sock.close()
         c = self.counters
-        waits = {"budget_s": self._budget_s, "waits": c.get("waits", 0), "overruns": c.get("wait_overruns", 0),
-                 "total_s": self._wait_total_s, "waited_us": self._waited.summary_us()}
-        return {"late_ticks": self._late_ticks, "host_late_packets": self._host_late, "waits": waits,
+        waits = {"budget_s": self.kern.budget_s, "waits": c.get("waits", 0), "overruns": c.get("wait_overruns", 0),
+                 "total_s": self.kern.wait_total_s, "waited_us": self._waited.summary_us()}
+        return {"late_ticks": self._late_ticks, "host_late_packets": self.kern.host_late, "waits": waits,
                 "send_error_us": self._send_err.summary_us(),
                 "watchdog_trips": self.core.watchdog_trips,
                 "intended_rate_hz": self.traffic.rate_hz}
 
     def flush(self) -> None:
+        self._collect()
         for r in (self.trace, self.timing, self.rx, self.waits):
             r.flush()
         self._send_err.fold()

@@ -1,28 +1,35 @@
-"""The netem's relay of planned fates, compiled: two sockets, the fate table, the receivers' checks.
+"""The real-time shells' hot paths, compiled: the netem's relay of planned fates and the master's
+and the slave's receive and send.
 
-Where every frame's fate is planned ahead (netem/fate_table.py) the netem's work per datagram is a
-receive, the checks a receiver makes, a table read and a send. In Python that took ~65 us of CPU
-per datagram at 5 kHz, against ~20 us for a bare relay (docs/realtime.md, "Timing targets"); here
-it is one numba function that waits on the sockets itself (ppoll with a nanosecond timeout, a spin
-for the last ``spin_s`` before a held frame's delivery), receives with the kernel's arrival stamp
-(recvmsg, SO_TIMESTAMPNS), checks, looks up, sends (libc through numba's ExternalFunction, bound
-by name, so the ahead-of-time build holds no address of this process), and returns to Python only
-when the hot loop has housekeeping due (``until_s``), on a stop, or when it needs Python: a sender
-past the planned rows (``R_PLAN``), a full ring of held frames (``R_ROOM``) or a full release
-record (``R_ROWS``). The datagram that caused such a return waits in its buffer (``G_PENDING``) and
-is finished by the next call, so nothing is counted twice or lost.
+In Python the netem's work per datagram took ~65 us of CPU at 5 kHz and a master's tick ~120 us,
+against a 200 us period that must hold both ticks and both relays in lock step (docs/realtime.md,
+"Timing targets"). Here each is a numba function that makes the syscalls itself -- ``recvmsg`` with
+the kernel's arrival stamp (SO_TIMESTAMPNS), ``sendto``, ``ppoll`` with a nanosecond timeout,
+``clock_gettime`` -- through numba's ExternalFunction, bound by name, so the ahead-of-time build
+(common/aot.py) holds no address of the process that built it.
 
-What it does to a datagram is what netem/node.py's reader does for a model without a plan, step for
-step and in the same order, so every refusal is counted under the same name
-(docs/realtime.md, "What a receiver accepts"): the source address, the header and length
-(common/wire.py ``peek_header``), the message type, the times, the payload's finiteness and the
-run's limits (``decode``), a tick too far ahead of the clock, the sequence window with its
-re-synchronisation (``SeqWindow``), the schedule. tests/test_relay_kernel.py holds the checks
-against common/wire.py's on fuzzed datagrams and sequences.
+* ``relay`` (the netem, netem/relay.py): waits on both sockets and the hot loop's stop socket,
+  spins the last ``spin_s`` before a held frame's delivery, checks each datagram, looks its fate up
+  in the fate table (netem/fate_table.py), releases, holds or drops it and sends the fate notice.
+  It returns to Python when the hot loop has housekeeping due (``until_s``), on a stop, or when it
+  needs Python: a sender past the planned rows (``R_PLAN``), a full ring of held frames (``R_ROOM``)
+  or a full release record (``R_ROWS``); the datagram that caused it waits in its buffer
+  (``G_PENDING``) and is finished by the next call, so nothing is counted twice or lost.
+* ``tick_rx`` / ``tick_tx`` (a master or a slave, common/rt/tick.py): a tick's drain, checks,
+  sequence window, causal queue and wait for fates, then the packets it is due as rx rows for the
+  core; and the send of the core's state.
 
-State lives in flat arrays the Python side (netem/relay.py) owns and reads between calls (Drake's
-context): ``st`` the integer state (counters, windows, ring indices), ``ft`` the float state, and
-the buffers. Slot names below; a direction's slots start at ``d * DIR_SLOTS``.
+What they do to a datagram is the Python code's, step for step and in the same order, so every
+refusal is counted under the same name (docs/realtime.md, "What a receiver accepts"):
+``check_datagram`` is netem/node.py's reader (``peek_header``, the type, ``decode``'s payload
+checks), ``check_received`` common/rt/periodic.py's (``decode``, then the type), ``seq_check``
+``SeqWindow.check``. tests/test_rt_kernels.py holds them against common/wire.py's on fuzzed
+datagrams and sequences.
+
+State lives in flat arrays the Python side owns and reads between calls (Drake's context): ``st``
+the integer state (counters, windows, ring indices), ``ft`` the float state, and the buffers. Slot
+names below; a netem direction's slots start at ``d * DIR_SLOTS``, a master or a slave uses
+direction 0's, the globals and its own.
 """
 
 from __future__ import annotations
@@ -33,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from common.aot import Kernels
+from common.traffic import SIMULTANEOUS_S
 
 # --- st: per direction (d * DIR_SLOTS + slot) ---
 # counters, in the order of ``COUNTER_NAMES`` (netem/relay.py names them ``<name>_<direction>``)
@@ -54,12 +62,19 @@ G_ROWS = 80  # release records written (rows[:G_ROWS])
 G_PENDING = 81  # 1 + the direction of a datagram waiting in its buffer for a plan or for room; 0 none
 G_P_SEQ = 82
 G_NOTIFY, G_SIZE, G_T0_NS, G_OFFSET_NS, G_SPIN_NS, G_WAKE_FD, G_FAMILY = 83, 84, 85, 86, 87, 88, 89
-ST_LEN = 96
+# --- st: the master's and the slave's (one peer: direction 0's block, the globals, then these) ---
+P_EVIDENCE, P_SUSPENDED, P_SUSPENDED_AT, P_CAUSAL, P_PEER_FIRST, P_BUDGET_NS = 96, 97, 98, 99, 100, 101
+Q_HEAD, Q_COUNT, HQ_HEAD, HQ_COUNT = 102, 103, 104, 105  # packets drained, not applied; notified held
+P_RX_ROWS, P_RX_FIRST, P_TM_ROWS, P_W_ROWS = 106, 107, 108, 109  # rows written; this tick's first rx row
+P_HOST_LATE, P_BAD_SEQ_NOTICE, P_WAITS, P_OVERRUNS, P_SENT, P_MSG_TYPE = 110, 111, 112, 113, 114, 115
+ST_LEN = 128
 # --- ft: per direction (d * F_DIR + slot), then global ---
 F_T_NEWEST, F_LIM_A, F_LIM_B = 0, 1, 2
 F_DIR = 4
 F_END, F_END_CAP, F_P_TICK, F_P_ARRIVED, F_P_READ, F_PERIOD, F_DRAIN, F_FUTURE = 8, 9, 10, 11, 12, 13, 14, 15
-FT_LEN = 16
+PF_PREV_TICK, PF_PEER_T0, PF_WAIT_TOTAL = 16, 17, 18  # the last tick applied at; the peer's first tick
+PF_LIM = 19  # + 2 * (message type - 1): the largest magnitudes of its two payload fields
+FT_LEN = 32
 # --- io: the syscalls' structures (int64 words) ---
 IO_MSG, IO_IOV, IO_TS, IO_TO, IO_POLL = 0, 8, 10, 12, 14  # msghdr (7), iovec (2), now, timeout, 3 pollfd
 IO_LEN = 17
@@ -67,6 +82,11 @@ IO_LEN = 17
 A_NAME, A_SRC, A_DEST, A_CTRL = 0, 1, 2, 3  # received sender, expected sender, destination, cmsg
 A_PARTS, A_B = 4, 64
 ROW_COLS = 7  # direction, seq, offered (t_tick), emulated (t_due), read, actual, kernel arrival
+Q_COLS = 7  # a drained packet: due, seq, tick, payload a, payload b, kernel arrival, sent (run s)
+HQ_COLS = 3  # a notified held frame: seq, due, tick
+RX_COLS = 10  # an applied packet: seq, tick, sent, due, received, applied, host_late, a, b, kept
+TM_COLS, W_COLS = 3, 6  # a send: seq, intended, actual; a wait: tick, started, waited, overrun, needed, evidence
+NOTICE_OK = -1  # check_received: a fate notice, taken
 # return codes
 R_UNTIL, R_STOP, R_PLAN, R_ROOM, R_ROWS = 0, 1, 2, 3, 4
 SEQ_NEW, SEQ_STALE, SEQ_JUMP = 0, 1, 2  # as common.wire's
@@ -79,10 +99,21 @@ MSG_DONTWAIT = 0x40
 _SIG = ("i8(i8[::1], f8[::1], i8[::1], u1[:, ::1], i8[:, ::1], f8[:, ::1], u1[:, :, ::1], i8[:, ::1], "
         "f8[:, ::1], f8[:, ::1], f8[:, ::1], u1[:, ::1], u1[:, ::1], f8[:, :, ::1], i8[:, ::1], u1[:, :, ::1], "
         "f8[:, :, ::1], f8[:, ::1], f8)")
-KERNELS = Kernels(__file__, "netem._relay_aot", {
+_DRAIN = "i8(i8[::1], f8[::1], i8[::1], u1[:, ::1], i8[:, ::1], f8[:, ::1], u1[:, :, ::1], f8[:, ::1], f8[:, ::1])"
+_TICK_RX = ("i8(i8[::1], f8[::1], i8[::1], u1[:, ::1], i8[:, ::1], f8[:, ::1], u1[:, :, ::1], f8[:, ::1], "
+            "f8[:, ::1], f8[:, ::1], f8[:, ::1], f8)")
+KERNELS = Kernels(__file__, "common.rt._kernels_aot", {
     "relay": _SIG,
     "check_datagram": "i8(u1[::1], i8, i8, i8, f8, f8)",
     "seq_check": "i8(i8[::1], f8[::1], i8, i8, f8)",
+    "check_received": "i8(u1[::1], i8, i8, i8, f8[::1])",
+    "on_datagram": "void(i8[::1], f8[::1], u1[:, ::1], i8[:, ::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], i8, f8, f8, b1)",
+    "needed_seq": "i8(i8[::1], f8[::1], f8)",
+    "fates_known": "b1(i8[::1], f8[::1], f8[:, ::1], f8)",
+    "apply_due": "i8(i8[::1], f8[::1], f8[:, ::1], f8[:, ::1], f8)",
+    "tick_rx": _TICK_RX,
+    "drain": _DRAIN,
+    "tick_tx": "f8(i8[::1], i8[::1], u1[:, ::1], i8[:, ::1], f8[:, ::1], u1[:, :, ::1], f8[:, ::1], i8, f8, f8, f8)",
 })
 njit = KERNELS.njit()
 
@@ -397,6 +428,272 @@ def relay(st, ft, io, rx, rxi, rxf, addr, ni, nf, to, td, oc, of, hf, hs, hd, hd
                 r = _read(st, ft, io, rx, rxi, rxf, addr, ni, nf, to, td, oc, of, hf, hs, hd, hdf, rows, d)
                 if r != R_UNTIL:
                     return r
+
+
+# --- the master's and the slave's tick (common/rt/periodic.py): one peer, direction 0's slots ---
+
+
+@njit(cache=True)
+def check_received(buf, n, size_B, expect, ft):
+    """What a master or a slave makes of a datagram (common.wire.decode, then the node's type
+    check): 0 a state of the type it expects, NOTICE_OK a fate notice, else the counter slot of
+    the refusal. ``ft[PF_LIM + 2 * (type - 1)]``: the limits of each type's two payload fields."""
+    if n < HEADER_B:
+        return C_SHORT
+    if n > size_B:
+        return C_OVERSIZED
+    if buf[0] != MAGIC_0 or buf[1] != MAGIC_1:
+        return C_MAGIC
+    if buf[2] != WIRE_VERSION:
+        return C_VERSION
+    mtype = buf[3]
+    if mtype < 1 or mtype > 3:
+        return C_TYPE
+    if n != size_B:
+        if mtype == MSG_NOTICE:
+            if n < MESSAGE_B:
+                return C_SHORT
+        else:
+            return C_SHORT if n < size_B else C_OVERSIZED
+    w = buf[:MESSAGE_B].view(np.float64)
+    t_tick, t_due, a, b = w[2], w[3], w[4], w[5]
+    if not (math.isfinite(t_tick) and math.isfinite(t_due)) or t_due < t_tick:
+        return C_TIME
+    if not (math.isfinite(a) and math.isfinite(b)):
+        return C_NONFINITE
+    if abs(a) > ft[PF_LIM + 2 * (mtype - 1)] or abs(b) > ft[PF_LIM + 2 * (mtype - 1) + 1]:
+        return C_RANGE
+    if mtype == MSG_NOTICE:
+        if n != MESSAGE_B:
+            return C_OVERSIZED
+        if a != 0.0 and a != 1.0:
+            return C_RANGE
+        return NOTICE_OK
+    return 0 if mtype == expect else C_TYPE
+
+
+@njit(cache=True, inline="always")
+def _new_evidence(st, seq):
+    st[P_EVIDENCE] = seq
+    if st[P_SUSPENDED] and seq > st[P_SUSPENDED_AT]:
+        st[P_SUSPENDED] = 0  # the peer and the netem are back: wait again when needed
+
+
+@njit(cache=True)
+def _on_notice(st, ft, hq, seq, t_tick, t_due, dropped, now):
+    newest = st[W_NEWEST]
+    elapsed = now - ft[F_T_NEWEST]
+    allowance = st[W_WINDOW] + (int(elapsed / ft[F_PERIOD]) if elapsed > 0 else 0)
+    if seq - newest > allowance:  # as far ahead as no packet may be: not the netem's
+        st[P_BAD_SEQ_NOTICE] += 1
+        return
+    st[C_NOTICES] += 1
+    if not dropped and seq > newest:
+        cap = hq.shape[0]
+        h = (st[HQ_HEAD] + st[HQ_COUNT]) % cap
+        hq[h, 0], hq[h, 1], hq[h, 2] = seq, t_due, t_tick
+        st[HQ_COUNT] += 1
+    if seq > st[P_EVIDENCE]:
+        _new_evidence(st, seq)
+
+
+@njit(cache=True)
+def on_datagram(st, ft, rx, rxi, rxf, q, hq, n, now, t_send_run_s, from_peer):
+    """One datagram in ``rx[0]`` (``n`` bytes, arrived at run time ``now``), from the peer's
+    address or not: common/rt/periodic.py's receive, counted under the node's names."""
+    if not from_peer:
+        st[C_FOREIGN] += 1
+        return
+    kind = check_received(rx[0], n, st[G_SIZE], st[EXPECT], ft)
+    if kind > 0:
+        st[kind] += 1
+        return
+    seq = (rxi[0, 0] >> 32) & 0xFFFFFFFF
+    w = rxf[0]
+    if kind == NOTICE_OK:
+        _on_notice(st, ft, hq, seq, w[2], w[3], w[4] == 1.0, now)
+        return
+    # Before anything is taken from it: a bogus seq would otherwise lock out the real stream, or
+    # pose as evidence of fates not yet known (docs/realtime.md, "What a receiver accepts").
+    v = seq_check(st, ft, 0, seq, now)
+    if v == SEQ_JUMP:
+        st[C_SEQ] += 1
+        return
+    if v == SEQ_STALE:  # the channel never reorders nor duplicates: a replay
+        st[C_REPLAY] += 1
+        return
+    st[C_RECEIVED] += 1
+    cap = q.shape[0]
+    r = q[(st[Q_HEAD] + st[Q_COUNT]) % cap]
+    r[0], r[1], r[2], r[3], r[4], r[5], r[6] = w[3], seq, w[2], w[4], w[5], now, t_send_run_s
+    st[Q_COUNT] += 1
+    hcap = hq.shape[0]
+    while st[HQ_COUNT] and hq[st[HQ_HEAD], 0] <= seq:  # FIFO: the held ones before it have arrived too
+        st[HQ_HEAD] = (st[HQ_HEAD] + 1) % hcap
+        st[HQ_COUNT] -= 1
+    if seq > st[P_EVIDENCE]:
+        _new_evidence(st, seq)
+
+
+@njit(cache=True, inline="always")
+def _room(st, q, hq):
+    return st[Q_COUNT] < q.shape[0] and st[HQ_COUNT] < hq.shape[0]
+
+
+@njit(cache=True)
+def _drain(st, ft, io, rx, rxi, rxf, addr, q, hq):
+    """Every datagram waiting in the socket, queued with its kernel arrival time; R_ROOM first
+    when a ring could not take one more."""
+    while True:
+        if not _room(st, q, hq):
+            return R_ROOM
+        n, t_ns = _receive(st, io, rx, addr, 0)
+        if n < 0:
+            return R_UNTIL
+        on_datagram(st, ft, rx, rxi, rxf, q, hq, n, _run_s(st, t_ns), _run_s(st, rxi[0, 1]),
+                    _from_sender(st, addr, 0))
+
+
+@njit(cache=True)
+def needed_seq(st, ft, t):
+    """The peer's newest tick whose packet the twin's tick at ``t`` could have (-1: none)."""
+    eps, P, t0 = SIMULTANEOUS_S, ft[F_PERIOD], ft[PF_PEER_T0]
+    k = int(math.floor((t - t0) / P + 1e-6))
+    tk = t0 + k * P
+    if tk > t + eps or (not st[P_PEER_FIRST] and tk >= t - eps):
+        k -= 1
+    return k
+
+
+@njit(cache=True)
+def fates_known(st, ft, hq, t):
+    """Whether every packet the twin's tick at ``t`` would have applied is here or known lost."""
+    if st[P_EVIDENCE] < needed_seq(st, ft, t):
+        return False
+    if st[HQ_COUNT]:
+        h = hq[st[HQ_HEAD]]
+        eps = SIMULTANEOUS_S
+        if h[1] <= t + eps and (st[P_PEER_FIRST] or h[2] < t - eps):
+            return False  # held by the channel, due by now: the netem is releasing it
+    return True
+
+
+@njit(cache=True)
+def _wait_for_fates(st, ft, io, rx, rxi, rxf, addr, q, hq, rw, t):
+    """Conservative sync: wait (at most the budget) until the tick at ``t`` knows its packets, on
+    the socket and on the hot loop's stop socket (a stop ends the wait, not the tick)."""
+    if st[P_BUDGET_NS] <= 0 or st[P_SUSPENDED] or fates_known(st, ft, hq, t):
+        return R_UNTIL
+    if st[P_W_ROWS] >= rw.shape[0]:
+        return R_ROWS
+    p = IO_POLL
+    t0 = _now_ns(io)
+    deadline = t0 + st[P_BUDGET_NS]
+    overrun = True
+    while True:
+        rem = deadline - _now_ns(io)
+        if rem <= 0:
+            break
+        io[IO_TO], io[IO_TO + 1] = rem // 1_000_000_000, rem % 1_000_000_000
+        io[p] = st[FD_IN] | (POLLIN << 32)
+        io[p + 1] = st[G_WAKE_FD] | (POLLIN << 32)
+        _ppoll(io.ctypes.data + p * 8, 2, io.ctypes.data + IO_TO * 8, 0)
+        stopping = ((io[p + 1] >> 48) & 0xFFFF) != 0
+        r = _drain(st, ft, io, rx, rxi, rxf, addr, q, hq)
+        if r != R_UNTIL:
+            return r
+        if fates_known(st, ft, hq, t):
+            overrun = False
+            break
+        if stopping:
+            break
+    t1 = _now_ns(io)
+    waited = (t1 - t0) * 1e-9
+    ft[PF_WAIT_TOTAL] += waited
+    st[P_WAITS] += 1
+    if overrun:  # suspended until new evidence: a peer or a netem that stopped costs one budget
+        st[P_OVERRUNS] += 1
+        st[P_SUSPENDED], st[P_SUSPENDED_AT] = 1, st[P_EVIDENCE]
+    w = rw[st[P_W_ROWS]]
+    w[0], w[1], w[2], w[3], w[4], w[5] = (t, _run_s(st, t0), waited, 1.0 if overrun else 0.0,
+                                          needed_seq(st, ft, t), st[P_EVIDENCE])
+    st[P_W_ROWS] += 1
+    return R_UNTIL
+
+
+@njit(cache=True)
+def apply_due(st, ft, q, rrx, t):
+    """Move every queued packet the twin's tick at ``t`` would have had to the rx rows, in order,
+    from ``st[P_RX_FIRST]`` on (the node hands them to its core); R_ROWS (nothing moved) when the
+    rows could not take the whole queue. A direction is never reordered (the channel's FIFO), so
+    due times and tick times grow along the queue and the first packet not yet due ends the scan."""
+    if rrx.shape[0] - st[P_RX_ROWS] < st[Q_COUNT]:
+        return R_ROWS
+    eps = SIMULTANEOUS_S
+    causal = st[P_CAUSAL] != 0
+    lim = t + eps if causal else np.inf
+    first = st[P_PEER_FIRST] != 0 or not causal
+    prev = ft[PF_PREV_TICK]
+    cap = q.shape[0]
+    st[P_RX_FIRST] = st[P_RX_ROWS]
+    while st[Q_COUNT]:
+        e = q[st[Q_HEAD]]
+        t_due, tick = e[0], e[2]
+        if t_due > lim or (not first and tick >= t - eps):
+            break
+        st[Q_HEAD] = (st[Q_HEAD] + 1) % cap
+        st[Q_COUNT] -= 1
+        # Due by the previous tick already: it was not in the socket when that tick drained it.
+        late = causal and t_due <= prev + eps and (first or tick < prev - eps)
+        r = rrx[st[P_RX_ROWS]]
+        r[0], r[1], r[2], r[3], r[4], r[5] = e[1], tick, e[6], t_due, e[5], t
+        r[6], r[7], r[8], r[9] = 1.0 if late else 0.0, e[3], e[4], 1.0
+        st[P_RX_ROWS] += 1
+        if late:
+            st[P_HOST_LATE] += 1
+    ft[PF_PREV_TICK] = t
+    return R_UNTIL
+
+
+@njit(cache=True)
+def tick_rx(st, ft, io, rx, rxi, rxf, addr, q, hq, rrx, rw, t):
+    """A tick's receive at intended instant ``t``: drain, wait for the fates it needs, and move
+    what is due to the rx rows; R_ROOM / R_ROWS when Python must make room (then call again)."""
+    r = _drain(st, ft, io, rx, rxi, rxf, addr, q, hq)
+    if r != R_UNTIL:
+        return r
+    r = _wait_for_fates(st, ft, io, rx, rxi, rxf, addr, q, hq, rw, t)
+    if r != R_UNTIL:
+        return r
+    return apply_due(st, ft, q, rrx, t)
+
+
+@njit(cache=True)
+def drain(st, ft, io, rx, rxi, rxf, addr, q, hq):
+    """Queue what waits in the socket (the node's end: taken, never applied)."""
+    return _drain(st, ft, io, rx, rxi, rxf, addr, q, hq)
+
+
+@njit(cache=True)
+def tick_tx(st, io, tx, txi, txf, addr, rtm, seq, t, a, b):
+    """Send the tick's state (common.wire.encode_master / encode_slave: ``st[P_MSG_TYPE]``) and
+    record it; the send's run time (its t_send_ns), NaN (nothing sent) when the record is full."""
+    k = st[P_TM_ROWS]
+    if k >= rtm.shape[0]:
+        return np.nan
+    t_ns = _now_ns(io)
+    w, x = txi[0], txf[0]
+    w[0] = MAGIC_0 | (MAGIC_1 << 8) | (WIRE_VERSION << 16) | (st[P_MSG_TYPE] << 24) | ((seq & 0xFFFFFFFF) << 32)
+    w[1] = t_ns
+    x[2], x[3], x[4], x[5] = t, t, a, b
+    if _send(st, st[FD_OUT], tx.ctypes.data, st[G_SIZE], addr, 0) < 0:
+        st[C_SEND_ERR] += 1  # the peer's port unreachable (ICMP) or a full buffer: counted, not fatal
+    actual = _run_s(st, t_ns)
+    st[P_SENT] += 1
+    r = rtm[k]
+    r[0], r[1], r[2] = seq, t, actual
+    st[P_TM_ROWS] = k + 1
+    return actual
 
 
 KERNELS.rebind(globals())  # the exported kernels are the built ones, when there is a current build

@@ -1,4 +1,4 @@
-"""The netem's compiled relay (netem/relay_kernel.py) against what it replaces.
+"""The netem's compiled relay (common/rt/kernels.py) against what it replaces.
 
 Its checks are common/wire.py's, taken one datagram and one sequence number at a time on fuzzed
 input; end to end on loopback it releases each frame at its planned delivery (the fate table's,
@@ -19,7 +19,9 @@ import pytest
 from conftest import free_udp_ports
 
 from common.messages import MasterState, SlaveState
+from common.rt import kernels as rk
 from common.rt.loop import open_udp
+from common.rt.tick import words8
 from common.wire import (
     LIMITS,
     MSG_FATE_NOTICE,
@@ -35,7 +37,6 @@ from common.wire import (
     rx_buffer_B,
 )
 from netem import relay
-from netem import relay_kernel as rk
 from testbed.nodes import build_node
 from testbed.scenario import load_scenario
 
@@ -80,7 +81,7 @@ def _fuzzed(rng: random.Random, size_B: int) -> bytes:
 def test_the_kernels_datagram_checks_are_the_wires(size_B):
     rng = random.Random(size_B)
     limits = {MSG_MASTER_STATE: (1.83, 30.0), MSG_SLAVE_STATE: (1.83, 3.5e4), MSG_FATE_NOTICE: (1.0, 0.0)}
-    buf = np.zeros(relay._words(rx_buffer_B(size_B)), np.uint8)
+    buf = np.zeros(words8(rx_buffer_B(size_B)), np.uint8)
     seen: set = set()
     for _ in range(6000):
         data = _fuzzed(rng, size_B)[:len(buf)]  # the socket's buffer truncates, as for the reader
@@ -213,3 +214,71 @@ def _close(node) -> None:
         sock.close()
     node.releases.close()
     node.loop.close()
+
+
+def _receiver_kind(data: bytes, size_B: int, expect: int, limits) -> str | None:
+    """What common/rt/periodic.py's receive made of a datagram in Python (decode, then the type)."""
+    try:
+        mtype, _msg, _, _ = decode(data, limits, size_B)
+    except WireError as e:
+        return f"bad_{e.kind}"
+    if mtype == MSG_FATE_NOTICE:
+        return "notice"
+    return None if mtype == expect else "bad_type"
+
+
+@pytest.mark.parametrize("size_B", [48, 50, 200])
+def test_the_receivers_compiled_checks_are_the_wires(size_B):
+    rng = random.Random(size_B + 1)
+    limits = {MSG_MASTER_STATE: (1.83, 30.0), MSG_SLAVE_STATE: (1.83, 3.5e4), MSG_FATE_NOTICE: (1.0, 0.0)}
+    ft = np.zeros(rk.FT_LEN)
+    for mtype, (a, b) in limits.items():
+        ft[rk.PF_LIM + 2 * (mtype - 1)], ft[rk.PF_LIM + 2 * (mtype - 1) + 1] = a, b
+    buf = np.zeros(words8(rx_buffer_B(size_B)), np.uint8)
+    seen: set = set()
+    for _ in range(6000):
+        data = _fuzzed(rng, size_B)[:len(buf)]
+        for expect in (MSG_MASTER_STATE, MSG_SLAVE_STATE):
+            buf[:len(data)] = np.frombuffer(data, np.uint8)
+            k = rk.check_received(buf, len(data), size_B, expect, ft)
+            got = {0: None, rk.NOTICE_OK: "notice"}.get(k) if k <= 0 else rk.COUNTER_NAMES[k]
+            assert got == _receiver_kind(data, size_B, expect, limits), data
+            seen.add(got)
+    assert seen >= {None, "notice", "bad_short", "bad_oversized", "bad_magic", "bad_version", "bad_type", "bad_time",
+                    "bad_nonfinite", "bad_range"}
+
+
+def test_a_wait_for_fates_that_runs_out_is_recorded_and_suspends_the_next_until_evidence_comes():
+    """The master's tick at 3 ms needs the slave's packet of 2.5 ms: nothing comes, so it waits its
+    budget (2 ms), records an overrun, and the next tick does not wait again until new evidence
+    (a packet) arrives; then a tick that lacks its packet waits again."""
+    from common.rt.tick import TickKernel
+
+    rx_sock = open_udp("127.0.0.1", 0, 1 << 20)
+    netem = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    netem.bind(("127.0.0.1", 0))
+    wake, other = socket.socketpair()
+    try:
+        k = TickKernel(rx_sock, netem.getsockname(), size_B=50, rx_B=rx_buffer_B(50), expect=MSG_SLAVE_STATE,
+                       sends=MSG_MASTER_STATE, limits=LIMITS, period_s=1e-3, peer_t0_s=0.5e-3, peer_first=False,
+                       causal=True, budget_s=0.002, offset_ns=time.time_ns() - time.monotonic_ns())
+        k.start(time.monotonic_ns(), wake.fileno())
+        t0 = time.monotonic()
+        assert k.receive(3e-3) == (0, 0)
+        assert time.monotonic() - t0 >= 0.002
+        assert k.receive(4e-3) == (0, 0)  # suspended: no second budget
+        _, _, waits = k.take_rows()
+        assert waits[:, [0, 3, 4, 5]].tolist() == [[3e-3, 1.0, 2.0, -1.0]]
+        for seq in range(4):  # the slave's ticks 0.5 .. 3.5 ms, all at once
+            netem.sendto(encode_slave(SlaveState(seq, 0.5e-3 + seq * 1e-3, 0.3, 1.0), 0, 50), rx_sock.getsockname())
+        lo, hi = k.receive(4e-3)
+        assert k.rrx[lo:hi, 0].tolist() == [0.0, 1.0, 2.0, 3.0]  # all due by 4 ms, in order
+        assert k.counters() == {"received": 4, "waits": 1, "wait_overruns": 1}
+        k.receive(6e-3)  # needs seq 5: evidence grew since the overrun, so it waits again
+        assert k.counters()["waits"] == 2
+        assert k.send(7, 6e-3, 0.25, 0.0) > 0
+        got = netem.recv(100)
+        assert decode(got, LIMITS, 50)[1].seq == 7 and len(got) == 50
+    finally:
+        for s in (rx_sock, netem, wake, other):
+            s.close()

@@ -1,0 +1,198 @@
+"""The master's and the slave's compiled receive and send (common/rt/kernels.py) from the shell's
+side: the arrays they work in, set up from the run, the calls a tick makes, and what the arrays
+say in the shell's terms between ticks (counters by name, trace rows)."""
+
+from __future__ import annotations
+
+import math
+import socket
+import struct
+from collections.abc import Mapping
+
+import numpy as np
+
+from common.rt import kernels as rk
+from common.wire import MSG_FATE_NOTICE, SeqWindow
+
+RING = 1024  # drained packets and notified held frames to start with; doubled whenever one fills
+ROWS = 1 << 14  # rx, send and wait rows kept between two flushes (0.1 s at 5 kHz is 500 ticks)
+COUNTERS = {rk.C_RECEIVED: "received", rk.C_FOREIGN: "foreign", rk.C_TYPE: "bad_type", rk.C_SEQ: "bad_seq",
+            rk.C_REPLAY: "stale", rk.C_NOTICES: "notices", rk.C_SEND_ERR: "send_errors", rk.C_SHORT: "bad_short",
+            rk.C_OVERSIZED: "bad_oversized", rk.C_MAGIC: "bad_magic", rk.C_VERSION: "bad_version",
+            rk.C_TIME: "bad_time", rk.C_NONFINITE: "bad_nonfinite", rk.C_RANGE: "bad_range",
+            rk.P_BAD_SEQ_NOTICE: "bad_seq_notice", rk.P_WAITS: "waits", rk.P_OVERRUNS: "wait_overruns",
+            rk.P_SENT: "sent"}
+
+
+def words8(n_B: int) -> int:
+    """A byte width of at least ``n_B`` that 8-byte views of a buffer can cover."""
+    return -(-n_B // 8) * 8
+
+
+def sockaddr(host: str, port: int) -> bytes:
+    """The C ``sockaddr_in`` / ``sockaddr_in6`` of a numeric address, as the kernel writes it."""
+    if ":" in host:
+        return (struct.pack("<H", socket.AF_INET6) + struct.pack(">H", port) + bytes(4)
+                + socket.inet_pton(socket.AF_INET6, host) + bytes(4))
+    return struct.pack("<H", socket.AF_INET) + struct.pack(">H", port) + socket.inet_aton(host) + bytes(8)
+
+
+class TickKernel:
+    """One periodic role's receive and send: its socket ``sock`` (to and from the netem at
+    ``peer``), the message type it takes (``expect``) and sends (``sends``), the limits of every
+    type's payload (``limits``: common.wire.WireLimits.table), the peer's ticks (``peer_t0_s`` +
+    k ``period_s``; ``peer_first``: the peer's tick at one instant comes before ours, the twin's
+    order), ``causal`` (intended times shared: an orchestrated run) and the wait budget."""
+
+    def __init__(self, sock: socket.socket, peer: tuple[str, int], *, size_B: int, rx_B: int, expect: int,
+                 sends: int, limits: Mapping[int, tuple[float, float]], period_s: float, peer_t0_s: float,
+                 peer_first: bool, causal: bool, budget_s: float, offset_ns: int) -> None:
+        st = self.st = np.zeros(rk.ST_LEN, np.int64)
+        ft = self.ft = np.zeros(rk.FT_LEN)
+        self.io = np.zeros(rk.IO_LEN, np.int64)
+        self.rx = np.zeros((1, words8(rx_B)), np.uint8)
+        self.tx = np.zeros((1, words8(size_B)), np.uint8)
+        self.addr = np.zeros((1, rk.A_PARTS, rk.A_B), np.uint8)
+        self.q = np.zeros((RING, rk.Q_COLS))
+        self.hq = np.zeros((RING, rk.HQ_COLS))
+        self.rrx = np.zeros((ROWS, rk.RX_COLS))
+        self.rtm = np.zeros((ROWS, rk.TM_COLS))
+        self.rw = np.zeros((ROWS, rk.W_COLS))
+        self._taken: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # rows taken to make room
+        st[rk.FD_IN] = st[rk.FD_OUT] = sock.fileno()
+        st[rk.EXPECT], st[rk.P_MSG_TYPE], st[rk.G_SIZE], st[rk.G_OFFSET_NS] = expect, sends, size_B, offset_ns
+        st[rk.W_NEWEST], st[rk.W_CAND], st[rk.W_WINDOW] = -1, -1, SeqWindow(period_s).window
+        st[rk.P_EVIDENCE], st[rk.P_CAUSAL], st[rk.P_PEER_FIRST] = -1, int(causal), int(peer_first)
+        st[rk.P_BUDGET_NS], st[rk.G_WAKE_FD] = int(budget_s * 1e9), -1
+        st[rk.G_FAMILY] = 6 if ":" in peer[0] else 4
+        ft[rk.F_PERIOD], ft[rk.PF_PEER_T0], ft[rk.PF_PREV_TICK] = period_s, peer_t0_s, -math.inf
+        for mtype, (a, b) in limits.items():
+            ft[rk.PF_LIM + 2 * (mtype - 1)], ft[rk.PF_LIM + 2 * (mtype - 1) + 1] = a, b
+        ft[rk.PF_LIM + 2 * (MSG_FATE_NOTICE - 1)], ft[rk.PF_LIM + 2 * (MSG_FATE_NOTICE - 1) + 1] = 1.0, 0.0
+        addr = sockaddr(*peer)
+        for part in (rk.A_SRC, rk.A_DEST):
+            self.addr[0, part, :len(addr)] = np.frombuffer(addr, np.uint8)
+        # Where the JIT runs, it compiles here, in the role's set-up, not in its first tick: on a
+        # copy of the state with no socket (every call returns at once, nothing changes).
+        idle_st, idle_ft = st.copy(), ft.copy()
+        idle_st[rk.FD_IN] = idle_st[rk.FD_OUT] = -1
+        rx_args = (idle_st, idle_ft, *self._rx_args()[2:])
+        rk.tick_rx(*rx_args, -math.inf)
+        rk.drain(*rx_args[:-2])
+        rk.tick_tx(idle_st, self.io, self.tx, self.tx.view(np.int64), self.tx.view(np.float64), self.addr,
+                   self.rtm[:0], 0, 0.0, 0.0, 0.0)
+
+    def start(self, t0_ns: int, wake_fd: int) -> None:
+        """The run's epoch, and the hot loop's stop socket (a wait for fates ends on it)."""
+        self.st[rk.G_T0_NS], self.st[rk.G_WAKE_FD] = t0_ns, wake_fd
+
+    def _rx_args(self) -> tuple:
+        return (self.st, self.ft, self.io, self.rx, self.rx.view(np.int64), self.rx.view(np.float64), self.addr,
+                self.q, self.hq, self.rrx, self.rw)
+
+    def _grow(self) -> None:
+        """Double whichever ring is full, what it holds kept in order."""
+        st = self.st
+        for name, head, count in (("q", rk.Q_HEAD, rk.Q_COUNT), ("hq", rk.HQ_HEAD, rk.HQ_COUNT)):
+            ring = getattr(self, name)
+            if st[count] >= len(ring):
+                idx = (st[head] + np.arange(st[count])) % len(ring)
+                grown = np.zeros((2 * len(ring), ring.shape[1]))
+                grown[:st[count]] = ring[idx]
+                setattr(self, name, grown)
+                st[head] = 0
+
+    def _make_room(self) -> None:
+        """Take the rows written so far (every one of an earlier tick) to make room."""
+        self._taken.append(self._take_rows())
+
+    def receive(self, t: float) -> tuple[int, int]:
+        """The tick at intended instant ``t``: drain, wait for its fates, and the rx rows
+        ``[lo, hi)`` of ``rrx`` the core is to take, in order."""
+        while True:
+            r = rk.tick_rx(*self._rx_args(), t)
+            if r == rk.R_UNTIL:
+                return int(self.st[rk.P_RX_FIRST]), int(self.st[rk.P_RX_ROWS])
+            if r == rk.R_ROOM:
+                self._grow()
+            else:
+                self._make_room()
+
+    def apply(self, t: float) -> tuple[int, int]:
+        """Only the last step of ``receive``: move what is due at ``t`` to the rx rows."""
+        while rk.apply_due(self.st, self.ft, self.q, self.rrx, t) != rk.R_UNTIL:
+            self._make_room()
+        return int(self.st[rk.P_RX_FIRST]), int(self.st[rk.P_RX_ROWS])
+
+    def send(self, seq: int, t: float, a: float, b: float) -> float:
+        """Send the tick's state; its send time (run seconds)."""
+        while True:
+            actual = rk.tick_tx(self.st, self.io, self.tx, self.tx.view(np.int64), self.tx.view(np.float64),
+                                self.addr, self.rtm, seq, t, a, b)
+            if actual == actual:
+                return actual
+            self._make_room()
+
+    def drain(self) -> None:
+        while rk.drain(*self._rx_args()[:-2]) != rk.R_UNTIL:
+            self._grow()
+
+    def offer(self, data: bytes, from_peer: bool, now: float, t_send_s: float = 0.0) -> None:
+        """One datagram as if it had arrived at run time ``now`` (a test, or a datagram taken
+        elsewhere), through the same checks."""
+        if self.st[rk.Q_COUNT] >= len(self.q) or self.st[rk.HQ_COUNT] >= len(self.hq):
+            self._grow()
+        n = min(len(data), self.rx.shape[1])
+        self.rx[0, :n] = np.frombuffer(data[:n], np.uint8)
+        rk.on_datagram(self.st, self.ft, self.rx, self.rx.view(np.int64), self.rx.view(np.float64), self.q, self.hq,
+                       n, now, t_send_s, from_peer)
+
+    def needed_seq(self, t: float) -> int:
+        return int(rk.needed_seq(self.st, self.ft, t))
+
+    def fates_known(self, t: float) -> bool:
+        return bool(rk.fates_known(self.st, self.ft, self.hq, t))
+
+    def pending(self) -> np.ndarray:
+        """The packets drained and not applied, oldest first (``Q_COLS`` columns)."""
+        idx = (self.st[rk.Q_HEAD] + np.arange(self.st[rk.Q_COUNT])) % len(self.q)
+        return self.q[idx]
+
+    def _take_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        st = self.st
+        out = (self.rrx[:st[rk.P_RX_ROWS]].copy(), self.rtm[:st[rk.P_TM_ROWS]].copy(),
+               self.rw[:st[rk.P_W_ROWS]].copy())
+        st[rk.P_RX_ROWS] = st[rk.P_RX_FIRST] = st[rk.P_TM_ROWS] = st[rk.P_W_ROWS] = 0
+        return out
+
+    def take_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every row since the last call: rx (``RX_COLS``), send (``TM_COLS``), wait (``W_COLS``)."""
+        parts = [*self._taken, self._take_rows()]
+        self._taken = []
+        if len(parts) == 1:
+            return parts[0]
+        return tuple(np.concatenate([p[i] for p in parts]) for i in range(3))  # type: ignore[return-value]
+
+    def counters(self) -> dict[str, int]:
+        """The kernel's counts under the shell's names, those not zero."""
+        return {name: int(self.st[k]) for k, name in COUNTERS.items() if self.st[k]}
+
+    @property
+    def host_late(self) -> int:
+        return int(self.st[rk.P_HOST_LATE])
+
+    def unlate(self) -> None:
+        """A packet counted host-late that the core then refused: not applied after all."""
+        self.st[rk.P_HOST_LATE] -= 1
+
+    @property
+    def budget_s(self) -> float:
+        return self.st[rk.P_BUDGET_NS] * 1e-9
+
+    @property
+    def wait_total_s(self) -> float:
+        return float(self.ft[rk.PF_WAIT_TOTAL])
+
+    @property
+    def newest(self) -> int:
+        return int(self.st[rk.W_NEWEST])
