@@ -138,11 +138,10 @@ def _run_s(st, t_ns):
     return (t_ns - st[G_T0_NS]) * 1e-9  # common.clock.RunClock, the same two operations
 
 
-@njit(cache=True)
-def check_datagram(buf, n, size_B, expect, lim_a, lim_b):
-    """0 for a datagram a receiver takes, else the counter slot of its refusal, in common/wire.py's
-    order: ``peek_header`` (length, magic, version, type, a notice's length, a state's length,
-    times), the type the netem expects, then ``decode``'s payload checks."""
+@njit(cache=True, inline="always")
+def _header_kind(buf, n, size_B):
+    """``common.wire.peek_header``: length, magic, version, type, a notice's length, a state's
+    length, the two times; 0 if they pass, else the counter slot of the refusal."""
     if n < HEADER_B:
         return C_SHORT
     if n > size_B:
@@ -163,7 +162,17 @@ def check_datagram(buf, n, size_B, expect, lim_a, lim_b):
     t_tick, t_due = w[2], w[3]
     if not (math.isfinite(t_tick) and math.isfinite(t_due)) or t_due < t_tick:
         return C_TIME
-    if mtype != expect:
+    return 0
+
+
+@njit(cache=True)
+def check_datagram(buf, n, size_B, expect, lim_a, lim_b):
+    """0 for a datagram the netem relays, else the counter slot of its refusal, in common/wire.py's
+    order: ``peek_header``, the type the netem expects, then ``decode``'s payload checks."""
+    kind = _header_kind(buf, n, size_B)
+    if kind:
+        return kind
+    if buf[3] != expect:
         return C_TYPE
     p = buf[HEADER_B:MESSAGE_B].view(np.float64)
     a, b = p[0], p[1]
@@ -438,27 +447,12 @@ def check_received(buf, n, size_B, expect, ft):
     """What a master or a slave makes of a datagram (common.wire.decode, then the node's type
     check): 0 a state of the type it expects, NOTICE_OK a fate notice, else the counter slot of
     the refusal. ``ft[PF_LIM + 2 * (type - 1)]``: the limits of each type's two payload fields."""
-    if n < HEADER_B:
-        return C_SHORT
-    if n > size_B:
-        return C_OVERSIZED
-    if buf[0] != MAGIC_0 or buf[1] != MAGIC_1:
-        return C_MAGIC
-    if buf[2] != WIRE_VERSION:
-        return C_VERSION
+    kind = _header_kind(buf, n, size_B)
+    if kind:
+        return kind
     mtype = buf[3]
-    if mtype < 1 or mtype > 3:
-        return C_TYPE
-    if n != size_B:
-        if mtype == MSG_NOTICE:
-            if n < MESSAGE_B:
-                return C_SHORT
-        else:
-            return C_SHORT if n < size_B else C_OVERSIZED
     w = buf[:MESSAGE_B].view(np.float64)
-    t_tick, t_due, a, b = w[2], w[3], w[4], w[5]
-    if not (math.isfinite(t_tick) and math.isfinite(t_due)) or t_due < t_tick:
-        return C_TIME
+    a, b = w[4], w[5]
     if not (math.isfinite(a) and math.isfinite(b)):
         return C_NONFINITE
     if abs(a) > ft[PF_LIM + 2 * (mtype - 1)] or abs(b) > ft[PF_LIM + 2 * (mtype - 1) + 1]:
