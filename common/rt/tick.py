@@ -76,8 +76,9 @@ class TickKernel:
         # copy of the state with no socket (every call returns at once, nothing changes).
         idle_st, idle_ft = st.copy(), ft.copy()
         idle_st[rk.FD_IN] = idle_st[rk.FD_OUT] = -1
+        idle_st[rk.P_BUDGET_NS] = 0  # nothing to wait for
         rx_args = (idle_st, idle_ft, *self._rx_args()[2:])
-        rk.tick_rx(*rx_args, -math.inf)
+        rk.tick_rx(*rx_args, 0.0)
         rk.drain(*rx_args[:-2])
         rk.tick_tx(idle_st, self.io, self.tx, self.tx.view(np.int64), self.tx.view(np.float64), self.addr,
                    self.rtm[:0], 0, 0.0, 0.0, 0.0)
