@@ -282,3 +282,35 @@ def test_a_wait_for_fates_that_runs_out_is_recorded_and_suspends_the_next_until_
     finally:
         for s in (rx_sock, netem, wake, other):
             s.close()
+
+
+def test_a_strangers_datagram_is_counted_foreign_and_goes_no_further(tmp_path):
+    """The compiled relay and the compiled receive take datagrams only from their configured peer's
+    address (the kernel compares the sender's sockaddr); anything else is counted, not relayed."""
+    from common.rt.tick import TickKernel
+
+    scn, node, master, slave = _planned_netem(tmp_path, ["channel.model=ideal"], 1.0)
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    stranger.bind(("127.0.0.1", 0))
+    wake, other = socket.socketpair()
+    try:
+        node.clock.set_epoch(time.monotonic_ns())
+        good = encode_master(MasterState(0, 0.0, 0.3, 0.0), 0, scn.traffic.payload_B)
+        stranger.sendto(good, ("127.0.0.1", scn.realtime.netem_master_port))
+        master.sendto(good, ("127.0.0.1", scn.realtime.netem_master_port))
+        node.relay.serve(node.clock.now_s() + 0.02, wake.fileno(), node.clock.t0_ns, 2.0)
+        node.flush()
+        assert (node.counters["foreign_m2s"], node.counters["received_m2s"]) == (1, 1)
+        assert len(_received(slave)) == 1  # the real one, relayed once
+        k = TickKernel(slave, ("127.0.0.1", scn.realtime.netem_slave_port), size_B=scn.traffic.payload_B,
+                       rx_B=rx_buffer_B(scn.traffic.payload_B), expect=MSG_MASTER_STATE, sends=MSG_SLAVE_STATE,
+                       limits=LIMITS, period_s=1e-3, peer_t0_s=0.0, peer_first=True, causal=True, budget_s=0.0,
+                       offset_ns=time.time_ns() - time.monotonic_ns())
+        k.start(node.clock.t0_ns, wake.fileno())
+        stranger.sendto(good, slave.getsockname())
+        k.drain()
+        assert k.counters() == {"foreign": 1}
+    finally:
+        for s in (wake, other, master, slave, stranger):
+            s.close()
+    _close(node)
