@@ -129,6 +129,14 @@ def _planned_netem(tmp_path, over: list[str], duration_s: float):
     return scn, node, master, slave
 
 
+def _serve_until(node, wake: socket.socket, done, limit_s: float = 20.0) -> None:
+    """Serve the netem's relay a few ms at a time until ``done()`` (or ``limit_s`` of wall time): a
+    loaded host may take its time, the test does not depend on how long."""
+    end = time.monotonic() + limit_s
+    while not done() and time.monotonic() < end:
+        node.relay.serve(node.clock.now_s() + 0.005, wake.fileno(), node.clock.t0_ns, 1e9)
+
+
 def _received(sock: socket.socket) -> list[bytes]:
     out = []
     while True:
@@ -157,7 +165,9 @@ def test_the_compiled_relay_releases_the_planned_fates_on_time(tmp_path, monkeyp
         for k in range(n):
             master.sendto(encode_master(MasterState(k, k * 1e-3, 0.3, 0.0), 0, scn.traffic.payload_B),
                           ("127.0.0.1", scn.realtime.netem_master_port))
-        node.relay.serve(0.33, wake.fileno(), node.clock.t0_ns, 1.0)
+        r = node.relay
+        _serve_until(node, wake, lambda: r.counters().get("received_m2s", 0) == n and node.clock.now_s() > 0.33
+                     and not r.st[rk.H_COUNT])  # every frame read, and every held one released
         node.flush()
         got = _received(slave)
     finally:
@@ -197,7 +207,7 @@ def test_a_sender_past_the_plan_is_planned_on_the_spot(tmp_path):
                       ("127.0.0.1", scn.realtime.netem_master_port))
         master.sendto(encode_master(MasterState(20_000, 20.0, 0.3, 0.0), 0, scn.traffic.payload_B),
                       ("127.0.0.1", scn.realtime.netem_master_port))  # past the run's last tick
-        node.relay.serve(node.clock.now_s() + 0.02, wake.fileno(), node.clock.t0_ns, 30.0)
+        _serve_until(node, wake, lambda: "bad_schedule_m2s" in node.relay.counters())
         node.flush()
         got = _received(slave)
     finally:
@@ -298,7 +308,7 @@ def test_a_strangers_datagram_is_counted_foreign_and_goes_no_further(tmp_path):
         good = encode_master(MasterState(0, 0.0, 0.3, 0.0), 0, scn.traffic.payload_B)
         stranger.sendto(good, ("127.0.0.1", scn.realtime.netem_master_port))
         master.sendto(good, ("127.0.0.1", scn.realtime.netem_master_port))
-        node.relay.serve(node.clock.now_s() + 0.02, wake.fileno(), node.clock.t0_ns, 2.0)
+        _serve_until(node, wake, lambda: {"foreign_m2s", "received_m2s"} <= set(node.relay.counters()))
         node.flush()
         assert (node.counters["foreign_m2s"], node.counters["received_m2s"]) == (1, 1)
         assert len(_received(slave)) == 1  # the real one, relayed once
