@@ -3,6 +3,7 @@ as the receivers check them, each refusal counted, and the channel's draws untou
 
 from __future__ import annotations
 
+import select
 import socket
 import struct
 
@@ -27,12 +28,14 @@ def _netem(tmp_path, master_port: int, orchestrated: bool = False, duration_s: f
 
 
 def _feed(node, sender: socket.socket, datagrams: list[bytes]) -> None:
-    if node.relay is not None:  # planned fates: the compiled relay, served a moment per datagram
+    if node.relay is not None:  # planned fates: the compiled relay, served until it has read each one
         wake, _other = socket.socketpair()
+        inbox = node.out[1]  # the master-facing socket (out[S2M]: frames to the master leave by it)
         with wake, _other:
             for d in datagrams:
                 sender.sendto(d, ("127.0.0.1", node.ports[0]))
-                node.relay.serve(node.clock.now_s() + 0.002, wake.fileno(), node.clock.t0_ns, 1e9)
+                while select.select([inbox], [], [], 0)[0]:
+                    node.relay.serve(node.clock.now_s() + 0.002, wake.fileno(), node.clock.t0_ns, 1e9)
         node.flush()
         return
     read = node.readers[0][1]  # the master-facing socket's callback
