@@ -89,6 +89,9 @@ class NetemNode(Node):
         self._release_err = Samples()
         self._residence = Samples()
         self._kernel_residence = Samples()
+        # (t_tick, t_due, read, actual, arrived) of each frame the Python path released since the
+        # last flush: its timing samples are computed with the compiled relay's (_release_timing)
+        self._sent: list[tuple[float, float, float, float, float]] = []
         self._delay = {d: LogHistogram() for d in Direction}  # the model's delays, folded at each flush
         self._fate_parts: list[Path] = []
         # Per direction, the (seq, kernel arrival, read time) of frames offered and not yet released, oldest
@@ -254,11 +257,15 @@ class NetemNode(Node):
 
         return read
 
+    def _inboxes(self) -> tuple[tuple[Direction, socket.socket], ...]:
+        """Per direction, the socket its frames arrive on (frames of d leave by out[d], the other)."""
+        return (Direction.M2S, self.out[Direction.S2M]), (Direction.S2M, self.out[Direction.M2S])
+
     def started(self) -> None:
         """What queued in the sockets before START arrived while no netem ran (a restart: the
         orchestrator's sockets stayed bound through it): the link was down, so it is lost, counted
         (``discarded_while_down_<direction>``), and not relayed late."""
-        for d, sock in ((Direction.M2S, self.out[Direction.S2M]), (Direction.S2M, self.out[Direction.M2S])):
+        for d, sock in self._inboxes():
             n = 0
             while True:
                 try:
@@ -303,20 +310,14 @@ class NetemNode(Node):
             self.count(f"send_errors_{d.label}")
         actual = self.clock.now_s()
         self.releases.append((d, seq, t_tick, t_due, read, actual))
-        # The relay's own lateness: against the earliest it could have sent the frame, its
-        # emulated delivery or its arrival (a late sender's frame is due before it arrives).
-        self._release_err.append(actual - (t_due if t_due > read else read))
-        if t_due <= t_tick:  # zero delay: how long the relay held the datagram
-            self._residence.append(actual - read)  # read by the process -> sent
-            self._kernel_residence.append(actual - arrived)  # in the kernel's queue too
+        self._sent.append((t_tick, t_due, read, actual, arrived))
 
     def status(self) -> dict[str, Any]:
         # flush() moves the delays and fates out of the model: what was last seen is held, so the
         # last lines of a run (after the last flush) do not report "no delay" or "no power".
         shown = self._shown
         out: dict[str, Any] = {}
-        if self.relay is not None:
-            self._collect()
+        self._collect()
         for d, st in self.stats.items():
             recent = st.delay_s[-500:]
             if recent:
@@ -346,30 +347,35 @@ class NetemNode(Node):
         return out
 
     def _collect(self) -> None:
-        """What the compiled relay did since the last call, in the node's terms: its release
-        records, timing samples, counters and the model's statistics."""
-        self._take_releases()
-        self.relay.sync_stats()  # type: ignore[union-attr]
-        self.counters.update(self.relay.counters())  # type: ignore[union-attr]
+        """What was released since the last call, in the node's terms: the compiled relay's
+        release records (into netem_releases.csv), counters and the model's statistics, and
+        either path's timing samples."""
+        if self.relay is not None:
+            rows = self.relay.take_rows()
+            if len(rows):
+                self.releases.append_rows(rows[:, :6])
+                self._release_timing(rows[:, 2:])
+            self.relay.sync_stats()
+            self.counters.update(self.relay.counters())
+        if self._sent:
+            self._release_timing(np.array(self._sent))
+            self._sent.clear()
 
-    def _take_releases(self) -> None:
-        """The compiled relay's release records since the last call, into netem_releases.csv
-        (formatted) and the timing samples."""
-        rows = self.relay.take_rows()  # type: ignore[union-attr]
-        if len(rows):
-            self.releases.append_rows(rows[:, :6])
-            t_tick, t_due, read, actual, arrived = rows[:, 2], rows[:, 3], rows[:, 4], rows[:, 5], rows[:, 6]
-            self._release_err.buf.extend((actual - np.maximum(t_due, read)).tolist())
-            zero = t_due <= t_tick  # zero delay: how long the relay held the datagram
-            self._residence.buf.extend((actual - read)[zero].tolist())
-            self._kernel_residence.buf.extend((actual - arrived)[zero].tolist())
+    def _release_timing(self, rows: np.ndarray) -> None:
+        """The timing samples of released frames (columns t_tick, t_due, read, actual, arrived)."""
+        t_tick, t_due, read, actual, arrived = rows.T
+        # The relay's own lateness: against the earliest it could have sent the frame, its
+        # emulated delivery or its arrival (a late sender's frame is due before it arrives).
+        self._release_err.buf.extend((actual - np.maximum(t_due, read)).tolist())
+        zero = t_due <= t_tick  # zero delay: how long the relay held the datagram
+        self._residence.buf.extend((actual - read)[zero].tolist())  # read by the process -> sent
+        self._kernel_residence.buf.extend((actual - arrived)[zero].tolist())  # in the kernel's queue too
 
     def flush(self) -> None:
         """Keep memory bounded on long runs: fold timing samples into histograms, move the model's
         delay lists into histograms, stream the fate log to disk in chunks, forget arrival stamps
         of frames the channel dropped."""
-        if self.relay is not None:
-            self._collect()
+        self._collect()
         self.releases.flush()
         for r in self.inputs.values():
             r.flush()
@@ -399,7 +405,7 @@ class NetemNode(Node):
     def _count_unread(self) -> None:
         """Count what the senders sent that was still in the sockets when the netem stopped (a
         sender behind the clock): lost outside the channel, and said so (``unread_at_stop_<dir>``)."""
-        for d, sock in ((Direction.M2S, self.out[Direction.S2M]), (Direction.S2M, self.out[Direction.M2S])):
+        for d, sock in self._inboxes():
             n = 0
             while True:
                 try:

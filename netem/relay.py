@@ -11,7 +11,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from common.rt import kernels as rk
-from common.rt.tick import sockaddr, words8
+from common.rt.tick import ring_order, sockaddr, words8
 from netem.fate_table import FateTable
 from netem.fates import OUTCOMES
 from netem.link import Direction
@@ -70,8 +70,8 @@ class CompiledRelay:
         if hasattr(self, "hs"):
             for d in range(2):
                 o = d * rk.DIR_SLOTS
-                n, h, m = self.st[o + rk.H_COUNT], self.st[o + rk.H_HEAD], self.hs.shape[1]
-                idx = (h + np.arange(n)) % m
+                n = self.st[o + rk.H_COUNT]
+                idx = ring_order(self.st[o + rk.H_HEAD], n, self.hs.shape[1])
                 hf[d, :n], hs[d, :n], hd[d, :n] = self.hf[d, idx], self.hs[d, idx], self.hd[d, idx]
                 self.st[o + rk.H_HEAD] = 0
         self.hf, self.hs, self.hd = hf, hs, hd

@@ -1,11 +1,11 @@
 """Build every numba kernel ahead of time: ``python -m testbed.build_kernels``.
 
 ``make`` runs this after installing and whenever a kernel's source changes (common/aot.py says
-why): the ``dcf`` channel's event loop (netem/models/dcf_core.py), the netem's relay of planned
-fates (common/rt/kernels.py) and the hydraulic plant (slave/plant.py). Without numba's AOT
-compiler or a C compiler it says so in one line and exits 0: the JIT then runs, slower to start
-and otherwise the same. Any other failure is a bug and exits non-zero, so that ``make`` stops on
-it.
+why): the ``dcf`` channel's event loop (netem/models/dcf_core.py), the real-time shells' hot paths
+(common/rt/kernels.py: the netem's relay of planned fates, the master's and the slave's receive
+and send) and the hydraulic plant (slave/plant.py). Without numba's AOT compiler or a C compiler
+it says so in one line and exits 0: the JIT then runs, slower to start and otherwise the same. Any
+other failure is a bug and exits non-zero, so that ``make`` stops on it.
 """
 
 from __future__ import annotations

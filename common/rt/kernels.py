@@ -35,18 +35,32 @@ direction 0's, the globals and its own.
 from __future__ import annotations
 
 import math
+import select
+import socket
+import time
 from typing import Any
 
 import numpy as np
 
 from common.aot import Kernels
+from common.rt.loop import SO_TIMESTAMPNS
 from common.traffic import SIMULTANEOUS_S
+from common.wire import (
+    DUE_OFFSET,
+    MAGIC,
+    MESSAGE_B,
+    MSG_FATE_NOTICE,
+    RESYNC_PACKETS,
+    SEQ_JUMP,
+    SEQ_NEW,
+    SEQ_STALE,
+    WIRE_VERSION,
+)
 
 # --- st: per direction (d * DIR_SLOTS + slot) ---
 # counters, in the order of ``COUNTER_NAMES`` (netem/relay.py names them ``<name>_<direction>``)
 C_RECEIVED, C_FOREIGN, C_TYPE, C_FUTURE, C_SEQ, C_REPLAY, C_NOTICES, C_SCHEDULE, C_OFF, C_SEND_ERR = range(10)
 C_SHORT, C_OVERSIZED, C_MAGIC, C_VERSION, C_TIME, C_NONFINITE, C_RANGE = range(10, 17)
-N_COUNTERS = 17
 COUNTER_NAMES = ("received", "foreign", "bad_type", "bad_future", "bad_seq", "bad_replay", "notices",
                  "bad_schedule", "off_schedule", "send_errors", "bad_short", "bad_oversized", "bad_magic",
                  "bad_version", "bad_time", "bad_nonfinite", "bad_range")
@@ -89,12 +103,11 @@ TM_COLS, W_COLS = 3, 6  # a send: seq, intended, actual; a wait: tick, started, 
 NOTICE_OK = -1  # check_received: a fate notice, taken
 # return codes
 R_UNTIL, R_STOP, R_PLAN, R_ROOM, R_ROWS = 0, 1, 2, 3, 4
-SEQ_NEW, SEQ_STALE, SEQ_JUMP = 0, 1, 2  # as common.wire's
-RESYNC_PACKETS = 4  # common.wire.RESYNC_PACKETS
-HEADER_B, MESSAGE_B = 32, 48  # common.wire: through t_due_s; the message
-MAGIC_0, MAGIC_1, WIRE_VERSION, MSG_NOTICE = 84, 69, 3, 3  # b"TE", common.wire's version and notice type
-SOL_SOCKET, SCM_TIMESTAMPNS, CLOCK_MONOTONIC, POLLIN = 1, 35, 1, 1
-MSG_DONTWAIT = 0x40
+# common.wire's layout, and libc's constants, as the plain ints numba freezes into the code
+HEADER_B = DUE_OFFSET + 8  # the header, through t_due_s
+MAGIC_0, MAGIC_1, MSG_NOTICE = MAGIC[0], MAGIC[1], MSG_FATE_NOTICE
+SOL_SOCKET, SCM_TIMESTAMPNS, MSG_DONTWAIT = socket.SOL_SOCKET, SO_TIMESTAMPNS, socket.MSG_DONTWAIT
+CLOCK_MONOTONIC, POLLIN = time.CLOCK_MONOTONIC, select.POLLIN
 
 _SIG = ("i8(i8[::1], f8[::1], i8[::1], u1[:, ::1], i8[:, ::1], f8[:, ::1], u1[:, :, ::1], i8[:, ::1], "
         "f8[:, ::1], f8[:, ::1], f8[:, ::1], u1[:, ::1], u1[:, ::1], f8[:, :, ::1], i8[:, ::1], u1[:, :, ::1], "
@@ -183,33 +196,55 @@ def check_datagram(buf, n, size_B, expect, lim_a, lim_b):
     return 0
 
 
+@njit(cache=True, inline="always")
+def _allowance(st, ft, d, now_s):
+    """common.wire.SeqWindow.allowance: the largest forward step direction ``d`` takes at ``now_s``."""
+    elapsed = now_s - ft[d * F_DIR + F_T_NEWEST]
+    return st[d * DIR_SLOTS + W_WINDOW] + (int(elapsed / ft[F_PERIOD]) if elapsed > 0 else 0)
+
+
 @njit(cache=True)
 def seq_check(st, ft, d, seq, now_s):
     """common.wire.SeqWindow.check for direction ``d``'s window, held in ``st``/``ft``."""
-    o, f = d * DIR_SLOTS, d * F_DIR
+    o = d * DIR_SLOTS
     window = st[o + W_WINDOW]
     dd = seq - st[o + W_NEWEST]
     if dd <= 0:
         return SEQ_STALE
-    if dd > window:
-        elapsed = now_s - ft[f + F_T_NEWEST]
-        allowance = window + (int(elapsed / ft[F_PERIOD]) if elapsed > 0 else 0)
-        if dd > allowance:
-            c, cn = st[o + W_CAND], st[o + W_CAND_N]
-            cn = cn + 1 if cn and c < seq <= c + window else 1
-            st[o + W_CAND], st[o + W_CAND_N] = seq, cn
-            if cn < RESYNC_PACKETS:
-                return SEQ_JUMP
-            st[o + W_RESYNCS] += 1
+    if dd > window and dd > _allowance(st, ft, d, now_s):  # the allowance only past the window, as SeqWindow
+        c, cn = st[o + W_CAND], st[o + W_CAND_N]
+        cn = cn + 1 if cn and c < seq <= c + window else 1
+        st[o + W_CAND], st[o + W_CAND_N] = seq, cn
+        if cn < RESYNC_PACKETS:
+            return SEQ_JUMP
+        st[o + W_RESYNCS] += 1
     st[o + W_NEWEST] = seq
-    ft[f + F_T_NEWEST] = now_s
+    ft[d * F_DIR + F_T_NEWEST] = now_s
     st[o + W_CAND_N] = 0
     return SEQ_NEW
 
 
 @njit(cache=True, inline="always")
 def _send(st, fd, ptr, n, addr, d):
+    """``n`` bytes at ``ptr`` to direction ``d``'s destination; sendto's result."""
     return _sendto(fd, ptr, n, 0, addr[d, A_DEST].ctypes.data, 28 if st[G_FAMILY] == 6 else 16)
+
+
+@njit(cache=True, inline="always")
+def _head_word(mtype, seq):
+    """A message's first 8 bytes as one little-endian word: magic, version, type, seq."""
+    return MAGIC_0 | (MAGIC_1 << 8) | (WIRE_VERSION << 16) | (mtype << 24) | ((seq & 0xFFFFFFFF) << 32)
+
+
+@njit(cache=True, inline="always")
+def _pollfd(fd):
+    """A ``struct pollfd`` asking for input on ``fd``, as one word (fd, events; revents 0)."""
+    return fd | (POLLIN << 32)
+
+
+@njit(cache=True, inline="always")
+def _revents(word):
+    return (word >> 48) & 0xFFFF
 
 
 @njit(cache=True)
@@ -232,14 +267,13 @@ def _notice(st, io, addr, ni, nf, d, seq, t_tick, t_del, dropped):
     """A fate notice to direction ``d``'s receiver (common.wire.encode_notice): 48 bytes."""
     o = d * DIR_SLOTS
     w, x = ni[d], nf[d]
-    w[0] = MAGIC_0 | (MAGIC_1 << 8) | (WIRE_VERSION << 16) | (MSG_NOTICE << 24) | ((seq & 0xFFFFFFFF) << 32)
+    w[0] = _head_word(MSG_NOTICE, seq)
     w[1] = _now_ns(io)
     x[2] = t_tick
     x[3] = t_tick if dropped else t_del
     x[4] = 1.0 if dropped else 0.0
     x[5] = 0.0
-    if _sendto(st[o + FD_OUT], w.ctypes.data, MESSAGE_B, 0, addr[d, A_DEST].ctypes.data,
-               28 if st[G_FAMILY] == 6 else 16) < 0:
+    if _send(st, st[o + FD_OUT], w.ctypes.data, MESSAGE_B, addr, d) < 0:
         st[o + C_SEND_ERR] += 1
     st[o + C_NOTICES] += 1
 
@@ -425,15 +459,13 @@ def relay(st, ft, io, rx, rxi, rxf, addr, ni, nf, to, td, oc, of, hf, hs, hd, hd
             continue
         wait_ns = int((min(until_s, t_held - spin) - now) * 1e9)
         io[IO_TO], io[IO_TO + 1] = wait_ns // 1_000_000_000, wait_ns % 1_000_000_000
-        io[p] = st[FD_IN] | (POLLIN << 32)
-        io[p + 1] = st[DIR_SLOTS + FD_IN] | (POLLIN << 32)
-        io[p + 2] = st[G_WAKE_FD] | (POLLIN << 32)
+        io[p], io[p + 1], io[p + 2] = _pollfd(st[FD_IN]), _pollfd(st[DIR_SLOTS + FD_IN]), _pollfd(st[G_WAKE_FD])
         if _ppoll(io.ctypes.data + p * 8, 3, io.ctypes.data + IO_TO * 8, 0) <= 0:
             continue  # the timeout, or a signal
-        if (io[p + 2] >> 48) & 0xFFFF:
+        if _revents(io[p + 2]):
             return R_STOP
         for d in range(2):
-            if (io[p + d] >> 48) & 0xFFFF:
+            if _revents(io[p + d]):
                 r = _read(st, ft, io, rx, rxi, rxf, addr, ni, nf, to, td, oc, of, hf, hs, hd, hdf, rows, d)
                 if r != R_UNTIL:
                     return r
@@ -476,9 +508,7 @@ def _new_evidence(st, seq):
 @njit(cache=True)
 def _on_notice(st, ft, hq, seq, t_tick, t_due, dropped, now):
     newest = st[W_NEWEST]
-    elapsed = now - ft[F_T_NEWEST]
-    allowance = st[W_WINDOW] + (int(elapsed / ft[F_PERIOD]) if elapsed > 0 else 0)
-    if seq - newest > allowance:  # as far ahead as no packet may be: not the netem's
+    if seq - newest > _allowance(st, ft, 0, now):  # as far ahead as no packet may be: not the netem's
         st[P_BAD_SEQ_NOTICE] += 1
         return
     st[C_NOTICES] += 1
@@ -535,7 +565,7 @@ def _room(st, q, hq):
 
 
 @njit(cache=True)
-def _drain(st, ft, io, rx, rxi, rxf, addr, q, hq):
+def drain(st, ft, io, rx, rxi, rxf, addr, q, hq):
     """Every datagram waiting in the socket, queued with its kernel arrival time; R_ROOM first
     when a ring could not take one more."""
     while True:
@@ -589,11 +619,10 @@ def _wait_for_fates(st, ft, io, rx, rxi, rxf, addr, q, hq, rw, t):
         if rem <= 0:
             break
         io[IO_TO], io[IO_TO + 1] = rem // 1_000_000_000, rem % 1_000_000_000
-        io[p] = st[FD_IN] | (POLLIN << 32)
-        io[p + 1] = st[G_WAKE_FD] | (POLLIN << 32)
+        io[p], io[p + 1] = _pollfd(st[FD_IN]), _pollfd(st[G_WAKE_FD])
         _ppoll(io.ctypes.data + p * 8, 2, io.ctypes.data + IO_TO * 8, 0)
-        stopping = ((io[p + 1] >> 48) & 0xFFFF) != 0
-        r = _drain(st, ft, io, rx, rxi, rxf, addr, q, hq)
+        stopping = _revents(io[p + 1]) != 0
+        r = drain(st, ft, io, rx, rxi, rxf, addr, q, hq)
         if r != R_UNTIL:
             return r
         if fates_known(st, ft, hq, t):
@@ -653,19 +682,13 @@ def apply_due(st, ft, q, rrx, t):
 def tick_rx(st, ft, io, rx, rxi, rxf, addr, q, hq, rrx, rw, t):
     """A tick's receive at intended instant ``t``: drain, wait for the fates it needs, and move
     what is due to the rx rows; R_ROOM / R_ROWS when Python must make room (then call again)."""
-    r = _drain(st, ft, io, rx, rxi, rxf, addr, q, hq)
+    r = drain(st, ft, io, rx, rxi, rxf, addr, q, hq)
     if r != R_UNTIL:
         return r
     r = _wait_for_fates(st, ft, io, rx, rxi, rxf, addr, q, hq, rw, t)
     if r != R_UNTIL:
         return r
     return apply_due(st, ft, q, rrx, t)
-
-
-@njit(cache=True)
-def drain(st, ft, io, rx, rxi, rxf, addr, q, hq):
-    """Queue what waits in the socket (the node's end: taken, never applied)."""
-    return _drain(st, ft, io, rx, rxi, rxf, addr, q, hq)
 
 
 @njit(cache=True)
@@ -677,7 +700,7 @@ def tick_tx(st, io, tx, txi, txf, addr, rtm, seq, t, a, b):
         return np.nan
     t_ns = _now_ns(io)
     w, x = txi[0], txf[0]
-    w[0] = MAGIC_0 | (MAGIC_1 << 8) | (WIRE_VERSION << 16) | (st[P_MSG_TYPE] << 24) | ((seq & 0xFFFFFFFF) << 32)
+    w[0] = _head_word(st[P_MSG_TYPE], seq)
     w[1] = t_ns
     x[2], x[3], x[4], x[5] = t, t, a, b
     if _send(st, st[FD_OUT], tx.ctypes.data, st[G_SIZE], addr, 0) < 0:

@@ -197,10 +197,10 @@ class PeriodicNode(Node):
         self._sync_counters()
 
     def _sync_counters(self) -> None:
-        c = self.counters
-        c.update(self.kern.counters())
+        c, k = self.counters, self.kern.counters()
+        c.update(k)
         if self._refused:  # the core's refusals beside the node's
-            c["stale"] = self.kern.counters().get("stale", 0) + self._refused
+            c["stale"] = k.get("stale", 0) + self._refused
 
     def host_status(self) -> dict[str, Any]:
         self._sync_counters()

@@ -29,6 +29,11 @@ def words8(n_B: int) -> int:
     return -(-n_B // 8) * 8
 
 
+def ring_order(head: int, count: int, cap: int) -> np.ndarray:
+    """The slots of a ring's ``count`` entries from ``head``, oldest first (a ring of ``cap``)."""
+    return (head + np.arange(count)) % cap
+
+
 def sockaddr(host: str, port: int) -> bytes:
     """The C ``sockaddr_in`` / ``sockaddr_in6`` of a numeric address, as the kernel writes it."""
     if ":" in host:
@@ -52,6 +57,9 @@ class TickKernel:
         self.io = np.zeros(rk.IO_LEN, np.int64)
         self.rx = np.zeros((1, words8(rx_B)), np.uint8)
         self.tx = np.zeros((1, words8(size_B)), np.uint8)
+        # the buffers' 8-byte views, made once: four per tick cost ~2.8 us (0.7 us each, tight loop)
+        self._rx_words = (self.rx.view(np.int64), self.rx.view(np.float64))
+        self._tx_args = (self.tx, self.tx.view(np.int64), self.tx.view(np.float64))
         self.addr = np.zeros((1, rk.A_PARTS, rk.A_B), np.uint8)
         self.q = np.zeros((RING, rk.Q_COLS))
         self.hq = np.zeros((RING, rk.HQ_COLS))
@@ -80,16 +88,14 @@ class TickKernel:
         rx_args = (idle_st, idle_ft, *self._rx_args()[2:])
         rk.tick_rx(*rx_args, 0.0)
         rk.drain(*rx_args[:-2])
-        rk.tick_tx(idle_st, self.io, self.tx, self.tx.view(np.int64), self.tx.view(np.float64), self.addr,
-                   self.rtm[:0], 0, 0.0, 0.0, 0.0)
+        rk.tick_tx(idle_st, self.io, *self._tx_args, self.addr, self.rtm[:0], 0, 0.0, 0.0, 0.0)
 
     def start(self, t0_ns: int, wake_fd: int) -> None:
         """The run's epoch, and the hot loop's stop socket (a wait for fates ends on it)."""
         self.st[rk.G_T0_NS], self.st[rk.G_WAKE_FD] = t0_ns, wake_fd
 
     def _rx_args(self) -> tuple:
-        return (self.st, self.ft, self.io, self.rx, self.rx.view(np.int64), self.rx.view(np.float64), self.addr,
-                self.q, self.hq, self.rrx, self.rw)
+        return (self.st, self.ft, self.io, self.rx, *self._rx_words, self.addr, self.q, self.hq, self.rrx, self.rw)
 
     def _grow(self) -> None:
         """Double whichever ring is full, what it holds kept in order."""
@@ -97,9 +103,8 @@ class TickKernel:
         for name, head, count in (("q", rk.Q_HEAD, rk.Q_COUNT), ("hq", rk.HQ_HEAD, rk.HQ_COUNT)):
             ring = getattr(self, name)
             if st[count] >= len(ring):
-                idx = (st[head] + np.arange(st[count])) % len(ring)
                 grown = np.zeros((2 * len(ring), ring.shape[1]))
-                grown[:st[count]] = ring[idx]
+                grown[:st[count]] = ring[ring_order(st[head], st[count], len(ring))]
                 setattr(self, name, grown)
                 st[head] = 0
 
@@ -128,8 +133,7 @@ class TickKernel:
     def send(self, seq: int, t: float, a: float, b: float) -> float:
         """Send the tick's state; its send time (run seconds)."""
         while True:
-            actual = rk.tick_tx(self.st, self.io, self.tx, self.tx.view(np.int64), self.tx.view(np.float64),
-                                self.addr, self.rtm, seq, t, a, b)
+            actual = rk.tick_tx(self.st, self.io, *self._tx_args, self.addr, self.rtm, seq, t, a, b)
             if actual == actual:
                 return actual
             self._make_room()
@@ -145,8 +149,7 @@ class TickKernel:
             self._grow()
         n = min(len(data), self.rx.shape[1])
         self.rx[0, :n] = np.frombuffer(data[:n], np.uint8)
-        rk.on_datagram(self.st, self.ft, self.rx, self.rx.view(np.int64), self.rx.view(np.float64), self.q, self.hq,
-                       n, now, t_send_s, from_peer)
+        rk.on_datagram(self.st, self.ft, self.rx, *self._rx_words, self.q, self.hq, n, now, t_send_s, from_peer)
 
     def needed_seq(self, t: float) -> int:
         return int(rk.needed_seq(self.st, self.ft, t))
@@ -156,8 +159,7 @@ class TickKernel:
 
     def pending(self) -> np.ndarray:
         """The packets drained and not applied, oldest first (``Q_COLS`` columns)."""
-        idx = (self.st[rk.Q_HEAD] + np.arange(self.st[rk.Q_COUNT])) % len(self.q)
-        return self.q[idx]
+        return self.q[ring_order(self.st[rk.Q_HEAD], self.st[rk.Q_COUNT], len(self.q))]
 
     def _take_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         st = self.st
