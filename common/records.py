@@ -1,24 +1,24 @@
 """Traces on disk, CSV with units in the column names (t_s, xm_m, fs_N, ...).
 
-`CsvRecorder` writes them as the run goes: rows formatted a few at a time and flushed to CSV every
-few hundred ms.
+`BlockRecorder` is what the real-time processes write as the run goes: rows kept as float64 and
+written in binary blocks at each flush (``<name>.csv.f8``), then turned into the CSV once, when the
+process ends (`BlockRecorder.to_csv`). Formatting a row as text costs ~1 us; at 5 kHz that was
+~1 ms of every 0.1 s flush of the netem (SCHED_FIFO, on the vCPU the master and the slave share)
+and made the ticks after it late (docs/realtime.md, "Housekeeping"). A block costs ~0.02 us a
+value. A process that dies leaves its blocks: whole rows up to its last flush. The orchestrator
+turns them into CSV (`settle_blocks`) before the summary, and `read_columns_csv` does the same for
+a trace that only has its blocks, so every reader still sees CSV with the same digits.
 
-A run that is killed loses at most one flush interval, and every flushed file is valid CSV (rows
-are written whole, then flushed), so a SIGTERM'd run's traces stay parseable.
-
-Rows are formatted ``CsvRecorder.BATCH`` (16) at a time, one format call for the batch, rather
-than one by one as they come (~1-3 us each, ~3x that right after a wake-up) or all of a flush at
-once: a real-time process then never stops for the milliseconds a flush's worth of 5 kHz rows
-takes to format (a dozen ticks a period late each time, measured), and pays about half per row.
-(Handing the batches to another thread instead was measured and is worse: that thread holds the
-GIL while it formats, and on one vCPU under SCHED_FIFO the hot thread then waits behind it --
-one-way latency p90 went from 50 us to ~1 ms.)
+`CsvRecorder` writes CSV directly, for the traces with text columns (the bridge's) and the
+offline tools; rows formatted ``BATCH`` (16) at a time, one format call per batch.
 """
 
 from __future__ import annotations
 
 import csv
 import itertools
+import json
+import os
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -79,6 +79,105 @@ class CsvRecorder:
             self._fh.close()
 
 
+BLOCK_SUFFIX = ".f8"  # master.csv is written as master.csv.f8 during the run
+_CSV_CHUNK = 8192  # rows formatted per call when blocks become CSV
+
+
+def block_path(csv_path: Path) -> Path:
+    return csv_path.with_name(csv_path.name + BLOCK_SUFFIX)
+
+
+class BlockRecorder:
+    """A numeric trace written as the run goes, in binary (see the module docstring): rows appended
+    on the hot path (``append``: a tuple; ``append_rows``: an array of them), packed ``BATCH`` at a
+    time, written at each ``flush``; ``to_csv`` at the end writes ``path`` with ``fmt`` for every
+    column (the digits `CsvRecorder` writes) and removes the blocks."""
+
+    BATCH = 16
+
+    def __init__(self, path: Path, columns: tuple[str, ...], fmt: str = "%.9g") -> None:
+        self.path = path
+        self.columns = columns
+        self.blocks = block_path(path)
+        self._width = len(columns)
+        self._rows: list[tuple] = []  # appended, not yet packed
+        self._packed: list[bytes] = []  # packed, not yet written
+        self._fh = self.blocks.open("wb")
+        # The header says what the blocks are: a reader of a dead process's file needs nothing else.
+        self._fh.write(json.dumps({"columns": list(columns), "fmt": fmt}).encode() + b"\n")
+        self._fh.flush()
+
+    def append(self, row: tuple) -> None:
+        rows = self._rows
+        rows.append(row)
+        if len(rows) >= self.BATCH:
+            self._pack()
+
+    def append_rows(self, rows: np.ndarray) -> None:
+        """Many rows at once (one per line of ``rows``, ``len(columns)`` values each)."""
+        self._pack()
+        if len(rows):
+            self._packed.append(np.ascontiguousarray(rows, dtype=np.float64).tobytes())
+
+    def _pack(self) -> None:
+        rows = self._rows
+        if rows:
+            self._packed.append(np.array(rows, dtype=np.float64).tobytes())
+            rows.clear()
+
+    def flush(self) -> None:
+        self._pack()
+        if self._packed:
+            self._fh.write(b"".join(self._packed))
+            self._packed.clear()
+        self._fh.flush()
+
+    def close(self) -> None:
+        if not self._fh.closed:
+            self.flush()
+            self._fh.close()
+
+    def to_csv(self) -> Path:
+        """The trace as CSV (after the run: this formats every row), the blocks removed."""
+        self.close()
+        blocks_to_csv(self.blocks)
+        return self.path
+
+
+def read_blocks(blocks: Path) -> tuple[list[str], str, np.ndarray]:
+    """A block file's columns, format and rows (a partial last row, from a process killed while
+    writing, left out)."""
+    with blocks.open("rb") as fh:
+        head = json.loads(fh.readline())
+        data = np.frombuffer(fh.read(), dtype=np.float64)
+    columns = list(head["columns"])
+    n = len(data) // len(columns)
+    return columns, head["fmt"], data[:n * len(columns)].reshape(n, len(columns))
+
+
+def blocks_to_csv(blocks: Path, keep: bool = False) -> Path:
+    """Write the CSV a block file stands for (beside it, ``.f8`` dropped); remove the blocks
+    unless ``keep`` (a reader's, while the writer may still run)."""
+    columns, fmt, rows = read_blocks(blocks)
+    out = blocks.with_name(blocks.name[:-len(BLOCK_SUFFIX)])
+    line = ",".join([fmt] * len(columns)) + "\n"
+    tmp = out.with_name(out.name + ".tmp")
+    with tmp.open("w") as fh:
+        fh.write(",".join(columns) + "\n")
+        for i in range(0, len(rows), _CSV_CHUNK):
+            part = rows[i:i + _CSV_CHUNK]
+            fh.write((line * len(part)) % tuple(part.ravel().tolist()))
+    os.replace(tmp, out)
+    if not keep:
+        blocks.unlink()
+    return out
+
+
+def settle_blocks(run_dir: Path) -> list[Path]:
+    """Every trace a process left as blocks (it died before writing its CSV), as CSV."""
+    return [blocks_to_csv(b) for b in sorted(run_dir.glob(f"*.csv{BLOCK_SUFFIX}"))]
+
+
 def write_columns_csv(path: Path, cols: dict[str, np.ndarray], fmt: str = "%.9g") -> None:
     """A whole trace at once (the twin's): one column per key."""
     names = list(cols)
@@ -89,6 +188,9 @@ def write_columns_csv(path: Path, cols: dict[str, np.ndarray], fmt: str = "%.9g"
 
 
 def read_columns_csv(path: Path) -> dict[str, np.ndarray]:
+    blocks = block_path(path)
+    if blocks.exists() and (not path.exists() or path.stat().st_mtime_ns < blocks.stat().st_mtime_ns):
+        blocks_to_csv(blocks, keep=True)  # a trace still (or only) in blocks: the CSV it stands for
     with path.open(newline="") as fh:
         header = next(csv.reader(fh))
     with warnings.catch_warnings():  # a header alone is a recording of nothing (a silent direction)

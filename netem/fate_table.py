@@ -22,6 +22,8 @@ frames that were offered, and forgotten.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from common.traffic import TrafficParams, tick_times
@@ -36,6 +38,10 @@ PLAN_CHUNK_S = 0.1
 PLAN_BULK_S = 0.5  # the chunk when it plans all it takes at once (at set-up, a sender far ahead)
 PLAN_AHEAD_S = 1.5  # kept planned ahead of a sender's newest frame: more than flush_s, so the hot
 # path plans only for a sender that jumped ahead (a burst after a stall); a frame beyond it is planned then
+# At set-up a run of up to this many frames (both directions) is planned whole: 60 s at 5 kHz each
+# way in ~0.14 s and ~35 MB. Such a run then plans and settles nothing while it runs (the netem's
+# SCHED_FIFO planning, ~0.5 ms a direction's chunk at 5 kHz, made the next ticks late: measured).
+PLAN_SETUP_FRAMES = 600_000
 _LABEL = {d.label: d for d in Direction}
 _DELIVERED = OUTCOMES.index(DELIVERED)
 
@@ -79,7 +85,8 @@ class FateTable:
     outcome: np.ndarray
     offered: np.ndarray
 
-    def __init__(self, model: ChannelModel, traffic: TrafficParams, duration_s: float) -> None:
+    def __init__(self, model: ChannelModel, traffic: TrafficParams, duration_s: float,
+                 setup_frames: int = PLAN_SETUP_FRAMES) -> None:
         self._plan = model.plan  # type: ignore[attr-defined]
         self._log = model.fates  # type: ignore[attr-defined]  # plan records into it; taken at once
         self._grow(0)
@@ -92,8 +99,10 @@ class FateTable:
         self._settled: list[tuple[dict[str, np.ndarray], np.ndarray]] = []
         self._settled_n = 0  # offered frames among them
         self.last_rx_dBm: float | None = None
+        frames = sum(max(0, math.ceil((duration_s - p.t0_s) / p.period_s) + 1) for p in self.dirs.values())  # or 1 more
+        whole = frames <= setup_frames
         for p in self.dirs.values():
-            self.plan_to(p, p.end + int(PLAN_AHEAD_S / p.period_s))
+            self.plan_to(p, 1 << 62 if whole else p.end + int(PLAN_AHEAD_S / p.period_s))
 
     def _grow(self, cap: int) -> None:
         """Room for ``cap`` planned rows per direction (the planned ones kept)."""
@@ -160,10 +169,11 @@ class FateTable:
     def keep_ahead(self, newest: dict[Direction, int | None], max_chunks: int | None = None) -> None:
         """Settle each direction's rows up to its newest accepted sequence number (``newest[d]``;
         None: none yet) and keep it planned ``PLAN_AHEAD_S`` past that, planning at most
-        ``max_chunks`` chunks a direction (None: all it takes; 0: settle only)."""
+        ``max_chunks`` chunks a direction (None: all it takes; 0: settle only). A direction planned
+        to its last tick is left as it is: nothing to plan, and its rows settle at the end."""
         for d, p in self.dirs.items():
             k = newest.get(d)
-            if k is None:
+            if k is None or p.done:  # planned to its last tick: settled at the end (take_all)
                 continue
             self._settle(p, k + 1)
             self.plan_to(p, k + int(PLAN_AHEAD_S / p.period_s), max_chunks)

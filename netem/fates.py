@@ -68,18 +68,45 @@ class FateLog:
             self.rx_dBm.extend(rx_dBm)
             self.ack_dBm.extend(ack_dBm if len(ack_dBm) == n else [NAN] * n)
 
+    # Records added many at a time (a model's `plan`), as columns: kept as arrays, not turned into
+    # Python floats and back (that round trip was ~1 ms per 1 000 frames of a netem's SCHED_FIFO
+    # planning at 5 kHz). Each block's rx_offset counts from its own powers; to_arrays re-bases.
+    _blocks: list[dict[str, np.ndarray]] = field(default_factory=list, repr=False)
+
+    def extend(self, cols: dict[str, np.ndarray]) -> None:
+        """Records appended as columns (those of `to_arrays`), after every record so far."""
+        if self.seq:
+            self._blocks.append(self._lists_as_arrays())
+            self._clear_lists()
+        self._blocks.append(cols)
+
     def __len__(self) -> int:
-        return len(self.seq)
+        return len(self.seq) + sum(len(b["seq"]) for b in self._blocks)
 
     def take_arrays(self) -> dict[str, np.ndarray]:
         """The columns so far, emptying the log (a long run streams its fates to disk in chunks)."""
         cols = self.to_arrays()
+        self._clear_lists()
+        self._blocks.clear()
+        return cols
+
+    def _clear_lists(self) -> None:
         for lst in (self.direction, self.seq, self.t_enqueue_s, self.attempts, self.outcome, self.t_deliver_s,
                     self.rx_dBm, self.rx_offset, self.ack_dBm, self.t_mac_s):
             lst.clear()
-        return cols
 
     def to_arrays(self) -> dict[str, np.ndarray]:
+        if not self._blocks:
+            return self._lists_as_arrays()
+        parts = [*self._blocks, self._lists_as_arrays()] if self.seq else self._blocks
+        if len(parts) == 1:
+            return dict(parts[0])
+        out = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+        base = np.cumsum([0] + [len(p["rx_dBm"]) for p in parts[:-1]])
+        out["rx_offset"] = np.concatenate([p["rx_offset"] + b for p, b in zip(parts, base, strict=True)])
+        return out
+
+    def _lists_as_arrays(self) -> dict[str, np.ndarray]:
         return {
             "direction": np.asarray(self.direction, dtype=np.uint8),
             "seq": np.asarray(self.seq, dtype=np.int64),

@@ -33,8 +33,8 @@ from typing import Any
 
 import numpy as np
 
-from common.histogram import LogHistogram, Samples
-from common.records import CsvRecorder
+from common.histogram import FOLD_AT, LogHistogram, Samples
+from common.records import BlockRecorder
 from common.rt.loop import KernelRxStamps, open_udp
 from common.rt.node import Node, NodeRun
 from common.traffic import DRAIN_S
@@ -115,6 +115,7 @@ class NetemNode(Node):
         self.stats = self.model.stats if self.table is None else self.table.stats
         self.relay: CompiledRelay | None = None  # the table's relay, compiled (common/rt/kernels.py)
         self._shown: dict[str, Any] = {}  # status(): the last delay p50 and drawn power, held when none is new
+        self._plan_turn = 0  # the direction _plan_ahead plans next (one a call, in turn)
 
     def end_s(self) -> float:
         return self.duration_s + DRAIN_S
@@ -125,13 +126,13 @@ class NetemNode(Node):
         # batch; the kernel's receive stamp gives each datagram's true arrival, so residence
         # includes time spent in the socket.
         self.out: list = [None, None]  # out[d]: the socket a frame travelling in direction d leaves by
-        self.inputs: dict[str, CsvRecorder] = {}
+        self.inputs: dict[str, BlockRecorder] = {}
         # A sender's datagram is exactly the run's payload_B (common/wire.py): a longer one must
         # arrive longer, not cut to that length by the receive buffer.
         rx_B = rx_buffer_B(self.traffic.payload_B)
         ext = EXTERNAL_SENDS.get(getattr(self.rt, "external", "none"))
         if ext is not None:
-            self.inputs[ext] = CsvRecorder(self.run_dir / f"netem_in_{ext}{self.tag}.csv", INPUT_COLUMNS[ext])
+            self.inputs[ext] = self.recorder(f"netem_in_{ext}{self.tag}.csv", INPUT_COLUMNS[ext])
         inputs, expects = {}, {Direction.M2S: MSG_MASTER_STATE, Direction.S2M: MSG_SLAVE_STATE}
         for d, port in ((Direction.M2S, self.rt.netem_master_port), (Direction.S2M, self.rt.netem_slave_port)):
             fds = self.run_spec.sockets  # inherited from the orchestrator: (master side, slave side)
@@ -151,7 +152,7 @@ class NetemNode(Node):
                 notify=self.notify, spin_s=self.spin_s, end_cap_s=self._end_cap_s(), drain_s=DRAIN_S,
                 future_s=FUTURE_TICK_S, offset_ns=stamps.offset_ns, window=self._seq[0].window)
             self.waiter = self._serve
-        self.releases = CsvRecorder(self.run_dir / f"netem_releases{self.tag}.csv", RELEASE_COLUMNS)
+        self.releases = self.recorder(f"netem_releases{self.tag}.csv", RELEASE_COLUMNS)
 
     def _end_cap_s(self) -> float:
         """The latest a netem relaying for senders behind the clock stays up."""
@@ -159,14 +160,20 @@ class NetemNode(Node):
 
     def hot_made(self, hot: Any) -> None:
         if self.relay is not None:
-            # The plan kept ahead of the senders a chunk at a time, apart from the flush: this thread
-            # is SCHED_FIFO on the vCPU the master and the slave share, and holds the frames due
-            # while it plans. Not more often: each return from the compiled relay to Python cost
-            # the netem ~8 us per datagram at 5 kHz with one every 5 ms, and the run its real time.
-            hot.every(PLAN_CHUNK_S, self._plan_ahead)
+            # The plan kept ahead of the senders a chunk at a time, one direction at a time, apart
+            # from the flush: this thread is SCHED_FIFO on the vCPU the master and the slave share,
+            # and holds the frames due while it plans (~0.2 ms a direction's chunk at 5 kHz; both
+            # at once, or half a second at a time, made the ticks after it late). Not much more
+            # often: each return from the compiled relay to Python costs the run.
+            hot.every(PLAN_CHUNK_S / 2, self._plan_ahead)
 
     def _plan_ahead(self) -> None:
-        self.relay.table.keep_ahead(self.relay.newest(), max_chunks=1)  # type: ignore[union-attr]
+        relay = self.relay
+        dirs = list(relay.table.dirs)  # type: ignore[union-attr]
+        if dirs:
+            d = dirs[self._plan_turn % len(dirs)]
+            self._plan_turn += 1
+            relay.table.keep_ahead({d: relay.newest()[d]}, max_chunks=1)  # type: ignore[union-attr]
 
     def _serve(self, until_s: float, wake_fd: int) -> None:
         hot = self.hot
@@ -317,7 +324,10 @@ class NetemNode(Node):
         # last lines of a run (after the last flush) do not report "no delay" or "no power".
         shown = self._shown
         out: dict[str, Any] = {}
-        self._collect()
+        if self.relay is None:
+            self._collect()
+        else:  # the counts only: the release records (delays, timing) are taken at the flushes,
+            self.relay.sync_stats()  # a few hundred us of a SCHED_FIFO thread less per line
         for d, st in self.stats.items():
             recent = st.delay_s[-500:]
             if recent:
@@ -366,10 +376,10 @@ class NetemNode(Node):
         t_tick, t_due, read, actual, arrived = rows.T
         # The relay's own lateness: against the earliest it could have sent the frame, its
         # emulated delivery or its arrival (a late sender's frame is due before it arrives).
-        self._release_err.buf.extend((actual - np.maximum(t_due, read)).tolist())
+        self._release_err.extend(actual - np.maximum(t_due, read))
         zero = t_due <= t_tick  # zero delay: how long the relay held the datagram
-        self._residence.buf.extend((actual - read)[zero].tolist())  # read by the process -> sent
-        self._kernel_residence.buf.extend((actual - arrived)[zero].tolist())  # in the kernel's queue too
+        self._residence.extend((actual - read)[zero])  # read by the process -> sent
+        self._kernel_residence.extend((actual - arrived)[zero])  # in the kernel's queue too
 
     def flush(self) -> None:
         """Keep memory bounded on long runs: fold timing samples into histograms, move the model's
@@ -380,10 +390,11 @@ class NetemNode(Node):
         for r in self.inputs.values():
             r.flush()
         for s in (self._release_err, self._residence, self._kernel_residence):
-            s.fold()
+            s.fold(FOLD_AT)
         for d, st in self.stats.items():
-            self._delay[d].add_many(st.delay_s)
-            st.delay_s.clear()
+            if len(st.delay_s) >= FOLD_AT:
+                self._delay[d].add_many(st.delay_s)
+                st.delay_s.clear()
         fates = getattr(self.model, "fates", None)
         if self.relay is not None:
             self.relay.table.keep_ahead(self.relay.newest(), max_chunks=0)  # planned by _plan_ahead
@@ -441,6 +452,8 @@ class NetemNode(Node):
                 part.unlink()
         dirs = {}
         for d, st in self.stats.items():
+            self._delay[d].add_many(st.delay_s)  # what the flushes left (they fold thousands at a time)
+            st.delay_s.clear()
             dirs[d.label] = {"offered": st.offered, "delivered": st.delivered, "lost": dict(st.lost),
                              "loss": st.loss_ratio, "delay_us": self._delay[d].summary_us()}
         # Every datagram taken from a sender and relayed had exactly this length (any other is

@@ -225,8 +225,7 @@ def write_external_records(run_dir: Path, scn: Scenario) -> dict[str, Any] | Non
     _write(run_dir / f"{role}_rx.csv", RX_COLUMNS, [])  # what it received is known only to it
     lateness = rec["sent_s"] - rec["tick_s"]
     err = Samples()
-    for x in lateness.tolist():
-        err.append(x)
+    err.extend(lateness)
     err.fold()
     stats = {"role": role, "external": True, "source": f"netem_in_{label}.csv",
              "counters": {"sent": n, "received": _netem_delivered(run_dir, "s2m" if label == "m2s" else "m2s")},

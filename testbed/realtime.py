@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from common.errors import ConfigError, RunFailedError, TeleopError
+from common.records import settle_blocks
 from common.roles import START_ORDER
 from common.rt.loop import check_priority, open_udp, quiet_tick_epoch_ns, rcvbuf_errors
 from common.schema import to_plain
@@ -297,6 +298,7 @@ def _write_summary(run_dir: Path, scn: Scenario, stop: _Stop, *, ready_s, cpus, 
                    restarts, memory, rcv0, warning, started=START_ORDER, external=None) -> dict[str, Any]:
     """summary.json from whatever the run left, with how it ended (``reason``, ``exit_code``)."""
     rcv1 = rcvbuf_errors()
+    settle_blocks(run_dir)  # the traces of a process that died before making them CSV
     external_records = write_external_records(run_dir, scn)  # before the summary, which reads them
     summary = summarise_run(run_dir, scn)
     add_verdict(summary, scn, run_dir, stop.stopping)

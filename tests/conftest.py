@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from common.records import block_path
+
 # bench/ and tools/ sit beside tests/ and are not installed: importable from every test module,
 # whichever runs first or alone
 ROOT = Path(__file__).resolve().parent.parent
@@ -74,17 +76,18 @@ class _Watcher(threading.Thread):
             raise self.error
 
 
-def when_under_way(role: str, run_dir: Path, act: Callable[[int], None], after_B: int = 60_000,
+def when_under_way(role: str, run_dir: Path, act: Callable[[int], None], after_B: int = 96_000,
                    timeout_s: float = 120.0) -> threading.Thread:
     """A started thread that calls ``act(pid)`` once, as soon as the master's trace has grown past
-    ``after_B`` bytes (the run is under way: ~1.5 s at 60 000) and ``role``'s process is found; its
+    ``after_B`` bytes (the run is under way: ~1.5 s at 96 000, 64 B a row in the blocks the run
+    writes, common/records.py) and ``role``'s process is found; its
     ``join()`` fails if that does not happen within ``timeout_s`` (generous: on a loaded host the
     start-up alone has taken 7 s and more). The wall-clock tests' fault injectors (kill, stop,
     freeze) share it."""
 
     def watch() -> None:
         deadline = time.monotonic() + timeout_s
-        trace = run_dir / "master.csv"
+        trace = block_path(run_dir / "master.csv")
         while time.monotonic() < deadline:
             if trace.exists() and trace.stat().st_size > after_B:
                 pid = pid_of(role, run_dir)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from netem.channel_sim import build_model, run_channel
-from netem.fate_table import PLAN_AHEAD_S, PLAN_BULK_S, FateTable
+from netem.fate_table import PLAN_AHEAD_S, PLAN_BULK_S, PLAN_SETUP_FRAMES, FateTable
 from netem.link import Direction
 from netem.trace import concat_columns, take_rows, time_order
 from testbed.scenario import load_scenario
@@ -28,11 +28,12 @@ CASES = [
 T_S = 6.0  # over twice what the table holds at once (below)
 
 
-def _as_netem(name: str, over: list[str], skip: float, seed: int = 3):
+def _as_netem(name: str, over: list[str], skip: float, seed: int = 3, setup_frames: int = 0):
     """Offer every frame to a FateTable as the netem does (flushing every 0.1 s of traffic), each
-    lost before the netem with probability ``skip``; the settled and final records, time-ordered."""
+    lost before the netem with probability ``skip``; the settled and final records, time-ordered.
+    Planned a chunk at a time (``setup_frames`` 0: the way of a run too long to plan at set-up)."""
     scn = load_scenario(name, over, seed=seed)
-    table = FateTable(build_model(scn.channel, seed, scn.traffic.rate_hz), scn.traffic, T_S)
+    table = FateTable(build_model(scn.channel, seed, scn.traffic.rate_hz), scn.traffic, T_S, setup_frames)
     rng = np.random.default_rng(0)
     offered: dict[int, list[int]] = {int(d): [] for d in table.dirs}
     newest: dict = {d: None for d in table.dirs}
@@ -59,6 +60,22 @@ def _as_netem(name: str, over: list[str], skip: float, seed: int = 3):
 @pytest.mark.parametrize("name, over", CASES, ids=[f"{n}-{'-'.join(o)}" for n, o in CASES])
 def test_planned_fates_are_the_twins_for_every_frame_that_reached_the_netem(name, over):
     scn, table, got, offered, most_ahead = _as_netem(name, over, skip=0.01)
+    _assert_the_twins(scn, table, got, offered)
+    # settled chunks leave memory: held are the newest frame's chunk, the plan ahead of it and one
+    # flush of traffic, not the whole run
+    held_s = PLAN_AHEAD_S + 2 * PLAN_BULK_S + 0.1
+    assert most_ahead <= held_s / scn.traffic.period_s + 1 and held_s < T_S / 2
+
+
+def test_a_run_short_enough_is_planned_whole_at_set_up_and_nothing_while_it_runs():
+    scn, table, got, offered, most_ahead = _as_netem("S3", ["traffic.rate_hz=5000"], skip=0.01,
+                                                     setup_frames=PLAN_SETUP_FRAMES)
+    assert all(p.done for p in table.dirs.values())  # planned at once; held whole until the end:
+    assert most_ahead == round(T_S / scn.traffic.period_s)
+    _assert_the_twins(scn, table, got, offered)
+
+
+def _assert_the_twins(scn, table: FateTable, got: dict, offered: dict) -> None:
     twin = run_channel(scn.channel, scn.traffic, 3, T_S).fates.to_arrays()
     assert set(offered) == {int(d) for d in table.dirs}
     for d, seqs in offered.items():
@@ -75,15 +92,11 @@ def test_planned_fates_are_the_twins_for_every_frame_that_reached_the_netem(name
     if len(twin["rx_dBm"]):  # phy: each kept record's power is its own frame's
         keep = np.isin(twin["seq"] * 2 + twin["direction"], got["seq"] * 2 + got["direction"])
         np.testing.assert_array_equal(got["rx_dBm"], take_rows(twin, np.flatnonzero(keep))["rx_dBm"])
-    # settled chunks leave memory: held are the newest frame's chunk, the plan ahead of it and one
-    # flush of traffic, not the whole run
-    held_s = PLAN_AHEAD_S + 2 * PLAN_BULK_S + 0.1
-    assert most_ahead <= held_s / scn.traffic.period_s + 1 and held_s < T_S / 2
 
 
 def test_a_sender_that_jumps_ahead_is_planned_on_the_spot_and_the_run_ends_at_its_last_tick():
     scn = load_scenario("S3", seed=1)
-    table = FateTable(build_model(scn.channel, 1, scn.traffic.rate_hz), scn.traffic, 5.0)
+    table = FateTable(build_model(scn.channel, 1, scn.traffic.rate_hz), scn.traffic, 5.0, setup_frames=0)
     p = next(iter(table.dirs.values()))
     table.plan_to(p, 4321)  # 4.3 s in: beyond what was planned ahead
     assert p.end > 4321 and p.t_offer[4321 - p.base] == 4.321

@@ -20,6 +20,7 @@ import pytest
 from conftest import pid_of, when_under_way
 
 from common.errors import RunFailedError
+from common.records import block_path
 from testbed.realtime import run_realtime
 
 ROLES = ("master", "netem", "slave")
@@ -65,8 +66,8 @@ def test_sigterm_during_start_up_stops_everything_and_leaves_a_summary(tmp_path,
 @pytest.mark.slow
 def test_sigterm_during_the_run_stops_everything_with_records_and_reason(tmp_path, port_overrides):
     p = _teleop_run(tmp_path, port_overrides, "--duration", "30")
-    m = tmp_path / "master.csv"
-    _wait_for(lambda: m.exists() and m.stat().st_size > 20_000, "the run under way", p)
+    m = block_path(tmp_path / "master.csv")  # the trace as the run writes it
+    _wait_for(lambda: m.exists() and m.stat().st_size > 32_000, "the run under way", p)
     p.send_signal(signal.SIGTERM)
     p.communicate(timeout=60)
     assert p.returncode == 130
@@ -113,8 +114,8 @@ def test_a_sigkilled_netem_is_restarted_at_most_three_times_then_the_run_fails_w
         killed: set[int] = set()
         while not stop.is_set():
             pid = pid_of("netem", tmp_path)
-            m = tmp_path / "master.csv"
-            if pid and pid not in killed and m.exists() and m.stat().st_size > 30_000:
+            m = block_path(tmp_path / "master.csv")
+            if pid and pid not in killed and m.exists() and m.stat().st_size > 48_000:
                 time.sleep(0.3)
                 os.kill(pid, signal.SIGKILL)
                 killed.add(pid)
@@ -182,7 +183,7 @@ def test_a_netem_that_dies_after_the_traffic_stopped_is_accounted_and_the_summar
         os.kill(pid, signal.SIGKILL)
 
     # ~0.5 s into the 3 s of traffic: well before its end
-    th = when_under_way("netem", tmp_path, freeze_then_kill, after_B=20_000)
+    th = when_under_way("netem", tmp_path, freeze_then_kill, after_B=32_000)
     s = run_realtime("S3", [*port_overrides, "channel.model=ideal"], seed=1, duration_s=3.0, out_dir=tmp_path)
     th.join()
     assert s["exit_code"] == 0 and len(s["netem_restarts_at_s"]) == 1 and s["netem_restarts_at_s"][0] >= 3.0

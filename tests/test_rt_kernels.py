@@ -19,6 +19,7 @@ import pytest
 from conftest import free_udp_ports
 
 from common.messages import MasterState, SlaveState
+from common.records import read_blocks
 from common.rt import kernels as rk
 from common.rt.loop import open_udp
 from common.rt.tick import words8
@@ -170,9 +171,11 @@ def test_the_compiled_relay_releases_the_planned_fates_on_time(tmp_path, monkeyp
                      and not r.st[rk.H_COUNT])  # every frame read, and every held one released
         node.flush()
         got = _received(slave)
+        rows = read_blocks(node.releases.blocks)[2]  # the release records as written (CSV once a run ends)
     finally:
         for s in (wake, other, master, slave):
             s.close()
+        _close(node)
     states = [decode(g, LIMITS, scn.traffic.payload_B) for g in got]
     released = [(m.seq, due) for t, m, _, due in states if t == MSG_MASTER_STATE]
     notices = [m for t, m, _, _ in states if t == MSG_FATE_NOTICE]
@@ -188,10 +191,8 @@ def test_the_compiled_relay_releases_the_planned_fates_on_time(tmp_path, monkeyp
     c, st = node.counters, node.stats[0]
     assert (c["received_m2s"], st.offered, st.delivered, st.lost_total) == (n, n, len(delivered), n - len(delivered))
     assert c["notices_m2s"] == len(notices)
-    rows = np.loadtxt(tmp_path / "netem_releases.csv", delimiter=",", skiprows=1, ndmin=2)
     assert len(rows) == len(delivered) and (rows[:, 5] >= rows[:, 3] - 1e-6).all()  # never before its time
     assert np.median(rows[:, 5] - rows[:, 3]) < 1e-3  # and close to it (a loaded host may stall one)
-    _close(node)
 
 
 def test_a_sender_past_the_plan_is_planned_on_the_spot(tmp_path):

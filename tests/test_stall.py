@@ -20,7 +20,7 @@ STOP_S = 0.030
 
 
 
-def _stop_once(role: str, run_dir: Path, after_rows_B: int = 40_000) -> threading.Thread:
+def _stop_once(role: str, run_dir: Path, after_rows_B: int = 64_000) -> threading.Thread:
     """SIGSTOP ``role`` for STOP_S once the master's trace has grown past ~1 s of rows."""
 
     def stop(pid: int) -> None:

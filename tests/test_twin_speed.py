@@ -55,7 +55,6 @@ def test_planned_fates_equal_offered_fates(name, over):
         assert (a.offered, a.delivered, a.lost) == (b.offered, b.delivered, b.lost), d
         assert a.delay_s == b.delay_s, d
         assert fast.channel.line.in_flight(d) == slow.channel.line.in_flight(d)  # type: ignore[attr-defined]
-    assert fast.channel.fates.rx_dBm == slow.channel.fates.rx_dBm  # type: ignore[attr-defined]  # float64
     fa, fb = fast.channel.fates.to_arrays(), slow.channel.fates.to_arrays()  # type: ignore[attr-defined]
     for k in fa:
         np.testing.assert_array_equal(fa[k], fb[k], err_msg=k)

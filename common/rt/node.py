@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from common.clock import RunClock
-from common.records import json_default
+from common.records import BlockRecorder, json_default
 from common.rt.loop import (
     HotLoop,
     check_priority,
@@ -94,8 +94,17 @@ class Node:
         self._stop = asyncio.Event()
         self._cpu0 = 0.0
         self._wall0 = 0.0
+        self._recorders: list[BlockRecorder] = []  # this process's traces, made CSV when it ends
+        self._rss: tuple[float, int | None] = (-float("inf"), None)  # (when read, resident kB): _report
 
     # --- for subclasses -------------------------------------------------------------------------
+    def recorder(self, name: str, columns: tuple[str, ...]) -> BlockRecorder:
+        """A numeric trace of this process, ``name`` in the run directory: binary blocks during the
+        run, the CSV once the process is done (common/records.py)."""
+        r = BlockRecorder(self.run_dir / name, columns)
+        self._recorders.append(r)
+        return r
+
     async def setup(self) -> None:
         """Bind sockets, warm numba, open recorders (before READY)."""
 
@@ -199,6 +208,8 @@ class Node:
         }
         record = json.dumps(stats, indent=2, default=json_default)
         (self.run_dir / f"{self.role}{self.tag}.json").write_text(record + "\n")
+        for r in self._recorders:  # formatted now, after the run, not on its real-time thread
+            r.to_csv()
         self._say("DONE", {"role": self.role})
         return 0
 
@@ -240,7 +251,10 @@ class Node:
         return int(arg)
 
     def _report(self) -> None:
-        self._say("STAT", {"role": self.role, "t_s": self.clock.now_s(), "rss_kB": rss_kB(), **self.status(),
+        now = self.clock.now_s()
+        if now - self._rss[0] >= RSS_EVERY_S:  # /proc costs ~0.2 ms of the hot thread, after a wake-up
+            self._rss = (now, rss_kB())
+        self._say("STAT", {"role": self.role, "t_s": now, "rss_kB": self._rss[1], **self.status(),
                            **self.host_status()})
 
     def _say(self, word: str, data: dict[str, Any]) -> None:
@@ -265,4 +279,5 @@ def rss_kB() -> int | None:
         return None
 
 
+RSS_EVERY_S = 2.0  # resident memory is read this often for the status lines (the soak test's growth check)
 FLUSH_PHASE = {"master": 0.0, "slave": 1 / 3, "netem": 2 / 3, "node": 0.0}  # of realtime.flush_s

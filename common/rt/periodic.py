@@ -7,8 +7,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from common.histogram import Samples
-from common.records import CsvRecorder
+from common.histogram import FOLD_AT, Samples
+from common.records import BlockRecorder
 from common.rt.kernels import P_TM_ROWS
 from common.rt.loop import KernelRxStamps, open_udp
 from common.rt.node import Node
@@ -17,7 +17,7 @@ from common.traffic import DRAIN_S
 from common.wire import LIMITS, MSG_MASTER_STATE, MSG_SLAVE_STATE, rx_buffer_B
 
 TIMING_COLUMNS = ("seq", "intended_s", "actual_s")
-FORMAT_EVERY = CsvRecorder.BATCH  # ticks whose rows are formatted together (``PeriodicNode._format_rows``)
+FORMAT_EVERY = BlockRecorder.BATCH  # ticks whose rows are formatted together (``PeriodicNode._format_rows``)
 # One row per packet taken from the socket: the sender's intended tick, its actual send, the intended
 # arrival (the netem's emulated delivery), the kernel's arrival stamp, the intended tick that applied
 # it (NaN: none did, it came after the last tick) and whether that tick was later than the one the
@@ -96,10 +96,9 @@ class PeriodicNode(Node):
         # size the channel model charges airtime for is the size on the socket.
         self.size_B = self.traffic.payload_B
         stamps = KernelRxStamps(self.sock, rx_buffer_B(self.size_B))
-        d = self.run_dir
-        self.trace = CsvRecorder(d / f"{self.role}.csv", self.trace_columns)
-        self.timing = CsvRecorder(d / f"{self.role}_timing.csv", TIMING_COLUMNS)
-        self.rx = CsvRecorder(d / f"{self.role}_rx.csv", RX_COLUMNS)
+        self.trace = self.recorder(f"{self.role}.csv", self.trace_columns)
+        self.timing = self.recorder(f"{self.role}_timing.csv", TIMING_COLUMNS)
+        self.rx = self.recorder(f"{self.role}_rx.csv", RX_COLUMNS)
         # Intended times are seconds since the run's epoch, which only an orchestrated run shares
         # (a process started on its own takes an epoch of its own): without it, packets are applied
         # at the next tick, as they come, and nothing waits.
@@ -120,7 +119,7 @@ class PeriodicNode(Node):
         self._sends_st = self.kern.st  # where the tick reads how many rows wait to be formatted
         self._refused = 0  # packets the node let through and the core refused as stale (so far)
         self._waited = Samples()
-        self.waits = CsvRecorder(d / f"{self.role}_waits.csv", WAIT_COLUMNS)
+        self.waits = self.recorder(f"{self.role}_waits.csv", WAIT_COLUMNS)
         if self.core.trace is not None:
             self.core.trace = self.trace  # the core appends its rows straight to the recorder
 
@@ -188,8 +187,8 @@ class PeriodicNode(Node):
         self.rx.append_rows(rx[rx[:, 9] == 1.0, :7])
         self.timing.append_rows(tm)
         self.waits.append_rows(waits)
-        self._send_err.buf.extend((tm[:, 2] - tm[:, 1]).tolist())
-        self._waited.buf.extend(waits[:, 2].tolist())
+        self._send_err.extend(tm[:, 2] - tm[:, 1])
+        self._waited.extend(waits[:, 2])
 
     def _collect(self) -> None:
         """The rows and counts of the ticks since the last call, into the traces and counters."""
@@ -246,5 +245,5 @@ class PeriodicNode(Node):
         self._collect()
         for r in (self.trace, self.timing, self.rx, self.waits):
             r.flush()
-        self._send_err.fold()
-        self._waited.fold()
+        self._send_err.fold(FOLD_AT)
+        self._waited.fold(FOLD_AT)

@@ -226,18 +226,16 @@ class PerPacketLossChannel:
                 log.record(d, s, t, DROP_PHY if x else DELIVERED, td, p, attempts=1)
             return
         n = len(seq)
-        log.direction.extend(direction.tolist())
-        log.seq.extend(seq.tolist())
-        log.t_enqueue_s.extend(t_offer_s.tolist())
-        log.attempts.extend([1] * n)
-        log.outcome.extend(np.where(lost, OUTCOMES.index(DROP_PHY), OUTCOMES.index(DELIVERED)).tolist())
-        log.t_deliver_s.extend(t_deliver.tolist())
-        base = len(log.rx_dBm)
-        log.rx_offset.extend((base + np.arange(n)).tolist() if rx is not None else [base] * n)
-        log.t_mac_s.extend([math.nan] * n)
-        if rx is not None:
-            log.rx_dBm.extend(rx.tolist())
-            log.ack_dBm.extend([math.nan] * n)
+        power = rx is not None
+        log.extend({
+            "direction": direction.astype(np.uint8), "seq": seq.astype(np.int64),
+            "t_enqueue_s": t_offer_s.astype(np.float64), "attempts": np.ones(n, np.uint16),
+            "outcome": np.where(lost, OUTCOMES.index(DROP_PHY), OUTCOMES.index(DELIVERED)).astype(np.uint8),
+            "t_deliver_s": t_deliver.astype(np.float64),
+            "rx_dBm": rx.astype(np.float32) if power else np.zeros(0, np.float32),  # type: ignore[union-attr]
+            "rx_offset": np.arange(n, dtype=np.int64) if power else np.zeros(n, np.int64),
+            "ack_dBm": np.full(n if power else 0, np.nan, np.float32),
+            "t_mac_s": np.full(n, np.nan)})
 
 
 class BernoulliDelayChannel(PerPacketLossChannel):
