@@ -143,6 +143,11 @@ def rows(duration_s: float = 30.0) -> list[Row]:
         out.append(Row(f"{tag}: ready after launch", s["ready_s"], "s", "2 s target", 2.0, target="<= 2"))
     # Releases on the precise timer: every packet held 2 ms by the channel, 5 kHz each way.
     s = testbed(5000.0, floor_s, delay_s=2e-3)
+    # in real time or not: a run behind the clock hands the netem frames already due (released at
+    # once), which flatters the release error
+    t = s["timing"]
+    out.append(Row("5 kHz, 2 ms delay: achieved send rate (worse side)",
+                   min(t[r]["achieved_rate_fraction"] for r in ("master", "slave")) * 100, "%", "target rate", 100.0))
     rel = s["timing"]["netem"]["release_error_us"]
     out.append(Row("5 kHz, 2 ms delay: netem release error p50", rel["p50"], "us", "bare timer p50", timer_p50,
                    target="<= 50"))

@@ -86,6 +86,7 @@ class Samples:
         self.buf: list[float] = []
         self._arrays: list[np.ndarray] = []
         self._in_arrays = 0  # samples in them
+        self._max = -math.inf  # of the samples extended (not yet folded ones included): live()
         self.hist = LogHistogram()
         self.append = self.buf.append
 
@@ -94,6 +95,16 @@ class Samples:
         if len(a):
             self._arrays.append(a)
             self._in_arrays += len(a)
+            self._max = max(self._max, float(a.max()))
+
+    def live(self) -> tuple[float | None, float | None]:
+        """(p99, max) for a status line, without folding more than a flush would: p99 as of the
+        last fold (a few thousand samples ago at most), the max of every sample so far."""
+        self.fold(FOLD_AT)
+        if self.buf:
+            self._max = max(self._max, max(self.buf))
+        h = self.hist
+        return h.percentile(99), (max(self._max, h.max) if h.n or self._max > -math.inf else None)
 
     def pending(self) -> int:
         return len(self.buf) + self._in_arrays

@@ -159,12 +159,13 @@ class NetemNode(Node):
         return self.duration_s + DRAIN_S + self.rt.grace_s(self.duration_s)
 
     def hot_made(self, hot: Any) -> None:
-        if self.relay is not None:
-            # The plan kept ahead of the senders a chunk at a time, one direction at a time, apart
-            # from the flush: this thread is SCHED_FIFO on the vCPU the master and the slave share,
-            # and holds the frames due while it plans (~0.2 ms a direction's chunk at 5 kHz; both
-            # at once, or half a second at a time, made the ticks after it late). Not much more
-            # often: each return from the compiled relay to Python costs the run.
+        if self.relay is not None and not all(p.done for p in self.relay.table.dirs.values()):
+            # A run too long to plan at set-up (netem/fate_table.py): the plan kept ahead of the
+            # senders a chunk at a time, one direction at a time, apart from the flush. This thread
+            # is SCHED_FIFO on the vCPU the master and the slave share and holds the frames due
+            # while it plans (~0.5 ms a direction's chunk at 5 kHz after a wake-up; both at once,
+            # or half a second at a time, made the ticks after it late). Not much more often:
+            # each return from the compiled relay to Python costs the run.
             hot.every(PLAN_CHUNK_S / 2, self._plan_ahead)
 
     def _plan_ahead(self) -> None:
@@ -349,11 +350,9 @@ class NetemNode(Node):
             shown["rx_dBm"] = fates.rx_dBm[-1]
         if "rx_dBm" in shown:
             out.setdefault("radio", {})["rx_dBm"] = shown["rx_dBm"]
-        err = self._release_err
-        err.fold()
-        p99 = err.hist.percentile(99)
+        p99, worst = self._release_err.live()
         out["release_error_us"] = {"p99": None if p99 is None else p99 * 1e6,
-                                   "max": err.hist.max * 1e6 if err.hist.n else None}
+                                   "max": None if worst is None else worst * 1e6}
         return out
 
     def _collect(self) -> None:

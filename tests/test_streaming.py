@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from common.histogram import LogHistogram, Samples
+from common.histogram import FOLD_AT, LogHistogram, Samples
 from netem.channel_sim import run_channel
 from netem.trace import concat_columns, read_trace, write_trace, write_trace_columns
 from testbed.scenario import load_scenario
@@ -70,3 +70,14 @@ def test_take_arrays_empties_the_log():
     fates = run_channel(scn.channel, scn.traffic, 1, scn.duration_s).fates
     cols = fates.take_arrays()
     assert len(cols["seq"]) == 400 and len(fates) == 0 and fates.rx_dBm == []
+
+
+def test_a_status_line_folds_no_more_than_a_flush_and_its_max_sees_every_sample():
+    s = Samples()
+    assert s.live() == (None, None)
+    s.extend(np.full(100, 1e-5))
+    s.extend(np.array([5e-3]))
+    assert s.live() == (None, 5e-3)  # nothing folded yet (fewer than FOLD_AT wait), the max seen
+    s.extend(np.full(FOLD_AT, 2e-5))
+    p99, worst = s.live()
+    assert p99 == pytest.approx(2e-5, rel=0.011) and worst == 5e-3 and s.pending() == 0

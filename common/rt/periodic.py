@@ -205,10 +205,9 @@ class PeriodicNode(Node):
         self._sync_counters()
         c = self.counters
         # How late the ticks' sends were, so far (the dashboard's timing health before the end):
-        # the histogram is folded here as at a flush, a few hundred samples at most.
-        err = self._send_err
-        err.fold()
-        p99, worst = err.hist.percentile(99), err.hist.max
+        # the p99 as of the last fold, the max of every tick so far (a status line folds nothing a
+        # flush would not: it runs on the hot thread).
+        p99, worst = self._send_err.live()
         # how far the schedule is behind the clock now: a host that cannot carry the rate says so
         # live, not only in the summary (the next tick's intended instant against the run time;
         # nothing once every tick ran: the drain after the traffic is not a delay)
@@ -217,7 +216,7 @@ class PeriodicNode(Node):
         return {"host": {"ticks": c.get("sent", 0), "late_ticks": self._late_ticks, "received": c.get("received", 0),
                          "host_late": self.kern.host_late, "waits": c.get("waits", 0), "behind_s": max(0.0, behind),
                          "send_error_p99_us": None if p99 is None else p99 * 1e6,
-                         "send_error_max_us": worst * 1e6 if err.hist.n else None}}
+                         "send_error_max_us": None if worst is None else worst * 1e6}}
 
     def end_s(self) -> float:
         # Stay up after the last tick until the netem has released what was in flight (it stops
