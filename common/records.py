@@ -93,7 +93,10 @@ class BlockRecorder:
     time, written at each ``flush``; ``to_csv`` at the end writes ``path`` with ``fmt`` for every
     column (the digits `CsvRecorder` writes) and removes the blocks."""
 
-    BATCH = 16
+    # Rows packed per call, and the ticks a master or a slave gathers its rows for
+    # (common/rt/periodic.py): the fixed cost of a call is most of it (S3 at 5 kHz, thread CPU of
+    # the master's row taking: ~60 us every 16 ticks, ~90 us every 64, ~120-150 us every 256).
+    BATCH = 64
 
     def __init__(self, path: Path, columns: tuple[str, ...], fmt: str = "%.9g") -> None:
         self.path = path

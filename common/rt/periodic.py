@@ -17,7 +17,7 @@ from common.traffic import DRAIN_S
 from common.wire import LIMITS, MSG_MASTER_STATE, MSG_SLAVE_STATE, rx_buffer_B
 
 TIMING_COLUMNS = ("seq", "intended_s", "actual_s")
-FORMAT_EVERY = BlockRecorder.BATCH  # ticks whose rows are formatted together (``PeriodicNode._format_rows``)
+FORMAT_EVERY = BlockRecorder.BATCH  # ticks whose rows are taken together (``PeriodicNode._format_rows``)
 # One row per packet taken from the socket: the sender's intended tick, its actual send, the intended
 # arrival (the netem's emulated delivery), the kernel's arrival stamp, the intended tick that applied
 # it (NaN: none did, it came after the last tick) and whether that tick was later than the one the
@@ -178,11 +178,10 @@ class PeriodicNode(Node):
             hot.end_s = min(now + DRAIN_S + 0.05, self.duration_s + DRAIN_S + self.rt.grace_s(self.duration_s))
 
     def _format_rows(self) -> None:
-        """The rows of the ticks since the last call, into the traces (formatted, not yet written).
+        """The rows of the ticks since the last call, into the traces (packed, not yet written).
 
-        A few ticks' rows at a time (``FORMAT_EVERY``, from ``tick``): formatted in a batch they
-        cost about half of what they cost one by one right after a wake-up, and a batch of a whole
-        flush (1 500 rows at 5 kHz, ~3 ms) made the next dozen ticks a period late."""
+        ``FORMAT_EVERY`` ticks' rows at a time (from ``tick``): ~1.4 us a tick at 64, against
+        ~4 us at 16 (the call's fixed cost), in pieces of ~90 us that no tick waits long behind."""
         rx, tm, waits = self.kern.take_rows()
         self.rx.append_rows(rx[rx[:, 9] == 1.0, :7])
         self.timing.append_rows(tm)
