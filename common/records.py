@@ -23,60 +23,76 @@ import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path, PurePath
+from typing import IO
 
 import numpy as np
 
 from common.errors import InputFileError
 
 
-class CsvRecorder:
-    """A CSV trace written as the run goes: rows appended on the hot path, formatted a batch at a
-    time (``BATCH`` rows, one format call: about half of what one row at a time costs right after
-    a wake-up, docs/realtime.md), written at each ``flush``; so a killed run keeps every row up to
-    its last flush, and the file always parses."""
+class _Recorder:
+    """What both recorders share: rows appended on the hot path, turned ``BATCH`` at a time into
+    one piece each (``_piece``: text or bytes), the pieces written at each ``flush``; a killed run
+    keeps every row up to its last flush."""
 
     BATCH = 16
 
-    def __init__(self, path: Path, columns: tuple[str, ...], fmt: str = "%.9g", row_fmt: str | None = None) -> None:
-        """``fmt`` formats every column; ``row_fmt`` (a whole line, e.g. with a ``%s`` column) overrides it."""
-        self.path = path
-        self.columns = columns
-        self._fmt = row_fmt if row_fmt is not None else ",".join([fmt] * len(columns)) + "\n"
-        self._rows: list[tuple] = []  # appended, not yet formatted
-        self._lines: list[str] = []  # formatted, not yet written
-        self._fh = path.open("w", buffering=1 << 16)
-        self._fh.write(",".join(columns) + "\n")
+    def __init__(self, fh: IO, header: str | bytes) -> None:
+        self._rows: list[tuple] = []  # appended, not yet made into a piece
+        self._pieces: list = []  # made, not yet written
+        self._fh = fh
+        self._fh.write(header)
         self._fh.flush()
+
+    def _piece(self, rows: list[tuple] | np.ndarray) -> str | bytes:
+        raise NotImplementedError
 
     def append(self, row: tuple) -> None:
         rows = self._rows
         rows.append(row)
         if len(rows) >= self.BATCH:
-            self._format()
+            self._batch()
 
     def append_rows(self, rows: np.ndarray) -> None:
-        """Many numeric rows at once (one per line of ``rows``), formatted at once."""
-        self._format()
+        """Many numeric rows at once (one per line of ``rows``), made into one piece."""
+        self._batch()
         if len(rows):
-            self._lines.append((self._fmt * len(rows)) % tuple(rows.ravel().tolist()))
+            self._pieces.append(self._piece(rows))
 
-    def _format(self) -> None:
+    def _batch(self) -> None:
         rows = self._rows
         if rows:
-            self._lines.append((self._fmt * len(rows)) % tuple(itertools.chain.from_iterable(rows)))
+            self._pieces.append(self._piece(rows))
             rows.clear()
 
     def flush(self) -> None:
-        self._format()
-        if self._lines:
-            self._fh.write("".join(self._lines))
-            self._lines.clear()
+        self._batch()
+        if self._pieces:
+            self._fh.write(self._pieces[0][:0].join(self._pieces))
+            self._pieces.clear()
         self._fh.flush()
 
     def close(self) -> None:
         if not self._fh.closed:
             self.flush()
             self._fh.close()
+
+
+class CsvRecorder(_Recorder):
+    """A CSV trace written as the run goes, formatted a batch at a time (``BATCH`` rows, one format
+    call: about half of what one row at a time costs right after a wake-up, docs/realtime.md); the
+    file always parses."""
+
+    def __init__(self, path: Path, columns: tuple[str, ...], fmt: str = "%.9g", row_fmt: str | None = None) -> None:
+        """``fmt`` formats every column; ``row_fmt`` (a whole line, e.g. with a ``%s`` column) overrides it."""
+        self.path = path
+        self.columns = columns
+        self._fmt = row_fmt if row_fmt is not None else ",".join([fmt] * len(columns)) + "\n"
+        super().__init__(path.open("w", buffering=1 << 16), ",".join(columns) + "\n")
+
+    def _piece(self, rows: list[tuple] | np.ndarray) -> str:
+        values = rows.ravel().tolist() if isinstance(rows, np.ndarray) else itertools.chain.from_iterable(rows)
+        return (self._fmt * len(rows)) % tuple(values)
 
 
 BLOCK_SUFFIX = ".f8"  # master.csv is written as master.csv.f8 during the run
@@ -87,11 +103,10 @@ def block_path(csv_path: Path) -> Path:
     return csv_path.with_name(csv_path.name + BLOCK_SUFFIX)
 
 
-class BlockRecorder:
-    """A numeric trace written as the run goes, in binary (see the module docstring): rows appended
-    on the hot path (``append``: a tuple; ``append_rows``: an array of them), packed ``BATCH`` at a
-    time, written at each ``flush``; ``to_csv`` at the end writes ``path`` with ``fmt`` for every
-    column (the digits `CsvRecorder` writes) and removes the blocks."""
+class BlockRecorder(_Recorder):
+    """A numeric trace written as the run goes, in binary (see the module docstring): rows packed
+    ``BATCH`` at a time as float64, written at each ``flush``; ``to_csv`` at the end writes ``path``
+    with ``fmt`` for every column (the digits `CsvRecorder` writes) and removes the blocks."""
 
     # Rows packed per call, and the ticks a master or a slave gathers its rows for
     # (common/rt/periodic.py): the fixed cost of a call is most of it (S3 at 5 kHz, thread CPU of
@@ -102,43 +117,11 @@ class BlockRecorder:
         self.path = path
         self.columns = columns
         self.blocks = block_path(path)
-        self._width = len(columns)
-        self._rows: list[tuple] = []  # appended, not yet packed
-        self._packed: list[bytes] = []  # packed, not yet written
-        self._fh = self.blocks.open("wb")
         # The header says what the blocks are: a reader of a dead process's file needs nothing else.
-        self._fh.write(json.dumps({"columns": list(columns), "fmt": fmt}).encode() + b"\n")
-        self._fh.flush()
+        super().__init__(self.blocks.open("wb"), json.dumps({"columns": list(columns), "fmt": fmt}).encode() + b"\n")
 
-    def append(self, row: tuple) -> None:
-        rows = self._rows
-        rows.append(row)
-        if len(rows) >= self.BATCH:
-            self._pack()
-
-    def append_rows(self, rows: np.ndarray) -> None:
-        """Many rows at once (one per line of ``rows``, ``len(columns)`` values each)."""
-        self._pack()
-        if len(rows):
-            self._packed.append(np.ascontiguousarray(rows, dtype=np.float64).tobytes())
-
-    def _pack(self) -> None:
-        rows = self._rows
-        if rows:
-            self._packed.append(np.array(rows, dtype=np.float64).tobytes())
-            rows.clear()
-
-    def flush(self) -> None:
-        self._pack()
-        if self._packed:
-            self._fh.write(b"".join(self._packed))
-            self._packed.clear()
-        self._fh.flush()
-
-    def close(self) -> None:
-        if not self._fh.closed:
-            self.flush()
-            self._fh.close()
+    def _piece(self, rows: list[tuple] | np.ndarray) -> bytes:
+        return np.asarray(rows, dtype=np.float64).tobytes()
 
     def to_csv(self) -> Path:
         """The trace as CSV (after the run: this formats every row), the blocks removed."""
