@@ -99,7 +99,8 @@ class FateTable:
         self._settled: list[tuple[dict[str, np.ndarray], np.ndarray]] = []
         self._settled_n = 0  # offered frames among them
         self.last_rx_dBm: float | None = None
-        frames = sum(max(0, math.ceil((duration_s - p.t0_s) / p.period_s) + 1) for p in self.dirs.values())  # or 1 more
+        # the run's ticks, counted without making them (an upper bound: tick_times may drop the last)
+        frames = sum(max(0, math.ceil((duration_s - p.t0_s) / p.period_s) + 1) for p in self.dirs.values())
         whole = frames <= setup_frames
         for p in self.dirs.values():
             self.plan_to(p, 1 << 62 if whole else p.end + int(PLAN_AHEAD_S / p.period_s))
