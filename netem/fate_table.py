@@ -86,7 +86,9 @@ class FateTable:
     offered: np.ndarray
 
     def __init__(self, model: ChannelModel, traffic: TrafficParams, duration_s: float,
-                 setup_frames: int = PLAN_SETUP_FRAMES) -> None:
+                 setup_frames: int | None = None) -> None:
+        """``setup_frames``: plan the run whole at set-up if it has at most this many frames
+        (None: ``PLAN_SETUP_FRAMES``; 0: always a chunk at a time)."""
         self._plan = model.plan  # type: ignore[attr-defined]
         self._log = model.fates  # type: ignore[attr-defined]  # plan records into it; taken at once
         self._grow(0)
@@ -101,7 +103,7 @@ class FateTable:
         self.last_rx_dBm: float | None = None
         # the run's ticks, counted without making them (an upper bound: tick_times may drop the last)
         frames = sum(max(0, math.ceil((duration_s - p.t0_s) / p.period_s) + 1) for p in self.dirs.values())
-        whole = frames <= setup_frames
+        whole = frames <= (PLAN_SETUP_FRAMES if setup_frames is None else setup_frames)
         for p in self.dirs.values():
             self.plan_to(p, 1 << 62 if whole else p.end + int(PLAN_AHEAD_S / p.period_s))
 

@@ -13,6 +13,7 @@ import random
 import socket
 import struct
 import time
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -37,7 +38,7 @@ from common.wire import (
     peek_header,
     rx_buffer_B,
 )
-from netem import relay
+from netem import fate_table, relay
 from testbed.nodes import build_node
 from testbed.scenario import load_scenario
 
@@ -195,15 +196,17 @@ def test_the_compiled_relay_releases_the_planned_fates_on_time(tmp_path, monkeyp
     assert np.median(rows[:, 5] - rows[:, 3]) < 1e-3  # and close to it (a loaded host may stall one)
 
 
-def test_a_sender_past_the_plan_is_planned_on_the_spot(tmp_path):
-    """A sender far ahead of the plan (a netem restarted late in the run) makes the relay hand back
-    for a plan; one past the run's last tick is refused."""
+def test_a_sender_past_the_plan_is_planned_on_the_spot(tmp_path, monkeypatch):
+    """A sender far ahead of the plan (a netem restarted late in a run too long to plan at set-up)
+    makes the relay hand back for a plan; one past the run's last tick is refused."""
+    monkeypatch.setattr(fate_table, "PLAN_SETUP_FRAMES", 0)  # planned a chunk at a time, as a long run
     scn, node, master, slave = _planned_netem(tmp_path, ["channel.model=ideal"], 20.0)
     wake, other = socket.socketpair()
     try:
         node.clock.set_epoch(time.monotonic_ns() - 19_500_000_000)  # 19.5 s into the run
         p = node.table.dirs[0]
         far = 19_400  # far beyond what was planned ahead
+        assert p.end < far
         master.sendto(encode_master(MasterState(far, far * 1e-3, 0.3, 0.0), 0, scn.traffic.payload_B),
                       ("127.0.0.1", scn.realtime.netem_master_port))
         master.sendto(encode_master(MasterState(20_000, 20.0, 0.3, 0.0), 0, scn.traffic.payload_B),
@@ -325,3 +328,33 @@ def test_a_strangers_datagram_is_counted_foreign_and_goes_no_further(tmp_path):
         for s in (wake, other, master, slave, stranger):
             s.close()
     _close(node)
+
+
+def test_a_run_too_long_to_plan_at_set_up_is_planned_in_the_run_a_direction_at_a_time(tmp_path, monkeypatch):
+    """A run planned whole at set-up schedules no planning; a longer one plans 0.1 s of one direction
+    per call, the two in turn, for a sender near the end of what is planned."""
+    for sub in ("whole", "long"):
+        (tmp_path / sub).mkdir()
+    _, whole, *socks = _planned_netem(tmp_path / "whole", ["channel.model=ideal"], 2.0)
+    monkeypatch.setattr(fate_table, "PLAN_SETUP_FRAMES", 0)
+    _, node, *more = _planned_netem(tmp_path / "long", ["channel.model=ideal"], 20.0)
+    try:
+        for n, want in ((whole, []), (node, [fate_table.PLAN_CHUNK_S / 2])):
+            calls: list = []
+            n.hot_made(SimpleNamespace(every=lambda period_s, fn, calls=calls: calls.append((period_s, fn))))
+            assert [c[0] for c in calls] == want
+        plan = calls[0][1]
+        dirs = node.table.dirs
+        ends = {d: p.end for d, p in dirs.items()}
+        for d, end in ends.items():  # each sender 10 frames short of the plan's end
+            node.relay.st[int(d) * rk.DIR_SLOTS + rk.W_NEWEST] = end - 10
+        chunk = round(fate_table.PLAN_CHUNK_S / node.traffic.period_s)
+        plan()
+        assert sorted(p.end - ends[d] for d, p in dirs.items()) == [0, chunk]  # one direction a call
+        plan()
+        assert [p.end - ends[d] for d, p in dirs.items()] == [chunk, chunk]  # then the other
+    finally:
+        for s in (*socks, *more):
+            s.close()
+        _close(whole)
+        _close(node)
