@@ -103,8 +103,8 @@ class Samples:
         self.fold(FOLD_AT)
         if self.buf:
             self._max = max(self._max, max(self.buf))
-        h = self.hist
-        return h.percentile(99), (max(self._max, h.max) if h.n or self._max > -math.inf else None)
+        worst = max(self._max, self.hist.max)  # -inf: no sample yet
+        return self.hist.percentile(99), (None if worst == -math.inf else worst)
 
     def pending(self) -> int:
         return len(self.buf) + self._in_arrays

@@ -146,13 +146,12 @@ def blocks_to_csv(blocks: Path, keep: bool = False) -> Path:
     unless ``keep`` (a reader's, while the writer may still run)."""
     columns, fmt, rows = read_blocks(blocks)
     out = blocks.with_name(blocks.name[:-len(BLOCK_SUFFIX)])
-    line = ",".join([fmt] * len(columns)) + "\n"
     tmp = out.with_name(out.name + ".tmp")
-    with tmp.open("w") as fh:
-        fh.write(",".join(columns) + "\n")
-        for i in range(0, len(rows), _CSV_CHUNK):
-            part = rows[i:i + _CSV_CHUNK]
-            fh.write((line * len(part)) % tuple(part.ravel().tolist()))
+    csv_out = CsvRecorder(tmp, tuple(columns), fmt)  # the digits a CSV recorder writes, by its own code
+    for i in range(0, len(rows), _CSV_CHUNK):
+        csv_out.append_rows(rows[i:i + _CSV_CHUNK])
+        csv_out.flush()
+    csv_out.close()
     os.replace(tmp, out)
     if not keep:
         blocks.unlink()

@@ -170,11 +170,10 @@ class NetemNode(Node):
 
     def _plan_ahead(self) -> None:
         relay = self.relay
-        dirs = list(relay.table.dirs)  # type: ignore[union-attr]
-        if dirs:
-            d = dirs[self._plan_turn % len(dirs)]
-            self._plan_turn += 1
-            relay.table.keep_ahead({d: relay.newest()[d]}, max_chunks=1)  # type: ignore[union-attr]
+        dirs = list(relay.table.dirs)  # type: ignore[union-attr]  # not empty: hot_made checked
+        d = dirs[self._plan_turn % len(dirs)]
+        self._plan_turn += 1
+        relay.table.keep_ahead({d: relay.newest()[d]}, max_chunks=1)  # type: ignore[union-attr]
 
     def _serve(self, until_s: float, wake_fd: int) -> None:
         hot = self.hot
