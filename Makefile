@@ -20,7 +20,8 @@ $(STAMP): pyproject.toml
 
 # The numba kernels built ahead of time (common/aot.py says why), again whenever a kernel's source
 # changes; without a C compiler it says so and the JIT runs.
-$(KERNEL): $(STAMP) netem/models/dcf_core.py common/rt/kernels.py slave/plant.py common/aot.py testbed/build_kernels.py
+$(KERNEL): $(STAMP) netem/models/dcf_core.py common/rt/kernels.py slave/plant.py slave/core.py slave/serve.py \
+		master/core.py master/serve.py common/aot.py testbed/build_kernels.py
 	$(BIN)/python -m testbed.build_kernels
 	touch $(KERNEL)
 

@@ -19,12 +19,22 @@ A kernel module declares what it exports and with which types::
 The build records a digest of the source file's bytes; `Kernels` loads it only when it matches,
 so an edited kernel never runs stale code. ``TELEOP_KERNELS=jit`` forces the JIT (the builder and
 the equality tests use it).
+
+A kernel module may call another's kernels (the slave's compiled tick calls the plant's and the
+shells' receive and send): it names them in ``depends``, its digest covers their sources too (their
+code is compiled into its build), and its kernels reach them through ``dependency(name)``, which is
+the module itself, or, where this module runs the JIT while that one runs its build, a copy of it
+imported with the JIT (numba cannot compile a call into a built extension function)::
+
+    KERNELS = Kernels(__file__, "slave._serve_aot", {...}, depends=("slave.plant",))
+    plant = KERNELS.dependency("slave.plant")   # then plant.step_sense(...) inside @njit code
 """
 
 from __future__ import annotations
 
 import hashlib
 import importlib
+import importlib.util
 import os
 import shutil
 import tempfile
@@ -48,17 +58,23 @@ def _as_written(*args: Any, **_options: Any) -> Any:
 class Kernels:
     """The ahead-of-time build of one module's kernels, if there is a current one."""
 
-    def __init__(self, source_file: str, extension: str, exports: Mapping[str, str]) -> None:
+    def __init__(self, source_file: str, extension: str, exports: Mapping[str, str],
+                 depends: tuple[str, ...] = ()) -> None:
         self.source = Path(source_file)
         self.extension = extension  # dotted name, a sibling of the source module
         self.exports = dict(exports)  # name -> numba signature
+        self.depends = {name: importlib.import_module(name) for name in depends}  # kernel modules it calls
         self.module = self.load()
         self.kind = "aot" if self.module is not None else "jit"
         self.as_written: dict[str, Any] = {}  # the Python functions the build replaced (rebind)
 
     def digest(self) -> int:
-        """The first 60 bits of the source file's SHA-256 (an int64 the extension returns)."""
-        return int(hashlib.sha256(self.source.read_bytes()).hexdigest()[:15], 16)
+        """The first 60 bits of the SHA-256 of the source file and of every dependency's digest (an
+        int64 the extension returns): a dependency edited since the build makes this one stale too."""
+        h = hashlib.sha256(self.source.read_bytes())
+        for mod in self.depends.values():
+            h.update(mod.KERNELS.digest().to_bytes(8, "little"))
+        return int(h.hexdigest()[:15], 16)
 
     def load(self) -> ModuleType | None:
         if os.environ.get(FORCE_JIT_ENV) == "jit":
@@ -77,12 +93,43 @@ class Kernels:
 
         return njit
 
+    def dependency(self, name: str) -> ModuleType:
+        """The kernel module ``name`` (one of ``depends``) as this module's kernels call it: itself,
+        or its JIT copy where this module runs the JIT and that one its build."""
+        mod = self.depends[name]
+        if self.module is not None or mod.KERNELS.module is None:
+            return mod
+        return _jit_copy(name)
+
     def rebind(self, namespace: dict[str, Any]) -> None:
         """Point the exported names of the kernel module at the built functions (if built)."""
         if self.module is not None:
             for name in self.exports:
                 self.as_written[name] = namespace[name]
                 namespace[name] = getattr(self.module, name)
+
+
+_JIT_COPIES: dict[str, ModuleType] = {}
+
+
+def _jit_copy(name: str) -> ModuleType:
+    """A second import of the kernel module ``name`` with the JIT forced, kept out of sys.modules
+    (the process's own import of it keeps its build); made once per name."""
+    if name not in _JIT_COPIES:
+        spec = importlib.util.find_spec(name)
+        assert spec is not None and spec.loader is not None, name
+        copy = importlib.util.module_from_spec(spec)
+        before = os.environ.get(FORCE_JIT_ENV)
+        os.environ[FORCE_JIT_ENV] = "jit"
+        try:
+            spec.loader.exec_module(copy)
+        finally:
+            if before is None:
+                os.environ.pop(FORCE_JIT_ENV, None)
+            else:
+                os.environ[FORCE_JIT_ENV] = before
+        _JIT_COPIES[name] = copy
+    return _JIT_COPIES[name]
 
 
 def missing_tool() -> str | None:

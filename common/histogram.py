@@ -74,7 +74,9 @@ class LogHistogram:
         return {**p, "max": self.max * 1e6, "n": self.n}
 
 
-FOLD_AT = 4096  # samples a flush lets wait before it folds them (~33 kB)
+# Samples a flush lets wait before it folds them (~8 kB): a fold is one housekeeping step on a
+# real-time thread, ~50-75 us at this size (common.rt.loop.HotLoop.every).
+FOLD_AT = 1024
 
 
 class Samples:

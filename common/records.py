@@ -113,12 +113,15 @@ class BlockRecorder(_Recorder):
     # the master's row taking: ~60 us every 16 ticks, ~90 us every 64, ~120-150 us every 256).
     BATCH = 64
 
-    def __init__(self, path: Path, columns: tuple[str, ...], fmt: str = "%.9g") -> None:
+    def __init__(self, path: Path, columns: tuple[str, ...], fmt: str = "%.9g",
+                 labels: dict[str, tuple[str, ...]] | None = None) -> None:
+        """``labels``: a text column's words, the column holding each row's word's index."""
         self.path = path
         self.columns = columns
         self.blocks = block_path(path)
         # The header says what the blocks are: a reader of a dead process's file needs nothing else.
-        super().__init__(self.blocks.open("wb"), json.dumps({"columns": list(columns), "fmt": fmt}).encode() + b"\n")
+        head = {"columns": list(columns), "fmt": fmt, "labels": {k: list(v) for k, v in (labels or {}).items()}}
+        super().__init__(self.blocks.open("wb"), json.dumps(head).encode() + b"\n")
 
     def _piece(self, rows: list[tuple] | np.ndarray) -> bytes:
         return np.asarray(rows, dtype=np.float64).tobytes()
@@ -133,23 +136,38 @@ class BlockRecorder(_Recorder):
 def read_blocks(blocks: Path) -> tuple[list[str], str, np.ndarray]:
     """A block file's columns, format and rows (a partial last row, from a process killed while
     writing, left out)."""
+    columns, fmt, _labels, rows = _read_blocks(blocks)
+    return columns, fmt, rows
+
+
+def _read_blocks(blocks: Path) -> tuple[list[str], str, dict[str, list[str]], np.ndarray]:
     with blocks.open("rb") as fh:
         head = json.loads(fh.readline())
         data = np.frombuffer(fh.read(), dtype=np.float64)
     columns = list(head["columns"])
     n = len(data) // len(columns)
-    return columns, head["fmt"], data[:n * len(columns)].reshape(n, len(columns))
+    return columns, head["fmt"], head.get("labels", {}), data[:n * len(columns)].reshape(n, len(columns))
 
 
 def blocks_to_csv(blocks: Path, keep: bool = False) -> Path:
     """Write the CSV a block file stands for (beside it, ``.f8`` dropped); remove the blocks
     unless ``keep`` (a reader's, while the writer may still run)."""
-    columns, fmt, rows = read_blocks(blocks)
+    columns, fmt, labels, rows = _read_blocks(blocks)
     out = blocks.with_name(blocks.name[:-len(BLOCK_SUFFIX)])
     tmp = out.with_name(out.name + ".tmp")
-    csv_out = CsvRecorder(tmp, tuple(columns), fmt)  # the digits a CSV recorder writes, by its own code
+    words = {columns.index(c): w for c, w in labels.items()}
+    row_fmt = ",".join("%s" if i in words else fmt for i in range(len(columns))) + "\n"
+    csv_out = CsvRecorder(tmp, tuple(columns), row_fmt=row_fmt)  # the digits a CSV recorder writes, by its own code
     for i in range(0, len(rows), _CSV_CHUNK):
-        csv_out.append_rows(rows[i:i + _CSV_CHUNK])
+        chunk = rows[i:i + _CSV_CHUNK]
+        if words:  # a text column: each row's word
+            listed = chunk.tolist()
+            for r in listed:
+                for j, w in words.items():
+                    r[j] = w[int(r[j])]
+            csv_out.append_rows(listed)
+        else:
+            csv_out.append_rows(chunk)
         csv_out.flush()
     csv_out.close()
     os.replace(tmp, out)

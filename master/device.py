@@ -8,11 +8,11 @@ position, so ``F_h = k_h x_int + c v_int`` and
 
 The rendered force ``-F_m`` resists extension: F_m > 0 when the slave presses on the spring.
 ``F_b`` is the Omni's backdrive friction (< 0.26 N, paper Sec. II-B), Coulomb smoothed by tanh.
+The step itself is compiled with the master's core (master/core.py ``hand_step``).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 from common.errors import ConfigError
@@ -44,21 +44,3 @@ class MasterParams:
 
     def to_device(self, x_slave_m: float) -> float:
         return (x_slave_m - self.offset_m) / self.scale
-
-
-class HandDevice:
-    """State (x, v) of the device under Eq. 2; semi-implicit Euler, stable at servo-rate steps."""
-
-    __slots__ = ("p", "x", "v")
-
-    def __init__(self, p: DeviceParams, x0_m: float) -> None:
-        self.p = p
-        self.x = x0_m
-        self.v = 0.0
-
-    def step(self, dt_s: float, x_int: float, v_int: float, fm_N: float) -> None:
-        p = self.p
-        fb = -p.fb_N * math.tanh(self.v / p.fb_v_m_per_s)
-        a = (p.kh_N_per_m * (x_int - self.x) + p.c_Ns_per_m * (v_int - self.v) - fm_N + fb) / p.m_kg
-        self.v += a * dt_s
-        self.x += self.v * dt_s

@@ -32,6 +32,7 @@ from common.records import CsvRecorder, csv_rows
 from master.operator import OperatorParams, OperatorSource, ReplayedTrajectory, ReplayParams, read_trajectory_csv
 
 OPERATOR_COLUMNS = ("t_s", "xm_m", "vm_m_per_s", "xint_m", "vint_m_per_s", "fm_N", "driver")
+DRIVERS = ("script", "stimulus", "operator-replay", "device", "hold", "wait")  # the driver column's words
 OPERATOR_FILE = "operator.csv"
 _ROW_FMT = "%.9g," * (len(OPERATOR_COLUMNS) - 1) + "%s\n"
 MODES = ("stimulus", "operator")
@@ -144,17 +145,19 @@ def driver_label(op: OperatorParams) -> str:
 
 # --- recording -----------------------------------------------------------------------------------
 class TappedSource:
-    """Passes an operator source through, keeping the last intention (and what drove it)."""
+    """Passes an operator source through, keeping what drove x_m at each tick (``codes``, indices
+    of DRIVERS) where ``log``: a device's driver changes from tick to tick (device, hold, wait)."""
 
-    def __init__(self, inner: OperatorSource, label: str) -> None:
+    def __init__(self, inner: OperatorSource, label: str, log: bool = False) -> None:
         self.inner = inner
         self.label = label
-        self.x = 0.0
-        self.v = 0.0
+        self.codes: list[int] | None = [] if log else None
 
     def intention(self, t_s: float) -> tuple[float, float]:
-        self.x, self.v = self.inner.intention(t_s)
-        return self.x, self.v
+        got = self.inner.intention(t_s)
+        if self.codes is not None:
+            self.codes.append(DRIVERS.index(self.driver))
+        return got
 
     @property
     def driver(self) -> str:

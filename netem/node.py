@@ -28,6 +28,7 @@ import socket
 import struct
 import time
 from collections import deque
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -329,7 +330,7 @@ class NetemNode(Node):
         else:  # the counts only: the release records (delays, timing) are taken at the flushes,
             self.relay.sync_stats()  # a few hundred us of a SCHED_FIFO thread less per line
         for d, st in self.stats.items():
-            recent = st.delay_s[-500:]
+            recent = st.delay_s[-100:]  # sorted on the SCHED_FIFO thread: the last 100 are enough
             if recent:
                 shown[d.label] = sorted(recent)[len(recent) // 2] * 1e6
             lost = st.lost_total
@@ -358,11 +359,19 @@ class NetemNode(Node):
         """What was released since the last call, in the node's terms: the compiled relay's
         release records (into netem_releases.csv), counters and the model's statistics, and
         either path's timing samples."""
+        for _ in self._collect_steps():
+            pass
+
+    def _collect_steps(self) -> Iterator[None]:
+        """`_collect` in steps (a flush's)."""
         if self.relay is not None:
             rows = self.relay.take_rows()
+            yield
             if len(rows):
                 self.releases.append_rows(rows[:, :6])
+                yield
                 self._release_timing(rows[:, 2:])
+                yield
             self.relay.sync_stats()
             self.counters.update(self.relay.counters())
         if self._sent:
@@ -379,20 +388,25 @@ class NetemNode(Node):
         self._residence.extend((actual - read)[zero])  # read by the process -> sent
         self._kernel_residence.extend((actual - arrived)[zero])  # in the kernel's queue too
 
-    def flush(self) -> None:
+    def flush_steps(self) -> Iterator[None]:
         """Keep memory bounded on long runs: fold timing samples into histograms, move the model's
         delay lists into histograms, stream the fate log to disk in chunks, forget arrival stamps
         of frames the channel dropped."""
-        self._collect()
+        yield from self._collect_steps()
+        yield
         self.releases.flush()
         for r in self.inputs.values():
+            yield
             r.flush()
         for s in (self._release_err, self._residence, self._kernel_residence):
+            yield
             s.fold(FOLD_AT)
         for d, st in self.stats.items():
             if len(st.delay_s) >= FOLD_AT:
+                yield
                 self._delay[d].add_many(st.delay_s)
                 st.delay_s.clear()
+        yield
         fates = getattr(self.model, "fates", None)
         if self.relay is not None:
             self.relay.table.keep_ahead(self.relay.newest(), max_chunks=0)  # planned by _plan_ahead

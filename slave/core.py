@@ -12,14 +12,35 @@ chasing a position that is no longer being commanded. The first fresh command re
 
 from __future__ import annotations
 
+from common.aot import Kernels
 from common.control import ControlParams
 from common.errors import ConfigError
 from common.messages import MasterState, SlaveState
-from common.peer import PeerState, PeriodicCore
+from common.peer import PeriodicCore
+from common.rt import kernels as _rk
 from common.wire import SEQ_NEW
-from slave.plant import S_P1, S_P2, S_V, S_X, Plant, sensor_force_N, step_sense
+from slave.plant import S_P1, S_P2, S_V, S_X, Plant, sensor_force_N
 
 SLAVE_TRACE_COLUMNS = ("t_s", "xs_m", "vs_m_per_s", "fs_N", "u_V", "xm_rx_m", "p1_Pa", "p2_Pa", "m2s_rx", "watchdog")
+
+# The core's tick and take are compiled: the twin calls them through SlaveCore, the real-time slave
+# from its compiled tick (slave/serve.py), so both run this one implementation. Built ahead of time
+# by `make` (common/aot.py), with the plant and the peer's window compiled into the same module.
+_CI, _CF, _ROWS = "i8[::1]", "f8[::1]", "f8[:, ::1]"
+KERNELS = Kernels(__file__, "slave._core_aot", {
+    "take": f"i8({_CI}, {_CF}, i8, f8, f8)",
+    "step": f"i8({_CI}, {_CF}, f8[::1], f8[::1], {_ROWS}, f8)",
+}, depends=("slave.plant", "common.rt.kernels"))
+njit = KERNELS.njit()
+plant_k = KERNELS.dependency("slave.plant")
+rk = KERNELS.dependency("common.rt.kernels")
+
+# The core's context (Drake's rule: the model is const, the state lives here), after the peer's
+# slots (common.rt.kernels.core_state): ints, then floats.
+SI_K, SI_SEQ, SI_ROWS, SI_NSUB, SI_RECORD = range(_rk.PEER_I, _rk.PEER_I + 5)
+(SF_XM_RX, SF_U, SF_X, SF_V, SF_P1, SF_P2, SF_F, SF_T0, SF_K, SF_UMAX, SF_H, SF_NEXT, SF_SENT_X,
+ SF_SENT_F) = range(_rk.PEER_F, _rk.PEER_F + 14)
+F_PERIOD = _rk.F_PERIOD
 
 
 def substeps(period_s: float, substep_s: float) -> int:
@@ -31,57 +52,92 @@ def substeps(period_s: float, substep_s: float) -> int:
     return n_sub
 
 
+@njit(cache=True)
+def take(ci, cf, seq, xm_m, now_s):
+    """A master packet (its seq and x_m) delivered at ``now_s``: its verdict; SEQ_NEW takes it (a
+    stale or duplicate one, or one beyond the sequence window, has no effect: common/wire.py)."""
+    v = rk.peer_take(ci, cf, seq, now_s)
+    if v == SEQ_NEW:
+        cf[SF_XM_RX] = xm_m
+    return v
+
+
+@njit(cache=True)
+def step(ci, cf, state, p, rows, now_s):
+    """The tick at ``now_s``: u from the held x_m* and the sensed x_s (Eq. 15, or 0 when starved),
+    the trace row (into ``rows`` when recording: the caller leaves room), then the plant over one
+    period with u held. The seq of the state it sends, (x_s, F_s) in SF_SENT_X, SF_SENT_F."""
+    x, v, p1, p2, f = cf[SF_X], cf[SF_V], cf[SF_P1], cf[SF_P2], cf[SF_F]
+    starved, new = rk.peer_at_tick(ci, cf, now_s)
+    xm_rx_m = cf[SF_XM_RX]
+    if starved:
+        u = 0.0
+    else:
+        u = cf[SF_K] * (xm_rx_m - x)
+        u_max = cf[SF_UMAX]
+        u = u_max if u > u_max else (-u_max if u < -u_max else u)
+    cf[SF_U] = u
+    if ci[SI_RECORD]:
+        r = rows[ci[SI_ROWS]]
+        r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7] = now_s, x, v, f, u, xm_rx_m, p1, p2
+        r[8], r[9] = new, 1.0 if starved else 0.0
+        ci[SI_ROWS] += 1
+    seq = ci[SI_SEQ]
+    ci[SI_SEQ] = seq + 1
+    cf[SF_SENT_X], cf[SF_SENT_F] = x, f
+    cf[SF_X], cf[SF_V], cf[SF_P1], cf[SF_P2], cf[SF_F] = plant_k.step_sense(state, u, ci[SI_NSUB], cf[SF_H], p)
+    k = ci[SI_K] + 1
+    ci[SI_K] = k
+    cf[SF_NEXT] = cf[SF_T0] + k * cf[F_PERIOD]
+    return seq
+
+
 class SlaveCore(PeriodicCore):
+    """The slave's core: its context in ``ci``/``cf`` (common/rt/kernels.py's slots, then ``SI_*``
+    / ``SF_*``), the plant's state, and the trace rows (``trace``)."""
+
+    K_SLOT, SEQ_SLOT, ROWS_SLOT, RECORD_SLOT, NEXT_SLOT = SI_K, SI_SEQ, SI_ROWS, SI_RECORD, SF_NEXT
+    TRACE_COLS = len(SLAVE_TRACE_COLUMNS)
+
     def __init__(self, control: ControlParams, plant: Plant, period_s: float, t0_s: float = 0.0,
                  record: bool = True) -> None:
         self.c = control
         self.plant = plant
-        self.period_s = period_s
-        self.t0_s = t0_s
-        self._k = 0
-        self._next_s = t0_s
         self.state = plant.new_state()
-        self.xm_rx_m = float(self.state[S_X])
-        self.peer = PeerState(period_s, t0_s, control.slave_watchdog_s)
-        self._seq = 0
-        self.u = 0.0
-        self.trace: list[tuple] | None = [] if record else None
-        n_sub = substeps(period_s, plant.params.substep_s)
-        self._n_sub = n_sub
-        self._h = period_s / n_sub
         self._p = plant.p
-        s = self.state  # what the first tick reads; later ticks get it back from step_sense
-        self._sensed = (float(s[S_X]), float(s[S_V]), float(s[S_P1]), float(s[S_P2]), sensor_force_N(s, self._p))
+        self._context(period_s, t0_s, control.slave_watchdog_s, record, self.TRACE_COLS)
+        ci, cf = self.ci, self.cf
+        n_sub = substeps(period_s, plant.params.substep_s)
+        ci[SI_NSUB] = n_sub
+        s = self.state  # what the first tick reads; later ticks get it back from the plant's step
+        cf[SF_X], cf[SF_V], cf[SF_P1], cf[SF_P2] = s[S_X], s[S_V], s[S_P1], s[S_P2]
+        cf[SF_F] = sensor_force_N(s, self._p)
+        cf[SF_XM_RX] = s[S_X]  # before the first master packet the slave holds its initial position
+        cf[SF_T0], cf[SF_K], cf[SF_UMAX], cf[SF_H] = t0_s, control.K_V_per_m, control.u_max_V, period_s / n_sub
 
     def on_master_state(self, msg: MasterState, now_s: float) -> bool:
         """Take a master packet; False (and no effect) for a stale or duplicate one, or one beyond the
         sequence window (common/wire.py: a bogus seq must not lock the real stream out)."""
-        if self.peer.check(msg.seq, now_s) != SEQ_NEW:
-            return False
-        self.xm_rx_m = msg.xm_m
-        return True
+        return take(self.ci, self.cf, msg.seq, msg.xm_m, now_s) == SEQ_NEW
 
     def tick(self, now_s: float) -> SlaveState:
-        # Written for the twin's speed: locals instead of repeated attribute reads; the arithmetic
-        # is unchanged, operation for operation.
-        x, v, p1, p2, f = self._sensed
-        c = self.c
-        starved, new = self.peer.at_tick(now_s)
-        xm_rx_m = self.xm_rx_m
-        if starved:
-            u = 0.0
-        else:
-            u = c.K_V_per_m * (xm_rx_m - x)
-            u_max = c.u_max_V
-            u = u_max if u > u_max else (-u_max if u < -u_max else u)
-        self.u = u
-        trace = self.trace
-        if trace is not None:
-            trace.append((now_s, x, v, f, u, xm_rx_m, p1, p2, new, 1.0 if starved else 0.0))
-        seq = self._seq
-        self._seq = seq + 1
-        self._sensed = step_sense(self.state, u, self._n_sub, self._h, self._p)
-        k = self._k + 1
-        self._k = k
-        self._next_s = self.t0_s + k * self.period_s
-        return SlaveState(seq, now_s, x, f)
+        self._room()
+        cf = self.cf
+        seq = step(self.ci, cf, self.state, self._p, self.rows, now_s)
+        return SlaveState(seq, now_s, float(cf[SF_SENT_X]), float(cf[SF_SENT_F]))
+
+    @property
+    def u(self) -> float:
+        return float(self.cf[SF_U])
+
+    @property
+    def xm_rx_m(self) -> float:
+        return float(self.cf[SF_XM_RX])
+
+    @property
+    def fs_N(self) -> float:
+        """F_s as the slave reads it at its next tick."""
+        return float(self.cf[SF_F])
+
+
+KERNELS.rebind(globals())  # the exported kernels are the built ones, when there is a current build

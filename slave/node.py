@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from common.control import ControlParams
@@ -12,6 +13,7 @@ from common.wire import MSG_MASTER_STATE
 from slave.core import SLAVE_TRACE_COLUMNS, SlaveCore
 from slave.params import PlantParams
 from slave.plant import Plant, warm_up
+from slave.serve import serve
 
 
 class SlaveNode(PeriodicNode):
@@ -29,6 +31,14 @@ class SlaveNode(PeriodicNode):
     async def setup(self) -> None:
         warm_up()  # compile or load the numba cache before the first deadline
         await super().setup()
+        c = self.core
+        # Where the JIT runs, it compiles here, in the set-up, not in the first tick: a call that
+        # returns at once (its housekeeping is long due), on a copy that nothing else reads.
+        serve(*self.kern.serve_args(), c.ci.copy(), c.cf.copy(), c.state.copy(), c._p, c.rows, math.inf, -math.inf)
+
+    def serve_ticks(self, until_s: float) -> int:
+        c = self.core
+        return int(serve(*self.kern.serve_args(), c.ci, c.cf, c.state, c._p, c.rows, self.duration_s, until_s))
 
     def payload(self, msg: SlaveState) -> tuple[float, float]:
         return msg.xs_m, msg.fs_N
@@ -42,6 +52,6 @@ class SlaveNode(PeriodicNode):
     def status(self) -> dict[str, Any]:
         s = self.core.state
         return {"sent": self.counters.get("sent", 0), "received": self.counters.get("received", 0),
-                "xs_m": float(s[0]), "fs_N": float(self.core._sensed[4]), "u_V": self.core.u,
+                "xs_m": float(s[0]), "fs_N": self.core.fs_N, "u_V": self.core.u,
                 "xm_rx_m": self.core.xm_rx_m, "watchdog": self.core.watchdog}
 

@@ -3,7 +3,8 @@
 ``make`` runs this after installing and whenever a kernel's source changes (common/aot.py says
 why): the ``dcf`` channel's event loop (netem/models/dcf_core.py), the real-time shells' hot paths
 (common/rt/kernels.py: the netem's relay of planned fates, the master's and the slave's receive
-and send) and the hydraulic plant (slave/plant.py). Without numba's AOT compiler or a C compiler
+and send), the hydraulic plant (slave/plant.py), the cores (slave/core.py, master/core.py) and their
+real-time ticks (slave/serve.py, master/serve.py). Without numba's AOT compiler or a C compiler
 it says so in one line and exits 0: the JIT then runs, slower to start and otherwise the same. Any
 other failure is a bug and exits non-zero, so that ``make`` stops on it.
 """
@@ -21,7 +22,9 @@ os.environ["TELEOP_KERNELS"] = "jit"
 
 from common.aot import build, missing_tool  # noqa: E402
 
-KERNEL_MODULES = ("netem.models.dcf_core", "common.rt.kernels", "slave.plant")  # each defines KERNELS
+# each defines KERNELS; a module after the ones it calls (common/aot.py ``depends``)
+KERNEL_MODULES = ("netem.models.dcf_core", "common.rt.kernels", "slave.plant", "slave.core", "slave.serve",
+                  "master.core", "master.serve")
 
 
 def main() -> int:

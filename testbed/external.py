@@ -138,7 +138,7 @@ class ReplayMaster:
 
     @property
     def watchdog_trips(self) -> int:
-        return self.peer.trips
+        return self.peer.watchdog_trips
 
     def upcoming_ticks(self, t_end_s: float) -> tuple[np.ndarray, int]:
         return tick_times(self.t0_s, self.period_s, t_end_s, self._k), self._k

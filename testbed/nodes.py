@@ -69,9 +69,7 @@ def build_node(role: str, scn: Scenario, run_dir: Path, orchestrated: bool = Fal
         from master.node import MasterNode
 
         check_drive(scn)
-        ix = scn.indices
-        return MasterNode(run, scn.control, scn.master, scn.operator, scn.spring, ix.normalise_to_s,
-                          (ix.mmo_deadband_x_m_per_s, ix.mmo_deadband_F_N_per_s))
+        return MasterNode(run, scn.control, scn.master, scn.operator, scn.spring)
     if role == "slave":
         from slave.node import SlaveNode
 

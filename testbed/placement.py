@@ -21,14 +21,16 @@ def placement_cpus(rt, rate_hz: float, on_arrival: bool = True) -> dict[str, set
     """Which vCPUs each process runs on.
 
     On these VMs a wake-up is what costs (~30 us of CPU, ~40 us more when it crosses vCPUs), so the
-    three share one vCPU while it can carry them: every hand-off is then a context switch instead
-    of a cross-vCPU wake-up, and with the netem's hot thread above the others (SCHED_FIFO, or nice
-    without the right to it) a datagram is relayed the moment it is sent. Measured at 5 kHz each
-    way through a zero-delay channel (20 000 wake-ups/s): 0.91 core, latency p50 29 us, residence
-    p99 44 us, against 1.05 cores, 59 us and 56 us spread over two. A channel that holds frames
-    makes the netem wake twice per packet (30 000/s at 5 kHz), which one vCPU cannot carry: then
-    the master and the slave (which wake only on their own timers) share one and the netem gets the
-    other. ``realtime.placement`` overrides; a user's taskset is respected."""
+    three share one vCPU at low rates: every hand-off is then a context switch instead of a
+    cross-vCPU wake-up, and with the netem's hot thread above the others (SCHED_FIFO, or nice
+    without the right to it) a datagram is relayed the moment it is sent (1 kHz, zero-delay
+    channel: latency p50 21-26 us shared, 38-39 us spread). Above ``realtime.shared_max_wakeups``
+    (10 000/s: 2.5 kHz each way) the master and the slave (which wake only on their own timers)
+    share one vCPU and the netem gets the other: at 5 kHz, with the ticks compiled, the netem's
+    housekeeping on the shared vCPU (at SCHED_FIFO) made 2.4-4.2 % of the ticks a period late,
+    against 0.6-1.0 % with it apart, at the same CPU (0.34-0.41 core; docs/realtime.md,
+    "Placement and priority"). A channel that holds frames makes the netem wake twice per packet,
+    which spreads sooner. ``realtime.placement`` overrides; a user's taskset is respected."""
     if not hasattr(os, "sched_getaffinity"):
         return None
     cpus = sorted(os.sched_getaffinity(0))
@@ -44,5 +46,5 @@ def placement_warning(rt, rate_hz: float, on_arrival: bool) -> str | None:
     wakeups = wakeups_per_s(rate_hz, on_arrival)
     if rt.placement == "shared" and wakeups > rt.shared_max_wakeups:
         return (f"realtime.placement=shared: {wakeups:.0f} wake-ups/s on one vCPU, more than "
-                f"realtime.shared_max_wakeups={rt.shared_max_wakeups:.0f}; expect ticks to fall behind")
+                f"realtime.shared_max_wakeups={rt.shared_max_wakeups:.0f}; expect more ticks to run late")
     return None

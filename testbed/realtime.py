@@ -39,6 +39,7 @@ from testbed.external_session import _external_stats, _open_external, _started_r
 from testbed.indices import check_trial_length
 from testbed.nodes import check_packet_size
 from testbed.placement import placement_cpus, placement_warning
+from testbed.running import RunningIndices
 from testbed.scenario import Scenario, check_drive, load_scenario
 from testbed.summary import add_verdict, behind_text, summarise_run
 
@@ -237,9 +238,10 @@ def run_testbed(scn: Scenario, out_dir: Path | None = None, quiet: bool = True, 
                         external.start(t0_ns)
                     stop.phase = "run"
                     grace_s = scn.realtime.grace_s(scn.duration_s)
+                    running = RunningIndices(run_dir / "master.csv", scn.control.H, scn.indices)
                     _follow(children, lines, stats, scn.duration_s, grace_s, show, log, stop,
                             restart=lambda k: spawn("netem", k),
-                            t0_ns=t0_ns, retired=retired, memory=memory, restarted=restarts)
+                            t0_ns=t0_ns, retired=retired, memory=memory, restarted=restarts, running=running)
             except RunFailureError as e:
                 stop.failure = e
             except TeleopError as e:  # the external role never came: a runtime failure with a record
@@ -365,11 +367,12 @@ def _wait_ready(children: dict[str, _Child], lines: queue.Queue, stop: _Stop) ->
 
 
 def _follow(children, lines, stats, duration_s, grace_s, show, log, stop, restart, t0_ns, retired,
-            memory, restarted: list[float]) -> None:
+            memory, restarted: list[float], running: RunningIndices | None = None) -> None:
     """Relay STAT lines until every child is DONE. A netem that dies mid-run (a crash, a SIGKILL) is
     started again with the run's epoch: master and slave keep running through the gap, which
     their receive records show; the run times of the restarts go into ``restarted``. ``grace_s``:
-    how much longer a run behind the clock may take (realtime.late_grace_s)."""
+    how much longer a run behind the clock may take (realtime.late_grace_s); ``running``: the
+    dashboard's running indices, read from the master's trace at each of its status lines."""
     last_log = 0.0
     deadline = time.monotonic() + duration_s + grace_s + 30.0
     while not all(c.done for c in children.values()):
@@ -411,6 +414,10 @@ def _follow(children, lines, stats, duration_s, grace_s, show, log, stop, restar
             continue
         if word == "STAT":
             stats[role] = json.loads(rest)
+            if role == "master" and running is not None and show is not None:
+                got = running.update()
+                if got is not None:
+                    stats[role]["running"] = got
             rss = stats[role].get("rss_kB")
             if rss is not None:
                 memory.setdefault(role, []).append((stats[role].get("t_s", 0.0), rss))

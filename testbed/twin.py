@@ -308,12 +308,14 @@ def _settle_planned(cores: Cores, qm: deque, qs: deque, delays_m: list[float], d
                                  for t, t0, msg in q])
 
 
-def _rows(rows: list[tuple], k: int) -> np.ndarray:
+def _rows(rows: list[tuple] | np.ndarray, k: int) -> np.ndarray:
+    if isinstance(rows, np.ndarray):  # a compiled core's rows (slave/core.py)
+        return rows.reshape(-1, k)
     # fromiter over the flattened rows: ~3x faster than np.asarray on a list of mixed-type tuples
     return np.fromiter(itertools.chain.from_iterable(rows), np.float64, count=len(rows) * k).reshape(-1, k)
 
 
-def columns(rows: list[tuple], names: tuple[str, ...]) -> dict[str, np.ndarray]:
+def columns(rows: list[tuple] | np.ndarray, names: tuple[str, ...]) -> dict[str, np.ndarray]:
     arr = _rows(rows, len(names))
     return {n: arr[:, i] for i, n in enumerate(names)}
 
@@ -360,8 +362,7 @@ def _run_segmented(scn: Scenario, cores: Cores, T: float) -> Indices:
     sample is folded once the slave has a sample at or after it (the interpolation needs both
     neighbours); the last ones at the end, where np.interp holds the slave's last value."""
     acc = IndexAccumulator(scn.control.H, scn.indices)
-    mt, st = cores.master.trace, cores.slave.trace
-    assert mt is not None and st is not None
+    assert cores.master.trace is not None and cores.slave.trace is not None
     pending = np.zeros((0, len(MASTER_TRACE_COLUMNS)))
     prev_slave = np.zeros((0, len(SLAVE_TRACE_COLUMNS)))
     im = {n: i for i, n in enumerate(MASTER_TRACE_COLUMNS)}
@@ -370,10 +371,8 @@ def _run_segmented(scn: Scenario, cores: Cores, T: float) -> Indices:
     while True:
         t_end = min(k * SEGMENT_S, T)
         run_cores(cores, t_end)
-        m = np.vstack((pending, _rows(mt, pending.shape[1])))
-        sl = np.vstack((prev_slave, _rows(st, prev_slave.shape[1])))
-        mt.clear()
-        st.clear()
+        m = np.vstack((pending, cores.master.take_rows()[:, :pending.shape[1]]))  # the intention left out
+        sl = np.vstack((prev_slave, cores.slave.take_rows()))
         for stats in cores.channel.stats.values():
             stats.delay_s.clear()  # the summary needs no per-packet delays
         last = t_end >= T

@@ -125,27 +125,50 @@ def test_run_view_loss_window_and_errors():
     assert v.dirs["m2s"].rate_per_s == pytest.approx(1000.0)
 
 
-def test_masters_running_mmo_is_the_indices_overshoot_one_sample_at_a_time():
-    """master/node.py accumulates MMO per tick; testbed/indices.py `overshoot` is the definition."""
-    from types import SimpleNamespace
-
+def test_running_indices_are_the_indices_of_the_masters_view_read_as_the_trace_is_written(tmp_path):
+    """testbed/running.py: the dashboard's running indices are testbed/indices.py's definition on
+    the master's view (x_m against the x_s* it holds, F_m/H against F_s*), read from the trace's
+    blocks a flush at a time -- whatever the cut, and a row half written is left for the next read."""
     import numpy as np
 
-    from master.node import MasterNode
-    from testbed.indices import overshoot
+    from common.records import BlockRecorder, block_path
+    from master.core import MASTER_TRACE_COLUMNS
+    from testbed.indices import IndexParams, compute_indices
+    from testbed.running import RunningIndices
 
     rng = np.random.default_rng(3)
-    dt, band = 1e-3, 1e-3
-    t = np.arange(2000) * dt
-    ref = 0.3 + 0.05 * np.sin(2 * np.pi * 0.7 * t)
-    ref[800:900] = ref[800]  # a hold: the direction is kept through the deadband
-    act = ref - 0.002 * np.sin(2 * np.pi * 3.1 * t) + 1e-4 * rng.standard_normal(t.size)
-    node = SimpleNamespace(_mmo=[0.0, 0.0], _mmo_ref=[None, None], _mmo_band=(band, 50.0))
-    for r, a in zip(ref, act, strict=True):
-        MasterNode._overshoot(node, 0, float(r), float(a), dt)  # type: ignore[arg-type]
-    expected = float(np.max(overshoot(t, ref, act, band)))
-    assert expected > 1e-3
-    assert node._mmo[0] == pytest.approx(expected, rel=1e-9)
+    t = np.arange(3000) * 1e-3
+    xm = 0.3 + 0.05 * np.sin(2 * np.pi * 0.7 * t)
+    xm[800:900] = xm[800]  # a hold: the direction is kept through the deadband
+    xs = xm - 0.002 * np.sin(2 * np.pi * 3.1 * t) + 1e-4 * rng.standard_normal(t.size)
+    fs = 800.0 + 400.0 * np.sin(2 * np.pi * 0.5 * t)
+    fm = 1e-3 * fs + 1.5 * (xm - xs)
+    xs[:40] = np.nan  # nothing received yet: not part of the view
+    rows = np.zeros((t.size, len(MASTER_TRACE_COLUMNS)))
+    for name, v in (("t_s", t), ("xm_m", xm), ("fm_N", fm), ("xs_rx_m", xs), ("fs_rx_N", fs)):
+        rows[:, MASTER_TRACE_COLUMNS.index(name)] = v
+    params = IndexParams()
+    view = RunningIndices(tmp_path / "master.csv", 1e-3, params)
+    assert view.update() is None  # nothing written yet
+    rec = BlockRecorder(tmp_path / "master.csv", MASTER_TRACE_COLUMNS)
+    for lo, hi in ((0, 1), (1, 64), (64, 850), (850, 3000)):
+        rec.append_rows(rows[lo:hi])
+        rec.flush()
+        if hi == 850:
+            with block_path(tmp_path / "master.csv").open("ab") as fh:
+                fh.write(rows[850, :3].tobytes())  # a row the next flush completes
+            got = view.update()
+            with block_path(tmp_path / "master.csv").open("r+b") as fh:
+                fh.truncate(fh.seek(0, 2) - 24)
+        else:
+            got = view.update()
+    rec.close()
+    ok = ~np.isnan(xs)
+    want = compute_indices(t[ok], xm[ok], xs[ok], fm[ok], fs[ok], 1e-3, params).as_dict()
+    assert got is not None and got.keys() == want.keys()
+    for name, v in want.items():
+        assert got[name] == pytest.approx(v, rel=1e-9, abs=1e-12), name
+    assert want["mmo_x"] > 1.0  # mm: the overshoot is in it
 
 
 @pytest.mark.parametrize("width", [80, 160])

@@ -44,9 +44,10 @@ def test_wakeup_budget_decides_whether_the_three_share_a_vcpu(monkeypatch):
     assert wakeups_per_s(5000, True) == 20_000 and wakeups_per_s(5000, False) == 30_000
     shared = {r: {5} for r in ("master", "netem", "slave")}
     spread = {"master": {2}, "slave": {2}, "netem": {5}}
-    assert placement_cpus(rt, 5000, on_arrival=True) == shared
-    assert placement_cpus(rt, 5000, on_arrival=False) == spread  # the netem wakes twice per packet
-    assert placement_cpus(rt, 2000, on_arrival=False) == shared  # 12 000 wake-ups/s
+    assert placement_cpus(rt, 5000, on_arrival=True) == spread  # 20 000 wake-ups/s
+    assert placement_cpus(rt, 2500, on_arrival=True) == shared  # 10 000
+    assert placement_cpus(rt, 2000, on_arrival=False) == spread  # the netem wakes twice per packet: 12 000
+    assert placement_cpus(rt, 1000, on_arrival=False) == shared
     assert placement_cpus(RealtimeParams(placement="spread"), 1000, True) == spread
     assert placement_cpus(RealtimeParams(placement="shared"), 10_000, False) == shared
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {3})  # a user's taskset to one vCPU
@@ -211,5 +212,6 @@ def test_forcing_one_vcpu_past_the_budget_is_warned_about():
 
     assert "30000 wake-ups/s" in warning(["traffic.rate_hz=5000", "channel.model=delay", "channel.delay_s=0.002",
                                           "realtime.placement=shared"])
-    assert warning(["traffic.rate_hz=5000", "realtime.placement=shared"]) is None
+    assert "20000 wake-ups/s" in warning(["traffic.rate_hz=5000", "realtime.placement=shared"])
+    assert warning(["traffic.rate_hz=2500", "realtime.placement=shared"]) is None
     assert warning(["traffic.rate_hz=5000", "channel.model=delay", "channel.delay_s=0.002"]) is None  # auto spreads

@@ -12,10 +12,15 @@ import pytest
 
 from common import aot
 from common.rt import kernels as rt_kernels
+from master import core as master_core
+from master import serve as master_serve
 from netem.models import dcf_core
+from slave import core as slave_core
 from slave import plant
+from slave import serve as slave_serve
 
-ALL = (dcf_core.KERNELS, rt_kernels.KERNELS, plant.KERNELS)
+ALL = (dcf_core.KERNELS, rt_kernels.KERNELS, plant.KERNELS, slave_core.KERNELS, slave_serve.KERNELS,
+       master_core.KERNELS, master_serve.KERNELS)
 BUILT = [k for k in ALL if k.module is not None]
 NEED_BUILD = pytest.mark.skipif(len(BUILT) < len(ALL), reason="no ahead-of-time build here (make builds it)")
 
@@ -37,9 +42,31 @@ def test_the_exported_names_are_the_built_functions():
     assert dcf_core.run is dcf_core.KERNELS.module.run
     assert plant.step_sense is plant.KERNELS.module.step_sense
     assert rt_kernels.relay is rt_kernels.KERNELS.module.relay  # the netem's compiled relay
-    from slave import core
+    assert slave_core.step is slave_core.KERNELS.module.step  # what the slave core runs per tick
+    assert slave_serve.serve is slave_serve.KERNELS.module.serve  # the real-time slave's ticks
+    assert master_core.step is master_core.KERNELS.module.step
+    assert master_serve.serve is master_serve.KERNELS.module.serve
 
-    assert core.step_sense is plant.KERNELS.module.step_sense  # what the slave core calls per tick
+
+@NEED_BUILD
+def test_a_dependency_edited_since_the_build_makes_its_callers_stale(monkeypatch):
+    """slave.serve has the core, the plant and the receive compiled into it: a build of it from
+    another plant source must not run."""
+    assert slave_serve.KERNELS.load() is slave_serve.KERNELS.module
+    digest = plant.KERNELS.digest()
+    monkeypatch.setattr(plant.KERNELS, "digest", lambda: digest + 1)
+    assert slave_core.KERNELS.load() is None and slave_serve.KERNELS.load() is None
+
+
+def test_a_module_that_runs_the_jit_calls_a_built_dependency_through_its_jit_copy():
+    k = aot.Kernels(slave_core.__file__, "slave._no_such_build", {}, depends=("slave.plant",))
+    dep = k.dependency("slave.plant")
+    if plant.KERNELS.module is None:
+        assert dep is plant  # both run the JIT: the module itself
+    else:
+        assert dep is not plant and dep.KERNELS.module is None  # numba can call only the JIT's
+        assert dep.step_sense is not plant.step_sense and hasattr(dep.step_sense, "py_func")
+    assert os.environ.get(aot.FORCE_JIT_ENV) != "jit" or plant.KERNELS.module is None  # the env restored
 
 
 def test_the_decorator_leaves_functions_as_written_for_the_built_module(monkeypatch):

@@ -10,8 +10,8 @@ import pytest
 from common.control import ControlParams
 from common.errors import InputFileError
 from common.messages import SlaveState
-from master.core import MasterCore
-from master.device import DeviceParams, HandDevice, MasterParams
+from master.core import MasterCore, hand_step
+from master.device import DeviceParams, MasterParams
 from master.operator import ReplayedTrajectory, ScriptedTask, ScriptParams, read_trajectory_csv
 
 
@@ -117,21 +117,24 @@ def test_master_ticks_on_an_absolute_schedule_and_numbers_its_messages():
 
 def test_hand_settles_on_intention_and_yields_to_force_by_f_over_kh():
     p = DeviceParams(m_kg=0.3, c_Ns_per_m=6.0, kh_N_per_m=300.0, fb_N=0.0)
-    d = HandDevice(p, 0.0)
+    x = v = 0.0
     for _ in range(5000):
-        d.step(1e-3, 0.01, 0.0, 0.0)
-    assert d.x == pytest.approx(0.01, abs=1e-9)
+        x, v = _hand(p, x, v, 1e-3, 0.01, 0.0)
+    assert x == pytest.approx(0.01, abs=1e-9)
     for _ in range(5000):
-        d.step(1e-3, 0.01, 0.0, 2.0)  # a steady 2 N rendered against the operator
-    assert d.x == pytest.approx(0.01 - 2.0 / 300.0, abs=1e-9)
+        x, v = _hand(p, x, v, 1e-3, 0.01, 2.0)  # a steady 2 N rendered against the operator
+    assert x == pytest.approx(0.01 - 2.0 / 300.0, abs=1e-9)
 
 
 def test_backdrive_friction_opposes_motion_up_to_its_magnitude():
     p = DeviceParams(m_kg=0.3, c_Ns_per_m=0.0, kh_N_per_m=0.0, fb_N=0.26, fb_v_m_per_s=1e-3)
-    d = HandDevice(p, 0.0)
-    d.v = 0.1
-    d.step(1e-4, 0.0, 0.0, 0.0)
-    assert (d.v - 0.1) / 1e-4 == pytest.approx(-0.26 * math.tanh(100) / 0.3, rel=1e-9)
+    _, v = _hand(p, 0.0, 0.1, 1e-4, 0.0, 0.0)
+    assert (v - 0.1) / 1e-4 == pytest.approx(-0.26 * math.tanh(100) / 0.3, rel=1e-9)
+
+
+def _hand(p: DeviceParams, x: float, v: float, dt: float, x_int: float, fm: float) -> tuple[float, float]:
+    """One step of the compiled Eq. 2 device (master/core.py), intention at rest."""
+    return hand_step(x, v, dt, x_int, 0.0, fm, p.m_kg, p.c_Ns_per_m, p.kh_N_per_m, p.fb_N, p.fb_v_m_per_s)
 
 
 def test_impedance_master_maps_device_and_slave_frames():
@@ -142,3 +145,31 @@ def test_impedance_master_maps_device_and_slave_frames():
     for _ in range(5000):
         m.tick(m.next_deadline_s())
     assert m.xm_m == pytest.approx(0.34, abs=1e-6)  # slave frame, settled on the intention
+
+
+def test_the_intention_table_asks_the_source_at_each_tick_in_tick_order(monkeypatch):
+    """master/node.py `IntentionTable`: what the compiled ticks read is what the twin's ticks ask
+    the source, at the same instants (t0 + k * period, the cores' own floats), in the same order
+    -- whole at set-up, or a chunk at a time for a long run."""
+    from master.node import IntentionTable
+
+    P, T = 2e-4, 3.0
+    times = 0.0 + np.arange(round(T / P)) * P
+    expected = [task(seed=7).intention(t) for t in times.tolist()]
+    whole = IntentionTable(task(seed=7), 0.0, P, T)
+    assert (whole.k0, len(whole.x)) == (0, len(times))
+    assert list(zip(whole.x.tolist(), whole.v.tolist(), strict=True)) == expected
+    monkeypatch.setattr(IntentionTable, "SETUP_TICKS", 1000)
+    monkeypatch.setattr(IntentionTable, "AHEAD_S", 0.1)
+    chunked = IntentionTable(task(seed=7), 0.0, P, T)
+    got: list[tuple[float, float]] = []
+    k = 0
+    while k < chunked.n:
+        i = k - chunked.k0  # what was read before k0 is dropped
+        n = min(317, len(chunked.x) - i)
+        assert i >= 0 and n >= 1
+        got += list(zip(chunked.x[i:i + n].tolist(), chunked.v[i:i + n].tolist(), strict=True))
+        k += n
+        chunked.fill(k, k + chunked.ahead)
+    assert got == expected
+    assert len(chunked.x) <= 2 * chunked.ahead  # bounded, however long the run

@@ -114,7 +114,7 @@ def test_the_master_node_counts_refusals_and_takes_the_real_stream(tmp_path):
         assert (c.get("bad_seq"), c.get("bad_range"), c.get("received"), c.get("stale")) == (1, 1, 5, 1)
         node.apply_due(0.010)
         node.flush()
-        assert node.core.fs_rx_N == 2.0 and node.core.peer.newest == 4
+        assert node.core.fs_rx_N == 2.0 and node.core.newest_seq == 4
         assert node.counters.get("stale") == 1  # the core refused none of what the node let through
     finally:
         node.finish()  # closes the recorders and the socket

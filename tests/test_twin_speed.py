@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from master.core import MASTER_TRACE_COLUMNS
 from netem.link import Direction
 from testbed.scenario import load_scenario
 from testbed.twin import build_cores, run_cores
@@ -48,8 +49,8 @@ def _run(scn, planned: bool):
 def test_planned_fates_equal_offered_fates(name, over):
     scn = load_scenario(name, over)
     fast, slow = _run(scn, True), _run(scn, False)
-    assert fast.master.trace == slow.master.trace  # every row, every float (NaN-free columns compared below)
-    assert fast.slave.trace == slow.slave.trace
+    np.testing.assert_array_equal(fast.master.trace, slow.master.trace)  # every row, every float
+    np.testing.assert_array_equal(fast.slave.trace, slow.slave.trace)
     for d in Direction:
         a, b = fast.channel.stats[d], slow.channel.stats[d]
         assert (a.offered, a.delivered, a.lost) == (b.offered, b.delivered, b.lost), d
@@ -61,9 +62,15 @@ def test_planned_fates_equal_offered_fates(name, over):
     assert len(fa["seq"]) > 0
 
 
-def test_the_traces_hold_no_nan_that_would_hide_a_difference():
-    # list equality treats two NaNs as different unless they are the same object: the master's
-    # "nothing received yet" NaN is one module constant, so equal traces compare equal
+def test_a_trace_with_nan_compares_equal_only_nan_for_nan():
+    # the master that never hears the slave records NaN for x_s* (nothing received yet):
+    # assert_array_equal takes NaN for NaN at the same place, and a number there would differ
     scn = load_scenario("S3", ["traffic.directions=m2s"])  # the master never hears the slave
     fast, slow = _run(scn, True), _run(scn, False)
-    assert fast.master.trace == slow.master.trace
+    a, b = fast.master.trace, slow.master.trace
+    assert np.isnan(a[:, MASTER_TRACE_COLUMNS.index("xs_rx_m")]).all()
+    np.testing.assert_array_equal(a, b)
+    b = b.copy()
+    b[-1, MASTER_TRACE_COLUMNS.index("xs_rx_m")] = 0.3
+    with pytest.raises(AssertionError):
+        np.testing.assert_array_equal(a, b)

@@ -18,6 +18,12 @@ the kernel's arrival stamp (SO_TIMESTAMPNS), ``sendto``, ``ppoll`` with a nanose
 * ``tick_rx`` / ``tick_tx`` (a master or a slave, common/rt/tick.py): a tick's drain, checks,
   sequence window, causal queue and wait for fates, then the packets it is due as rx rows for the
   core; and the send of the core's state.
+* ``tick_begin`` / ``tick_end`` / ``refuse``: what a role's compiled ticks (slave/serve.py,
+  master/serve.py) do around its core's ``take`` and ``step``: the sleep to the deadline
+  (``clock_nanosleep``, absolute), the receive, the refusal of a packet the core found stale, the
+  send and the late-tick count.
+* ``core_state`` / ``peer_take`` / ``peer_at_tick``: common.peer.PeerState compiled, the part of
+  a core's state (``ci``, ``cf``) every compiled core shares: the peer's window and watchdog.
 
 What they do to a datagram is the Python code's, step for step and in the same order, so every
 refusal is counted under the same name (docs/realtime.md, "What a receiver accepts"):
@@ -34,6 +40,7 @@ direction 0's, the globals and its own.
 
 from __future__ import annotations
 
+import errno
 import math
 import select
 import socket
@@ -55,6 +62,7 @@ from common.wire import (
     SEQ_NEW,
     SEQ_STALE,
     WIRE_VERSION,
+    SeqWindow,
 )
 
 # --- st: per direction (d * DIR_SLOTS + slot) ---
@@ -81,6 +89,7 @@ P_EVIDENCE, P_SUSPENDED, P_SUSPENDED_AT, P_CAUSAL, P_PEER_FIRST, P_BUDGET_NS = 9
 Q_HEAD, Q_COUNT, HQ_HEAD, HQ_COUNT = 102, 103, 104, 105  # packets drained, not applied; notified held
 P_RX_ROWS, P_RX_FIRST, P_TM_ROWS, P_W_ROWS = 106, 107, 108, 109  # rows written; this tick's first rx row
 P_HOST_LATE, P_BAD_SEQ_NOTICE, P_WAITS, P_OVERRUNS, P_SENT, P_MSG_TYPE = 110, 111, 112, 113, 114, 115
+P_REFUSED, P_LATE_TICKS, P_SENDS = 116, 117, 118  # refused by the core as stale; ticks a period late; sends
 ST_LEN = 128
 # --- ft: per direction (d * F_DIR + slot), then global ---
 F_T_NEWEST, F_LIM_A, F_LIM_B = 0, 1, 2
@@ -89,6 +98,14 @@ F_END, F_END_CAP, F_P_TICK, F_P_ARRIVED, F_P_READ, F_PERIOD, F_DRAIN, F_FUTURE =
 PF_PREV_TICK, PF_PEER_T0, PF_WAIT_TOTAL = 16, 17, 18  # the last tick applied at; the peer's first tick
 PF_LIM = 19  # + 2 * (message type - 1): the largest magnitudes of its two payload fields
 FT_LEN = 32
+# --- a core's state (common.peer.PeerState compiled, then the role's own): ``ci`` ints, ``cf``
+# floats; the peer's sequence window in direction 0's slots, where ``seq_check`` keeps it
+# (W_*, F_T_NEWEST: the newest packet's arrival; F_PERIOD), the core's slots after that block ---
+CORE_I, CORE_F = DIR_SLOTS, F_PERIOD + 3
+KI_NEW, KI_STARVED, KI_TRIPS = CORE_I, CORE_I + 1, CORE_I + 2  # common.peer.PeerState's new, starved, trips
+KF_WATCHDOG = CORE_F
+PEER_I, PEER_F = CORE_I + 3, CORE_F + 1  # a role's core slots start here
+CI_LEN, CF_LEN = PEER_I + 16, PEER_F + 24
 # --- io: the syscalls' structures (int64 words) ---
 IO_MSG, IO_IOV, IO_TS, IO_TO, IO_POLL = 0, 8, 10, 12, 14  # msghdr (7), iovec (2), now, timeout, 3 pollfd
 IO_LEN = 17
@@ -103,15 +120,20 @@ TM_COLS, W_COLS = 3, 6  # a send: seq, intended, actual; a wait: tick, started, 
 NOTICE_OK = -1  # check_received: a fate notice, taken
 # return codes
 R_UNTIL, R_STOP, R_PLAN, R_ROOM, R_ROWS = 0, 1, 2, 3, 4
+R_TICK = 5  # tick_begin: the tick is due now and its packets are in the rx rows
 # common.wire's layout, and libc's constants, as the plain ints numba freezes into the code
 HEADER_B = DUE_OFFSET + 8  # the header, through t_due_s
 MAGIC_0, MAGIC_1, MSG_NOTICE = MAGIC[0], MAGIC[1], MSG_FATE_NOTICE
 SOL_SOCKET, SCM_TIMESTAMPNS, MSG_DONTWAIT = socket.SOL_SOCKET, SO_TIMESTAMPNS, socket.MSG_DONTWAIT
-CLOCK_MONOTONIC, POLLIN = time.CLOCK_MONOTONIC, select.POLLIN
+CLOCK_MONOTONIC, POLLIN, TIMER_ABSTIME, EAGAIN = time.CLOCK_MONOTONIC, select.POLLIN, 1, errno.EAGAIN
 
 _SIG = ("i8(i8[::1], f8[::1], i8[::1], u1[:, ::1], i8[:, ::1], f8[:, ::1], u1[:, :, ::1], i8[:, ::1], "
         "f8[:, ::1], f8[:, ::1], f8[:, ::1], u1[:, ::1], u1[:, ::1], f8[:, :, ::1], i8[:, ::1], u1[:, :, ::1], "
         "f8[:, :, ::1], f8[:, ::1], f8)")
+# The receive's and the send's arrays, as a role's compiled serve takes them first
+# (common.rt.tick.TickKernel.serve_args; slave/serve.py, master/serve.py).
+SERVE_IO_SIG = ("i8[::1], f8[::1], i8[::1], u1[:, ::1], i8[:, ::1], f8[:, ::1], u1[:, :, ::1], f8[:, ::1], "
+                "f8[:, ::1], f8[:, ::1], f8[:, ::1], u1[:, ::1], i8[:, ::1], f8[:, ::1], f8[:, ::1]")
 _DRAIN = "i8(i8[::1], f8[::1], i8[::1], u1[:, ::1], i8[:, ::1], f8[:, ::1], u1[:, :, ::1], f8[:, ::1], f8[:, ::1])"
 _TICK_RX = ("i8(i8[::1], f8[::1], i8[::1], u1[:, ::1], i8[:, ::1], f8[:, ::1], u1[:, :, ::1], f8[:, ::1], "
             "f8[:, ::1], f8[:, ::1], f8[:, ::1], f8)")
@@ -127,6 +149,9 @@ KERNELS = Kernels(__file__, "common.rt._kernels_aot", {
     "tick_rx": _TICK_RX,
     "drain": _DRAIN,
     "tick_tx": "f8(i8[::1], i8[::1], u1[:, ::1], i8[:, ::1], f8[:, ::1], u1[:, :, ::1], f8[:, ::1], i8, f8, f8, f8)",
+    "refuse": "void(i8[::1], f8[::1])",
+    "peer_take": "i8(i8[::1], f8[::1], i8, f8)",
+    "peer_at_tick": "Tuple((b1, i8))(i8[::1], f8[::1], f8)",
 })
 njit = KERNELS.njit()
 
@@ -138,12 +163,42 @@ if KERNELS.module is None:  # the JIT runs, or the build: libc's calls, bound by
     _sendto: Any = types.ExternalFunction("sendto", _ip(_i32, _ip, _ip, _i32, _ip, types.uint32))
     _clock_gettime: Any = types.ExternalFunction("clock_gettime", _i32(_i32, _ip))
     _ppoll: Any = types.ExternalFunction("ppoll", _i32(_ip, _ip, _ip, _ip))
+    _clock_nanosleep: Any = types.ExternalFunction("clock_nanosleep", _i32(_i32, _i32, _ip, _ip))
+    _errno_location: Any = types.ExternalFunction("__errno_location", types.CPointer(_i32)())
 
 
 @njit(cache=True, inline="always")
 def _now_ns(io):
     _clock_gettime(CLOCK_MONOTONIC, io.ctypes.data + IO_TS * 8)
     return io[IO_TS] * 1_000_000_000 + io[IO_TS + 1]
+
+
+@njit(cache=True)
+def sleep_until(st, io, target_ns):
+    """Sleep until ``target_ns`` on CLOCK_MONOTONIC, absolute (no drift from a relative wait), the
+    last ``st[G_SPIN_NS]`` spun. A master's or a slave's wait between ticks: it has no socket to
+    wait on (the tick drains it), and clock_nanosleep is the cheapest wake-up (as time.sleep in
+    common/rt/loop.py). A signal only cuts it short: it sleeps again."""
+    wake = target_ns - st[G_SPIN_NS]
+    io[IO_TO], io[IO_TO + 1] = wake // 1_000_000_000, wake % 1_000_000_000
+    while _now_ns(io) < wake:
+        _clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, io.ctypes.data + IO_TO * 8, 0)
+    while _now_ns(io) < target_ns:
+        pass
+
+
+@njit(cache=True)
+def wait_stop(st, io, until_s):
+    """Wait on the hot loop's stop socket until run time ``until_s``: R_STOP if it was written."""
+    p = IO_POLL
+    while True:
+        rem = st[G_T0_NS] + int(until_s * 1e9) - _now_ns(io)
+        if rem <= 0:
+            return R_UNTIL
+        io[IO_TO], io[IO_TO + 1] = rem // 1_000_000_000, rem % 1_000_000_000
+        io[p] = _pollfd(st[G_WAKE_FD])
+        if _ppoll(io.ctypes.data + p * 8, 1, io.ctypes.data + IO_TO * 8, 0) > 0 and _revents(io[p]):
+            return R_STOP
 
 
 @njit(cache=True, inline="always")
@@ -222,6 +277,37 @@ def seq_check(st, ft, d, seq, now_s):
     ft[d * F_DIR + F_T_NEWEST] = now_s
     st[o + W_CAND_N] = 0
     return SEQ_NEW
+
+
+def core_state(period_s: float, t0_s: float, watchdog_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """A core's ``ci``, ``cf`` with its peer set up: nothing received, the start counting as the
+    newest arrival (common.peer.PeerState)."""
+    ci, cf = np.zeros(CI_LEN, np.int64), np.zeros(CF_LEN)
+    ci[W_NEWEST], ci[W_CAND], ci[W_WINDOW] = -1, -1, SeqWindow(period_s).window
+    cf[F_T_NEWEST], cf[F_PERIOD], cf[KF_WATCHDOG] = t0_s, period_s, watchdog_s
+    return ci, cf
+
+
+@njit(cache=True, inline="always")
+def peer_take(ci, cf, seq, now_s):
+    """common.peer.PeerState's ``check``: the packet's verdict (SEQ_NEW: taken, counted as new)."""
+    v = seq_check(ci, cf, 0, seq, now_s)
+    if v == SEQ_NEW:
+        ci[KI_NEW] += 1
+    return v
+
+
+@njit(cache=True, inline="always")
+def peer_at_tick(ci, cf, now_s):
+    """common.peer.PeerState.at_tick: whether the peer has been silent past the watchdog
+    (counting the trips), and the packets taken since the last tick."""
+    starved = now_s - cf[F_T_NEWEST] > cf[KF_WATCHDOG]
+    if starved and not ci[KI_STARVED]:
+        ci[KI_TRIPS] += 1
+    ci[KI_STARVED] = 1 if starved else 0
+    n = ci[KI_NEW]
+    ci[KI_NEW] = 0
+    return starved, n
 
 
 @njit(cache=True, inline="always")
@@ -371,7 +457,8 @@ def _from_sender(st, addr, d):
 @njit(cache=True)
 def _receive(st, io, rx, addr, d):
     """One datagram from direction ``d``'s socket: (length, kernel arrival ns), length -1 if none.
-    One retry: an ICMP error queued on the socket fails one call (the Python reader skips it too)."""
+    One retry: an ICMP error queued on the socket fails one call (the Python reader skips it too);
+    an empty socket (EAGAIN) is not retried: each call is ~2 us of a tick's CPU on these VMs."""
     o = d * DIR_SLOTS
     m = IO_MSG
     for _ in range(2):
@@ -390,6 +477,8 @@ def _receive(st, io, rx, addr, d):
             if io[m + 5] >= 32 and c[0] >= 32 and c[1] == SOL_SOCKET | (SCM_TIMESTAMPNS << 32):
                 return n, c[2] * 1_000_000_000 + c[3] - st[G_OFFSET_NS]
             return n, _now_ns(io)
+        if _errno_location()[0] == EAGAIN:
+            break
     return -1, 0
 
 
@@ -711,6 +800,53 @@ def tick_tx(st, io, tx, txi, txf, addr, rtm, seq, t, a, b):
     r[0], r[1], r[2] = seq, t, actual
     st[P_TM_ROWS] = k + 1
     return actual
+
+
+# --- a role's compiled ticks (slave/serve.py, master/serve.py): what comes before and after its core ---
+
+
+@njit(cache=True)
+def tick_begin(st, ft, io, rx, rxi, rxf, addr, q, hq, rrx, rw, rtm, t, last_s, until_s, full):
+    """Before the core's tick at intended instant ``t``: R_TICK once the tick is due and its
+    packets are in the rx rows (``tick_rx``: drained, checked, waited for); else what the serve
+    returns: R_UNTIL at run time ``until_s`` (housekeeping, which comes before a later tick), R_STOP
+    (every tick before ``last_s`` ran and the stop socket was written), R_ROWS when a record is
+    ``full`` or the send record is, R_ROOM from the receive."""
+    if t >= last_s:  # every tick ran: only a stop is waited for
+        return wait_stop(st, io, until_s)
+    now_ns = _now_ns(io)
+    if _run_s(st, now_ns) >= until_s:
+        return R_UNTIL
+    if full or st[P_TM_ROWS] >= rtm.shape[0]:
+        return R_ROWS
+    if t > until_s:
+        sleep_until(st, io, st[G_T0_NS] + int(until_s * 1e9))
+        return R_UNTIL
+    target = st[G_T0_NS] + int(t * 1e9)  # common/rt/loop.py's deadline, the same operations
+    if target > now_ns:
+        sleep_until(st, io, target)
+    r = tick_rx(st, ft, io, rx, rxi, rxf, addr, q, hq, rrx, rw, t)
+    return R_TICK if r == R_UNTIL else r
+
+
+@njit(cache=True)
+def refuse(st, row):
+    """The core refused this rx row as stale (replayed, duplicated or overtaken): counted, and not
+    applied after all, nor host-late."""
+    row[9] = 0.0
+    st[P_REFUSED] += 1
+    if row[6] != 0.0:
+        st[P_HOST_LATE] -= 1
+
+
+@njit(cache=True)
+def tick_end(st, io, tx, txi, txf, addr, rtm, seq, t, a, b, next_s):
+    """After the core's tick at ``t``: its state (seq, payload a, b) sent, and the tick counted
+    late when the clock already passed the next one's instant ``next_s`` (which then runs at once)."""
+    if st[P_SENDS]:
+        tick_tx(st, io, tx, txi, txf, addr, rtm, seq, t, a, b)
+    if _run_s(st, _now_ns(io)) >= next_s:
+        st[P_LATE_TICKS] += 1
 
 
 KERNELS.rebind(globals())  # the exported kernels are the built ones, when there is a current build

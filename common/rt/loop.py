@@ -25,7 +25,7 @@ import socket
 import struct
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 from common.clock import RunClock
 from common.errors import ConfigError
@@ -43,6 +43,7 @@ def set_timer_slack_ns(ns: int = 1) -> bool:
 
 
 SLEEP_CAP_S = 0.02  # longest uninterruptible wait of a hot loop without sockets
+_DONE = object()  # what next() gives for a housekeeping generator that has no step left
 STUCK_DEADLINE_CALLS = 1000  # one deadline served this many times over is a bug, not a burst
 
 
@@ -53,9 +54,13 @@ class HotLoop:
     (``next_deadline()``, run seconds, None for "only when a datagram comes"), and is called at
     that instant (``on_deadline()``) or when a registered socket is readable. ``every(period_s,
     fn)`` adds housekeeping (trace flushes) on the same thread, so the recorders and the cores
-    are only ever touched by one thread. The loop ends at ``end_s`` (which its callbacks may move
-    later: a node that still owes work when the time is up) or on ``stop()`` (which any
-    thread may call: it writes a byte to a socketpair the loop also waits on).
+    are only ever touched by one thread. A housekeeping function may return a generator: its
+    steps then run one at a time, ``step_gap_s`` apart, the deadlines and the sockets served in
+    between (on the vCPU the three processes share, a 0.3-0.6 ms flush in one piece made the
+    other processes' ticks late: docs/realtime.md, "Housekeeping on the real-time threads").
+    The loop ends at ``end_s`` (which its callbacks may move later: a node that still owes work
+    when the time is up) or on ``stop()`` (which any thread may call: it writes a byte to a
+    socketpair the loop also waits on).
     """
 
     def __init__(self, clock: RunClock, spin_s: float, end_s: float,
@@ -71,7 +76,9 @@ class HotLoop:
         # An owner that waits on its sockets itself (the netem's compiled relay): called with the
         # run time to return by and the stop socket's fd, which it must wait on too.
         self.waiter: Callable[[float, int], None] | None = None
-        self._periodic: list[list] = []  # [next_s, period_s, fn]
+        self._periodic: list[list] = []  # [next_s, period_s, fn, its steps under way or None]
+        self.step_gap_s = 0.0  # between two housekeeping steps (the owner sets it: half its period)
+        self._next_step_s = 0.0
         self._wake_r, self._wake_w = socket.socketpair()
         self._wake_r.setblocking(False)
         self._stopping = False
@@ -82,9 +89,11 @@ class HotLoop:
     def add_reader(self, sock: socket.socket, fn: Callable[[], None]) -> None:
         self._readers[sock.fileno()] = fn
 
-    def every(self, period_s: float, fn: Callable[[], None], phase_s: float = 0.0) -> None:
-        """Call ``fn`` at phase_s + k * period_s (k >= 1), after any deadline due at the same time."""
-        self._periodic.append([phase_s + period_s, period_s, fn])
+    def every(self, period_s: float, fn: Callable[[], Iterator[None] | None], phase_s: float = 0.0) -> None:
+        """Call ``fn`` at phase_s + k * period_s (k >= 1), after any deadline due at the same time
+        (a generator's steps: one now, the rest ``step_gap_s`` apart; a period that comes while
+        they are still under way starts nothing)."""
+        self._periodic.append([phase_s + period_s, period_s, fn, None])
 
     def start(self, on_exit: Callable[[], None]) -> None:
         def main() -> None:
@@ -123,9 +132,26 @@ class HotLoop:
         """The loop itself (normally on the thread ``start`` makes; tests may call it directly)."""
         try:
             self._run()
+            for p in self._periodic:  # housekeeping under way is finished: nothing is left half done
+                if p[3] is not None:
+                    for _ in p[3]:
+                        pass
+                    p[3] = None
         finally:
             self._wake_r.close()
             self._wake_w.close()  # a late stop() then fails quietly: nothing is waiting
+
+    def _step(self, p: list, now: float) -> None:
+        """One step of ``p``'s housekeeping (starting it if it has none under way)."""
+        steps = p[3]
+        if steps is None:
+            got = p[2]()
+            if not isinstance(got, Iterator):
+                return  # a plain function: done
+            steps = p[3] = got
+        if next(steps, _DONE) is _DONE:
+            p[3] = None
+        self._next_step_s = now + self.step_gap_s
 
     def _run(self) -> None:
         set_timer_slack_ns(1)
@@ -174,17 +200,23 @@ class HotLoop:
                 self.on_deadline()
                 continue
             housekept = False
-            for p in periodic:
-                if now >= p[0]:
-                    p[0] = max(p[0] + p[1], now)
-                    p[2]()
-                    housekept = True
+            if now >= self._next_step_s:
+                for p in periodic:
+                    if p[3] is not None:  # under way: its next step
+                        self._step(p, now)
+                        housekept = True
+                        break
+                    if now >= p[0]:
+                        p[0] = max(p[0] + p[1], now)
+                        self._step(p, now)
+                        housekept = True
+                        break
             if housekept:
                 overdue_s = overdue_at()
                 continue  # it may have taken a while: look at the clock and the deadline again
             t_wake = end_s if nd is None else min(nd - spin_s, end_s)
             for p in periodic:
-                t_wake = min(t_wake, p[0])
+                t_wake = min(t_wake, max(p[0], self._next_step_s) if p[3] is None else self._next_step_s)
             if self.waiter is not None:
                 self.waiter(t_wake, wake)
                 continue

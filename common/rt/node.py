@@ -25,6 +25,7 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -98,10 +99,11 @@ class Node:
         self._rss: tuple[float, int | None] = (-float("inf"), None)  # (when read, resident kB): _report
 
     # --- for subclasses -------------------------------------------------------------------------
-    def recorder(self, name: str, columns: tuple[str, ...]) -> BlockRecorder:
+    def recorder(self, name: str, columns: tuple[str, ...],
+                 labels: dict[str, tuple[str, ...]] | None = None) -> BlockRecorder:
         """A numeric trace of this process, ``name`` in the run directory: binary blocks during the
-        run, the CSV once the process is done (common/records.py)."""
-        r = BlockRecorder(self.run_dir / name, columns)
+        run, the CSV once the process is done (common/records.py; ``labels``: its text columns)."""
+        r = BlockRecorder(self.run_dir / name, columns, labels=labels)
         self._recorders.append(r)
         return r
 
@@ -130,8 +132,15 @@ class Node:
         return {}
 
     def flush(self) -> None:
-        """Write buffered trace rows, fold timing samples (on the hot thread during the run: the
-        recorders and cores are only ever touched by one thread)."""
+        """Write buffered trace rows, fold timing samples, all at once (`flush_steps`)."""
+        for _ in self.flush_steps():
+            pass
+
+    def flush_steps(self) -> Iterator[None]:
+        """`flush` in steps of a few tens of microseconds (on the hot thread during the run, one
+        step at a time between ticks and datagrams: common.rt.loop.HotLoop.every; the recorders
+        and cores are only ever touched by that one thread)."""
+        yield from ()
 
     def finish(self) -> dict[str, Any]:
         """Close recorders; return the process's final statistics (written to <role>.json)."""
@@ -185,7 +194,10 @@ class Node:
         # The three flush at different instants: on one vCPU their flushes would otherwise stack up
         # (each ~0.3 ms at 1 kHz) and make the ticks after them late.
         phase = FLUSH_PHASE[self.role]
-        hot.every(self.rt.flush_s, self.flush, phase_s=phase * self.rt.flush_s)
+        hot.every(self.rt.flush_s, self.flush_steps, phase_s=phase * self.rt.flush_s)
+        # A step, then room for two periods of ticks and relays: steps back to back took ~60 % of
+        # the vCPU for a few ms, and the ticks of that stretch were late anyway (docs/realtime.md).
+        hot.step_gap_s = min(STEP_GAP_PERIODS * self.traffic.period_s, self.rt.flush_s / 32)
         # The status lines come from the hot thread too: it reads what it owns without locks, and
         # this ordinary-priority thread never holds the GIL while the hot thread wants it (on a
         # busy vCPU it could be preempted holding it). During the run this thread only waits.
@@ -250,12 +262,19 @@ class Node:
             raise SystemExit(f"{self.role}: expected START from the orchestrator, got {line.strip()!r}")
         return int(arg)
 
-    def _report(self) -> None:
+    def _report(self) -> Iterator[None]:
+        """A status line, in steps (``flush_steps``): the role's figures, the host's, the line."""
         now = self.clock.now_s()
         if now - self._rss[0] >= RSS_EVERY_S:  # /proc costs ~0.2 ms of the hot thread, after a wake-up
             self._rss = (now, rss_kB())
-        self._say("STAT", {"role": self.role, "t_s": now, "rss_kB": self._rss[1], **self.status(),
-                           **self.host_status()})
+        data = {"role": self.role, "t_s": now, "rss_kB": self._rss[1], **self.status()}
+        yield
+        data.update(self.host_status())
+        yield
+        line = f"STAT {json.dumps(data, default=json_default)}\n"
+        yield
+        sys.stdout.write(line)
+        sys.stdout.flush()
 
     def _say(self, word: str, data: dict[str, Any]) -> None:
         sys.stdout.write(f"{word} {json.dumps(data, default=json_default)}\n")
@@ -279,5 +298,6 @@ def rss_kB() -> int | None:
         return None
 
 
+STEP_GAP_PERIODS = 2  # control periods between two housekeeping steps (common.rt.loop.HotLoop.every)
 RSS_EVERY_S = 2.0  # resident memory is read this often for the status lines (the soak test's growth check)
 FLUSH_PHASE = {"master": 0.0, "slave": 1 / 3, "netem": 2 / 3, "node": 0.0}  # of realtime.flush_s

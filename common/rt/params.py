@@ -32,7 +32,7 @@ class RealtimeParams:
     placement: str = field(default="auto", metadata=spec(doc="auto | shared (one vCPU) | spread (netem apart)"))
     priority: str = field(default="auto", metadata=spec(doc="auto | fifo | normal: SCHED_FIFO for the hot threads "
                                                             "(netem above master/slave) when allowed"))
-    shared_max_wakeups: float = field(default=20000.0, metadata=spec(gt=0, doc="auto: share one vCPU while the three "
+    shared_max_wakeups: float = field(default=10000.0, metadata=spec(gt=0, doc="auto: share one vCPU while the three "
                                                                        "processes wake at most this often per second"))
     late_grace_s: float | None = field(default=None, metadata=spec(ge=0, le=86400, doc=(
         "how much longer than its duration a run that fell behind the clock may take to finish its "

@@ -5,10 +5,14 @@ the shell every process shares; docs/realtime.md, "Causal time")."""
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from typing import Any
+
+import numpy as np
 
 from common.histogram import FOLD_AT, Samples
 from common.records import BlockRecorder
+from common.rt import kernels as rk
 from common.rt.kernels import P_TM_ROWS
 from common.rt.loop import KernelRxStamps, open_udp
 from common.rt.node import Node
@@ -58,9 +62,11 @@ class PeriodicNode(Node):
 
     The receive (drain, checks, sequence window, queue, wait) and the send are one compiled call
     each per tick (common/rt/tick.py): in Python they took ~90 of a master tick's ~115 us of CPU at
-    5 kHz (docs/realtime.md, "Timing targets"). The core stays the twin's.
+    5 kHz (docs/realtime.md, "Timing targets"). The core stays the twin's. A role whose core is
+    compiled too (the slave) runs whole ticks in one compiled call (``serve_ticks``): the hot
+    loop's waiter, which returns when housekeeping is due.
     Subclasses set ``core``, ``peer_addr``, ``own_port``, ``expect_type``, ``deliver``, ``payload``
-    and ``message``.
+    and ``message``; the core hands over its trace rows with ``take_rows``.
     """
 
     core: Any
@@ -82,10 +88,11 @@ class PeriodicNode(Node):
         """A state of the peer's, from its seq, tick and two payload fields."""
         raise NotImplementedError
 
+    serve_ticks: Any = None  # (until_s) -> a return code: the compiled ticks, where the role has them
+
     async def setup(self) -> None:
         self._sends = self.traffic.sends(SENDS[self.role])
         self.spin_s = self.rt.tick_spin_us * 1e-6  # the schedule only has to keep its rate
-        self._late_ticks = 0
         self._send_err = Samples()
         # Not waited on by the hot loop: a packet only matters at a tick, so the tick drains the
         # socket itself. That halves the process's wake-ups (each costs ~30 us of CPU on these
@@ -115,20 +122,37 @@ class PeriodicNode(Node):
             period_s=self.traffic.period_s,
             # the master ticks at k * P, the slave at slave_t0 + k * P (common/traffic.py)
             peer_t0_s=0.0 if self.peer_ticks_first else self.traffic.slave_t0_s, peer_first=self.peer_ticks_first,
-            causal=causal, budget_s=budget, offset_ns=stamps.offset_ns)
+            causal=causal, budget_s=budget, offset_ns=stamps.offset_ns, spin_s=self.spin_s,
+            sends_on=bool(self._sends))
         self._sends_st = self.kern.st  # where the tick reads how many rows wait to be formatted
-        self._refused = 0  # packets the node let through and the core refused as stale (so far)
         self._waited = Samples()
         self.waits = self.recorder(f"{self.role}_waits.csv", WAIT_COLUMNS)
-        if self.core.trace is not None:
-            self.core.trace = self.trace  # the core appends its rows straight to the recorder
+        if self.serve_ticks is not None:
+            self.waiter = self._serve
 
     def hot_made(self, hot: Any) -> None:
         self.kern.start(self.clock.t0_ns, hot.wake_fd)
 
     def next_deadline_s(self) -> float | None:
+        if self.waiter is not None:  # the compiled ticks keep their own deadlines
+            return None
         nd = self.core.next_deadline_s()
         return nd if nd < self.duration_s else None
+
+    def _serve(self, until_s: float, wake_fd: int) -> None:
+        """The hot loop's waiter: the compiled ticks until ``until_s``, room made as they need it."""
+        kern = self.kern
+        while True:
+            r = self.serve_ticks(until_s)
+            if r == rk.R_ROOM:
+                kern.grow()
+            elif r == rk.R_ROWS:
+                self._format_rows()
+            else:
+                break
+        now = self.clock.now_s()
+        if now >= self.core.next_deadline_s():
+            self.stay_up_behind(now)
 
     def on_deadline(self) -> None:
         self.tick()
@@ -150,10 +174,7 @@ class PeriodicNode(Node):
         for i in range(lo, hi):
             seq, tick, _sent, due, _received, _applied, late, a, b, _kept = rows[i].tolist()
             if not deliver(message(int(seq), tick, a, b), due):  # the twin's cores see the delivery instant too
-                self._refused += 1  # replayed, duplicated or overtaken: refused by sequence number
-                rows[i, 9] = 0.0
-                if late:
-                    self.kern.unlate()
+                self.kern.refuse(i)  # replayed, duplicated or overtaken: refused by sequence number
 
     def tick(self) -> None:
         t = self.core.next_deadline_s()
@@ -166,7 +187,7 @@ class PeriodicNode(Node):
             self._format_rows()
         now = self.clock.now_s()
         if now >= self.core.next_deadline_s():
-            self._late_ticks += 1  # the hot loop runs the next one at once
+            self.kern.count_late_tick()  # the hot loop runs the next one at once
             self.stay_up_behind(now)
 
     def stay_up_behind(self, now: float) -> None:
@@ -178,16 +199,30 @@ class PeriodicNode(Node):
             hot.end_s = min(now + DRAIN_S + 0.05, self.duration_s + DRAIN_S + self.rt.grace_s(self.duration_s))
 
     def _format_rows(self) -> None:
-        """The rows of the ticks since the last call, into the traces (packed, not yet written).
+        """The rows of the ticks since the last call, into the traces (packed, not yet written):
+        ``FORMAT_EVERY`` ticks' at a time from a Python ``tick`` (~1.4 us a tick at 64, against
+        ~4 us at 16: the calls' fixed cost), or when a record is full."""
+        for _ in self._format_steps():
+            pass
 
-        ``FORMAT_EVERY`` ticks' rows at a time (from ``tick``): ~1.4 us a tick at 64, against
-        ~4 us at 16 (the call's fixed cost), in pieces of ~90 us that no tick waits long behind."""
+    def _format_steps(self) -> Iterator[None]:
+        """`_format_rows` in steps (a flush's: each of its numpy calls costs a few us after a
+        wake-up, ~0.2 ms together for 0.1 s of rows at 5 kHz)."""
         rx, tm, waits = self.kern.take_rows()
+        yield
+        yield from self.core_rows_steps(self.core.take_rows())
+        yield
         self.rx.append_rows(rx[rx[:, 9] == 1.0, :7])
         self.timing.append_rows(tm)
         self.waits.append_rows(waits)
+        yield
         self._send_err.extend(tm[:, 2] - tm[:, 1])
         self._waited.extend(waits[:, 2])
+
+    def core_rows_steps(self, rows: np.ndarray) -> Iterator[None]:
+        """The core's rows since the last call (its trace's columns first), in steps."""
+        self.trace.append_rows(rows[:, :len(self.trace_columns)])
+        yield from ()
 
     def _collect(self) -> None:
         """The rows and counts of the ticks since the last call, into the traces and counters."""
@@ -197,8 +232,8 @@ class PeriodicNode(Node):
     def _sync_counters(self) -> None:
         c, k = self.counters, self.kern.counters()
         c.update(k)
-        if self._refused:  # the core's refusals beside the node's
-            c["stale"] = k.get("stale", 0) + self._refused
+        if self.kern.refused:  # the core's refusals beside the node's
+            c["stale"] = k.get("stale", 0) + self.kern.refused
 
     def host_status(self) -> dict[str, Any]:
         self._sync_counters()
@@ -212,8 +247,9 @@ class PeriodicNode(Node):
         # nothing once every tick ran: the drain after the traffic is not a delay)
         nd = self.core.next_deadline_s()
         behind = self.clock.now_s() - nd if nd < self.duration_s else 0.0
-        return {"host": {"ticks": c.get("sent", 0), "late_ticks": self._late_ticks, "received": c.get("received", 0),
-                         "host_late": self.kern.host_late, "waits": c.get("waits", 0), "behind_s": max(0.0, behind),
+        return {"host": {"ticks": c.get("sent", 0), "late_ticks": self.kern.late_ticks,
+                         "received": c.get("received", 0), "host_late": self.kern.host_late,
+                         "waits": c.get("waits", 0), "behind_s": max(0.0, behind),
                          "send_error_p99_us": None if p99 is None else p99 * 1e6,
                          "send_error_max_us": None if worst is None else worst * 1e6}}
 
@@ -234,14 +270,18 @@ class PeriodicNode(Node):
         c = self.counters
         waits = {"budget_s": self.kern.budget_s, "waits": c.get("waits", 0), "overruns": c.get("wait_overruns", 0),
                  "total_s": self.kern.wait_total_s, "waited_us": self._waited.summary_us()}
-        return {"late_ticks": self._late_ticks, "host_late_packets": self.kern.host_late, "waits": waits,
+        return {"late_ticks": self.kern.late_ticks, "host_late_packets": self.kern.host_late, "waits": waits,
                 "send_error_us": self._send_err.summary_us(),
                 "watchdog_trips": self.core.watchdog_trips,
                 "intended_rate_hz": self.traffic.rate_hz}
 
-    def flush(self) -> None:
-        self._collect()
+    def flush_steps(self) -> Iterator[None]:
+        yield from self._format_steps()
+        yield
+        self._sync_counters()
         for r in (self.trace, self.timing, self.rx, self.waits):
+            yield
             r.flush()
-        self._send_err.fold(FOLD_AT)
-        self._waited.fold(FOLD_AT)
+        for samples in (self._send_err, self._waited):
+            yield
+            samples.fold(FOLD_AT)

@@ -51,7 +51,8 @@ class TickKernel:
 
     def __init__(self, sock: socket.socket, peer: tuple[str, int], *, size_B: int, rx_B: int, expect: int,
                  sends: int, limits: Mapping[int, tuple[float, float]], period_s: float, peer_t0_s: float,
-                 peer_first: bool, causal: bool, budget_s: float, offset_ns: int) -> None:
+                 peer_first: bool, causal: bool, budget_s: float, offset_ns: int, spin_s: float = 0.0,
+                 sends_on: bool = True) -> None:
         st = self.st = np.zeros(rk.ST_LEN, np.int64)
         ft = self.ft = np.zeros(rk.FT_LEN)
         self.io = np.zeros(rk.IO_LEN, np.int64)
@@ -73,6 +74,7 @@ class TickKernel:
         st[rk.P_EVIDENCE], st[rk.P_CAUSAL], st[rk.P_PEER_FIRST] = -1, int(causal), int(peer_first)
         st[rk.P_BUDGET_NS], st[rk.G_WAKE_FD] = int(budget_s * 1e9), -1
         st[rk.G_FAMILY] = 6 if ":" in peer[0] else 4
+        st[rk.G_SPIN_NS], st[rk.P_SENDS] = int(spin_s * 1e9), int(sends_on)  # the compiled serve's
         ft[rk.F_PERIOD], ft[rk.PF_PEER_T0], ft[rk.PF_PREV_TICK] = period_s, peer_t0_s, -math.inf
         for mtype, (a, b) in limits.items():
             ft[rk.PF_LIM + 2 * (mtype - 1)], ft[rk.PF_LIM + 2 * (mtype - 1) + 1] = a, b
@@ -90,6 +92,11 @@ class TickKernel:
         rk.drain(*rx_args[:-2])
         rk.tick_tx(idle_st, self.io, *self._tx_args, self.addr, self.rtm[:0], 0, 0.0, 0.0, 0.0)
 
+    def serve_args(self) -> tuple:
+        """The receive's and the send's arrays, in the order a compiled serve takes them
+        (slave/serve.py): made again at each call, since making room replaces rings."""
+        return (*self._rx_args(), *self._tx_args, self.rtm)
+
     def start(self, t0_ns: int, wake_fd: int) -> None:
         """The run's epoch, and the hot loop's stop socket (a wait for fates ends on it)."""
         self.st[rk.G_T0_NS], self.st[rk.G_WAKE_FD] = t0_ns, wake_fd
@@ -97,7 +104,7 @@ class TickKernel:
     def _rx_args(self) -> tuple:
         return (self.st, self.ft, self.io, self.rx, *self._rx_words, self.addr, self.q, self.hq, self.rrx, self.rw)
 
-    def _grow(self) -> None:
+    def grow(self) -> None:
         """Double whichever ring is full, what it holds kept in order."""
         st = self.st
         for name, head, count in (("q", rk.Q_HEAD, rk.Q_COUNT), ("hq", rk.HQ_HEAD, rk.HQ_COUNT)):
@@ -120,7 +127,7 @@ class TickKernel:
             if r == rk.R_UNTIL:
                 return int(self.st[rk.P_RX_FIRST]), int(self.st[rk.P_RX_ROWS])
             if r == rk.R_ROOM:
-                self._grow()
+                self.grow()
             else:
                 self._make_room()
 
@@ -140,13 +147,13 @@ class TickKernel:
 
     def drain(self) -> None:
         while rk.drain(*self._rx_args()[:-2]) != rk.R_UNTIL:
-            self._grow()
+            self.grow()
 
     def offer(self, data: bytes, from_peer: bool, now: float, t_send_s: float = 0.0) -> None:
         """One datagram as if it had arrived at run time ``now`` (a test, or a datagram taken
         elsewhere), through the same checks."""
         if self.st[rk.Q_COUNT] >= len(self.q) or self.st[rk.HQ_COUNT] >= len(self.hq):
-            self._grow()
+            self.grow()
         n = min(len(data), self.rx.shape[1])
         self.rx[0, :n] = np.frombuffer(data[:n], np.uint8)
         rk.on_datagram(self.st, self.ft, self.rx, *self._rx_words, self.q, self.hq, n, now, t_send_s, from_peer)
@@ -181,12 +188,24 @@ class TickKernel:
         return {name: int(self.st[k]) for k, name in COUNTERS.items() if self.st[k]}
 
     @property
+    def late_ticks(self) -> int:
+        return int(self.st[rk.P_LATE_TICKS])
+
+    def count_late_tick(self) -> None:
+        self.st[rk.P_LATE_TICKS] += 1
+
+    @property
+    def refused(self) -> int:
+        """Packets the receive let through and the core refused as stale."""
+        return int(self.st[rk.P_REFUSED])
+
+    @property
     def host_late(self) -> int:
         return int(self.st[rk.P_HOST_LATE])
 
-    def unlate(self) -> None:
-        """A packet counted host-late that the core then refused: not applied after all."""
-        self.st[rk.P_HOST_LATE] -= 1
+    def refuse(self, i: int) -> None:
+        """The core refused rx row ``i`` as stale: counted, and not applied after all (nor host-late)."""
+        rk.refuse(self.st, self.rrx[i])
 
     @property
     def budget_s(self) -> float:
