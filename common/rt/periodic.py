@@ -62,9 +62,11 @@ class PeriodicNode(Node):
 
     The receive (drain, checks, sequence window, queue, wait) and the send are one compiled call
     each per tick (common/rt/tick.py): in Python they took ~90 of a master tick's ~115 us of CPU at
-    5 kHz (docs/realtime.md, "Timing targets"). The core stays the twin's. A role whose core is
-    compiled too (the slave) runs whole ticks in one compiled call (``serve_ticks``): the hot
-    loop's waiter, which returns when housekeeping is due.
+    5 kHz (docs/realtime.md, "Timing targets"). The core is the twin's, compiled (its ``take``
+    and ``step``). A role that ticks on its own -- the slave, and the master unless a device
+    drives it -- runs whole ticks in one compiled call (``serve_ticks``: slave/serve.py,
+    master/serve.py), the hot loop's waiter, which returns when housekeeping is due; a device's
+    master ticks here in Python (``tick``), through the same compiled receive, core and send.
     Subclasses set ``core``, ``peer_addr``, ``own_port``, ``expect_type``, ``deliver``, ``payload``
     and ``message``; the core hands over its trace rows with ``take_rows``.
     """
