@@ -321,14 +321,20 @@ class NetemNode(Node):
         self._sent.append((t_tick, t_due, read, actual, arrived))
 
     def status(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for _ in self.status_steps(out):
+            pass
+        return out
+
+    def status_steps(self, out: dict[str, Any]) -> Iterator[None]:
         # flush() moves the delays and fates out of the model: what was last seen is held, so the
         # last lines of a run (after the last flush) do not report "no delay" or "no power".
         shown = self._shown
-        out: dict[str, Any] = {}
         if self.relay is None:
             self._collect()
         else:  # the counts only: the release records (delays, timing) are taken at the flushes,
             self.relay.sync_stats()  # a few hundred us of a SCHED_FIFO thread less per line
+        yield
         for d, st in self.stats.items():
             recent = st.delay_s[-100:]  # sorted on the SCHED_FIFO thread: the last 100 are enough
             if recent:
@@ -336,6 +342,7 @@ class NetemNode(Node):
             lost = st.lost_total
             out[d.label] = {"offered": st.offered, "delivered": st.delivered, "lost": lost,
                             "in_flight": max(0, st.offered - st.delivered - lost), "delay_p50_us": shown.get(d.label)}
+        yield
         # The channel's state now: distance and mean received power (Eq. 3, following any schedule)
         # for the models with a radio, the last drawn power (with shadowing), the relay's lateness.
         radio = getattr(self.model, "radio", None)
@@ -350,10 +357,10 @@ class NetemNode(Node):
             shown["rx_dBm"] = fates.rx_dBm[-1]
         if "rx_dBm" in shown:
             out.setdefault("radio", {})["rx_dBm"] = shown["rx_dBm"]
+        yield
         p99, worst = self._release_err.live()
         out["release_error_us"] = {"p99": None if p99 is None else p99 * 1e6,
                                    "max": None if worst is None else worst * 1e6}
-        return out
 
     def _collect(self) -> None:
         """What was released since the last call, in the node's terms: the compiled relay's
@@ -366,13 +373,17 @@ class NetemNode(Node):
         """`_collect` in steps (a flush's)."""
         if self.relay is not None:
             rows = self.relay.take_rows()
-            yield
             if len(rows):
+                for d in self.relay.table.stats:
+                    yield
+                    self.relay.note_delays(rows, d)
+                yield
                 self.releases.append_rows(rows[:, :6])
                 yield
                 self._release_timing(rows[:, 2:])
-                yield
+            yield
             self.relay.sync_stats()
+            yield
             self.counters.update(self.relay.counters())
         if self._sent:
             self._release_timing(np.array(self._sent))

@@ -106,15 +106,16 @@ class CompiledRelay:
 
     def take_rows(self) -> np.ndarray:
         """The release records since the last call: direction, seq, offered, emulated, read,
-        actual, kernel arrival (run seconds); their delays go to the model's statistics."""
+        actual, kernel arrival (run seconds); their delays go to the model's statistics
+        (`note_delays`, a step of its own on the netem's SCHED_FIFO thread)."""
         parts = [*self._pending_rows, self._take()]
         self._pending_rows = []
-        rows = np.concatenate(parts) if len(parts) > 1 else parts[0]
-        if len(rows):
-            for d, s in self.table.stats.items():
-                mine = rows[rows[:, 0] == int(d)]
-                s.delay_s.extend((mine[:, 3] - mine[:, 2]).tolist())
-        return rows
+        return np.concatenate(parts) if len(parts) > 1 else parts[0]
+
+    def note_delays(self, rows: np.ndarray, d: Direction) -> None:
+        """Direction ``d``'s delays among release records ``rows``, into the model's statistics."""
+        mine = rows[rows[:, 0] == int(d)]
+        self.table.stats[d].delay_s.extend((mine[:, 3] - mine[:, 2]).tolist())
 
     def sync_stats(self) -> None:
         """The model's statistics (offered, delivered, lost by cause) and the last power shown,

@@ -42,7 +42,7 @@ def set_timer_slack_ns(ns: int = 1) -> bool:
         return False
 
 
-SLEEP_CAP_S = 0.02  # longest uninterruptible wait of a hot loop without sockets
+SLEEP_CAP_S = 0.02  # longest uninterruptible wait of a hot loop without sockets, or in a compiled waiter
 _DONE = object()  # what next() gives for a housekeeping generator that has no step left
 STUCK_DEADLINE_CALLS = 1000  # one deadline served this many times over is a bug, not a burst
 
@@ -218,7 +218,9 @@ class HotLoop:
             for p in periodic:
                 t_wake = min(t_wake, max(p[0], self._next_step_s) if p[3] is None else self._next_step_s)
             if self.waiter is not None:
-                self.waiter(t_wake, wake)
+                # A compiled waiter holds the GIL while it waits: the shell's thread runs its signal
+                # handler (the stop) only when the waiter returns, so it returns this often.
+                self.waiter(min(t_wake, now + SLEEP_CAP_S), wake)
                 continue
             if not sockets:
                 sleep(min(max(t_wake - now, 0.0), SLEEP_CAP_S))

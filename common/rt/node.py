@@ -127,6 +127,11 @@ class Node:
         """For the dashboard (called on the hot thread, every realtime.status_s)."""
         return {}
 
+    def status_steps(self, out: dict[str, Any]) -> Iterator[None]:
+        """`status` into ``out``, in steps (a role whose status takes long splits it)."""
+        out.update(self.status())
+        yield
+
     def host_status(self) -> dict[str, Any]:
         """How the host is keeping up, for the dashboard (every role's status line carries it)."""
         return {}
@@ -267,8 +272,8 @@ class Node:
         now = self.clock.now_s()
         if now - self._rss[0] >= RSS_EVERY_S:  # /proc costs ~0.2 ms of the hot thread, after a wake-up
             self._rss = (now, rss_kB())
-        data = {"role": self.role, "t_s": now, "rss_kB": self._rss[1], **self.status()}
-        yield
+        data: dict[str, Any] = {"role": self.role, "t_s": now, "rss_kB": self._rss[1]}
+        yield from self.status_steps(data)
         data.update(self.host_status())
         yield
         line = f"STAT {json.dumps(data, default=json_default)}\n"

@@ -41,7 +41,9 @@ class RealtimeParams:
     # Housekeeping more often than every 10 ms would be due all the time: the hot loop runs a
     # callback a whole period overdue before its next deadline, so the ticks would never come
     # (flush_s = 1e-9 ran nothing)
-    flush_s: float = field(default=0.1, metadata=spec(ge=0.01, doc="how often traces are flushed to disk"))
+    # Each flush costs ~1 ms of a hot thread in ~12 steps, mostly fixed cost: 0.25 s rather than
+    # 0.1 s took the 5 kHz ticks a period late from 0.6-1.0 % to 0.5-0.8 % (docs/realtime.md).
+    flush_s: float = field(default=0.25, metadata=spec(ge=0.01, doc="how often traces are flushed to disk"))
     status_s: float = field(default=0.25, metadata=spec(ge=0.01, doc="how often processes report to the dashboard"))
     wait_budget_ms: float = field(default=100.0, metadata=spec(ge=0, le=10000, doc=(
         "master/slave: longest wait for the fate of a packet the twin's tick would have had "
