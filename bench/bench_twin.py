@@ -87,17 +87,14 @@ def _baseline_trial(scn, seed: int):
     """run_trial(keep_traces=True) before issue 12: build, the old loop, np.asarray, indices."""
     from master.core import MASTER_TRACE_COLUMNS
     from slave.core import SLAVE_TRACE_COLUMNS
-    from testbed.twin import build_cores, indices_from_traces
+    from testbed.twin import build_cores, columns, indices_from_traces
 
     cores = build_cores(scn, seed)
     _baseline_run_cores(cores, scn.duration_s, scn.traffic.payload_B)
 
-    def cols(rows, names):
-        arr = np.asarray(rows, dtype=np.float64).reshape(-1, len(names))
-        return {n: arr[:, i] for i, n in enumerate(names)}
-
-    return indices_from_traces(scn, cols(cores.master.trace, MASTER_TRACE_COLUMNS),
-                               cols(cores.slave.trace, SLAVE_TRACE_COLUMNS))
+    assert cores.master.trace is not None and cores.slave.trace is not None
+    return indices_from_traces(scn, columns(cores.master.trace, MASTER_TRACE_COLUMNS),
+                               columns(cores.slave.trace, SLAVE_TRACE_COLUMNS))
 
 
 def measure(repeats: int = 5, names: tuple[str, ...] = ("S3", "bernoulli20")) -> list[dict]:

@@ -136,23 +136,47 @@ class BlockRecorder(_Recorder):
 def read_blocks(blocks: Path) -> tuple[list[str], str, np.ndarray]:
     """A block file's columns, format and rows (a partial last row, from a process killed while
     writing, left out)."""
-    columns, fmt, _labels, rows = _read_blocks(blocks)
-    return columns, fmt, rows
+    tail = BlockTail(blocks)
+    rows = tail.read_new()
+    assert rows is not None and tail.head is not None, blocks
+    return tail.head["columns"], tail.head["fmt"], rows
 
 
-def _read_blocks(blocks: Path) -> tuple[list[str], str, dict[str, list[str]], np.ndarray]:
-    with blocks.open("rb") as fh:
-        head = json.loads(fh.readline())
-        data = np.frombuffer(fh.read(), dtype=np.float64)
-    columns = list(head["columns"])
-    n = len(data) // len(columns)
-    return columns, head["fmt"], head.get("labels", {}), data[:n * len(columns)].reshape(n, len(columns))
+class BlockTail:
+    """A block file read as it grows: ``read_new()`` gives the whole rows written since the last
+    call (None while the file or its header is not there yet); ``head`` its header once read."""
+
+    def __init__(self, blocks: Path) -> None:
+        self.blocks = blocks
+        self.head: dict | None = None
+        self._at = 0  # where the next row starts
+
+    def read_new(self) -> np.ndarray | None:
+        try:
+            with self.blocks.open("rb") as fh:
+                if self.head is None:
+                    line = fh.readline()
+                    if not line.endswith(b"\n"):
+                        return None
+                    self.head = json.loads(line)
+                    self._at = len(line)
+                fh.seek(self._at)
+                data = fh.read()
+        except OSError:
+            return None  # not written yet, or gone (its process wrote the CSV)
+        width = len(self.head["columns"])
+        n = len(data) // (8 * width)  # whole rows only: the rest is still being written
+        self._at += n * 8 * width
+        return np.frombuffer(data[:n * 8 * width], np.float64).reshape(n, width)
 
 
 def blocks_to_csv(blocks: Path, keep: bool = False) -> Path:
     """Write the CSV a block file stands for (beside it, ``.f8`` dropped); remove the blocks
     unless ``keep`` (a reader's, while the writer may still run)."""
-    columns, fmt, labels, rows = _read_blocks(blocks)
+    tail = BlockTail(blocks)
+    rows = tail.read_new()
+    assert rows is not None and tail.head is not None, blocks
+    columns, fmt, labels = tail.head["columns"], tail.head["fmt"], tail.head.get("labels", {})
     out = blocks.with_name(blocks.name[:-len(BLOCK_SUFFIX)])
     tmp = out.with_name(out.name + ".tmp")
     words = {columns.index(c): w for c, w in labels.items()}

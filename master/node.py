@@ -41,17 +41,16 @@ class IntentionTable:
 
     SETUP_TICKS = 200_000
     AHEAD_S = 1.0
+    STEP_TICKS = 64  # asked per housekeeping step (~40 us)
 
     def __init__(self, source: OperatorSource, t0_s: float, period_s: float, duration_s: float) -> None:
         self.source = source
-        self.t0_s, self.period_s = t0_s, period_s
+        self.t0_s, self.period_s, self.duration_s = t0_s, period_s, duration_s
         self.n = len(tick_times(t0_s, period_s, duration_s))  # the run's ticks
         self.ahead = max(1, int(self.AHEAD_S / period_s))
         self.k0 = 0  # the tick of x[0]
         self.x = self.v = np.zeros(0)
         self.fill(0, self.n if self.n <= self.SETUP_TICKS else self.ahead)
-
-    STEP_TICKS = 64  # asked per housekeeping step (~40 us)
 
     def fill_steps(self, k_now: int) -> Iterator[None]:
         """Keep the table ``AHEAD_S`` ahead of tick ``k_now``, ``STEP_TICKS`` at a time."""
@@ -63,12 +62,11 @@ class IntentionTable:
         """Ask the ticks up to ``k_end`` (exclusive; at most the run's), those before ``k_now`` dropped."""
         have = self.k0 + len(self.x)
         k_end = min(k_end, self.n)
-        keep = slice(max(k_now - self.k0, 0), None)
         if k_end <= have:
             return
-        # the cores' own expression for tick k's instant, t0 + k * period (common.traffic.tick_times)
-        t = (self.t0_s + np.arange(have, k_end) * self.period_s).tolist()
-        asked = np.array([self.source.intention(tk) for tk in t]).reshape(-1, 2)
+        t = tick_times(self.t0_s, self.period_s, self.duration_s, have, k_end - have)  # the cores' floats
+        asked = np.array([self.source.intention(tk) for tk in t.tolist()]).reshape(-1, 2)
+        keep = slice(max(k_now - self.k0, 0), None)
         self.x = np.concatenate((self.x[keep], asked[:, 0]))
         self.v = np.concatenate((self.v[keep], asked[:, 1]))
         self.k0 = max(k_now, self.k0)

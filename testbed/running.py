@@ -9,13 +9,12 @@ it ~0.3 ms at every flush at 5 kHz, in numpy, on the vCPU the three share: docs/
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 from common.errors import InputFileError
-from common.records import block_path
+from common.records import BlockTail, block_path
 from testbed.indices import IndexAccumulator, IndexParams
 
 _COLUMNS = ("t_s", "xm_m", "xs_rx_m", "fm_N", "fs_rx_N")
@@ -25,16 +24,15 @@ class RunningIndices:
     """``update()``: the indices of the master's view so far (None until there is a window)."""
 
     def __init__(self, trace_csv: Path, H: float, params: IndexParams) -> None:
-        self.blocks = block_path(trace_csv)
+        self.tail = BlockTail(block_path(trace_csv))
         self.acc = IndexAccumulator(H, params)
-        self._at: int | None = None  # where the next row starts in the block file (after the header)
-        self._pick: list[int] = []
-        self._width = 0
 
     def update(self) -> dict[str, float] | None:
-        rows = self._new_rows()
+        rows = self.tail.read_new()
         if rows is not None and len(rows):
-            t, xm, xs, fm, fs = (rows[:, i] for i in self._pick)
+            assert self.tail.head is not None
+            columns = self.tail.head["columns"]
+            t, xm, xs, fm, fs = (rows[:, columns.index(c)] for c in _COLUMNS)
             held = ~np.isnan(xs)  # nothing received yet: no error to integrate
             if held.any():
                 self.acc.add(t[held], xm[held], xs[held], fm[held], fs[held])
@@ -42,22 +40,3 @@ class RunningIndices:
             return self.acc.result().as_dict()
         except InputFileError:  # no window yet
             return None
-
-    def _new_rows(self) -> np.ndarray | None:
-        try:
-            with self.blocks.open("rb") as fh:
-                if self._at is None:
-                    head = fh.readline()
-                    if not head.endswith(b"\n"):
-                        return None
-                    columns = json.loads(head)["columns"]
-                    self._pick = [columns.index(c) for c in _COLUMNS]
-                    self._width = len(columns)
-                    self._at = len(head)
-                fh.seek(self._at)
-                data = fh.read()
-        except (OSError, ValueError, KeyError):
-            return None  # not written yet, or gone (the process wrote its CSV): nothing new
-        n = len(data) // (8 * self._width)  # whole rows only: the rest is still being written
-        self._at += n * 8 * self._width
-        return np.frombuffer(data[:n * 8 * self._width], np.float64).reshape(n, self._width)

@@ -13,7 +13,6 @@ it lands on differ only by float rounding, and must not slip a whole tick apart.
 
 from __future__ import annotations
 
-import itertools
 import math
 import time
 from collections import deque
@@ -308,16 +307,9 @@ def _settle_planned(cores: Cores, qm: deque, qs: deque, delays_m: list[float], d
                                  for t, t0, msg in q])
 
 
-def _rows(rows: list[tuple] | np.ndarray, k: int) -> np.ndarray:
-    if isinstance(rows, np.ndarray):  # a compiled core's rows (slave/core.py)
-        return rows.reshape(-1, k)
-    # fromiter over the flattened rows: ~3x faster than np.asarray on a list of mixed-type tuples
-    return np.fromiter(itertools.chain.from_iterable(rows), np.float64, count=len(rows) * k).reshape(-1, k)
-
-
-def columns(rows: list[tuple] | np.ndarray, names: tuple[str, ...]) -> dict[str, np.ndarray]:
-    arr = _rows(rows, len(names))
-    return {n: arr[:, i] for i, n in enumerate(names)}
+def columns(rows: np.ndarray, names: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """A core's trace rows (``trace``) by column name."""
+    return {n: rows[:, i] for i, n in enumerate(names)}
 
 
 def indices_from_traces(scn: Scenario, master: dict[str, np.ndarray], slave: dict[str, np.ndarray]) -> Indices:
