@@ -307,9 +307,11 @@ def _settle_planned(cores: Cores, qm: deque, qs: deque, delays_m: list[float], d
                                  for t, t0, msg in q])
 
 
-def columns(rows: np.ndarray, names: tuple[str, ...]) -> dict[str, np.ndarray]:
-    """A core's trace rows (``trace``) by column name."""
-    return {n: rows[:, i] for i, n in enumerate(names)}
+def columns(rows: np.ndarray | list[tuple], names: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """A core's trace rows (``trace``: the compiled cores' array, or an external role's stand-in's
+    list of tuples, testbed/external.py) by column name."""
+    arr = np.asarray(rows, dtype=np.float64).reshape(-1, len(names))
+    return {n: arr[:, i] for i, n in enumerate(names)}
 
 
 def indices_from_traces(scn: Scenario, master: dict[str, np.ndarray], slave: dict[str, np.ndarray]) -> Indices:
