@@ -1,41 +1,53 @@
 """The two messages of the bilateral loop, as the cores see them (the wire format is netem-free).
 
-``__slots__`` classes rather than dataclasses: one of each is built per tick in the hot path.
-Times are the sender's core time (seconds since the run's epoch).
+A state carries its scheme's payload fields in order (``pay``; common/schemes/: pf's are x_m, v_m
+one way and x_s, F_s the other, which the named properties read). ``__slots__`` classes rather
+than dataclasses: one of each is built per tick in the hot path. Times are the sender's core time
+(seconds since the run's epoch).
 """
 
 from __future__ import annotations
 
 
-class MasterState:
-    """master -> slave: the master position (slave frame, m) and velocity (m/s)."""
+class _State:
+    __slots__ = ("seq", "t_s", "pay")
 
-    __slots__ = ("seq", "t_s", "xm_m", "vm_m_per_s")
-
-    def __init__(self, seq: int, t_s: float, xm_m: float, vm_m_per_s: float) -> None:
+    def __init__(self, seq: int, t_s: float, *pay: float) -> None:
         self.seq = seq
         self.t_s = t_s
-        self.xm_m = xm_m
-        self.vm_m_per_s = vm_m_per_s
+        self.pay = pay
 
     def __repr__(self) -> str:
-        return (f"MasterState(seq={self.seq}, t_s={self.t_s:.6f}, xm_m={self.xm_m:.6f}, "
-                f"vm_m_per_s={self.vm_m_per_s:.6f})")
+        vals = ", ".join(f"{v:.6g}" for v in self.pay)
+        return f"{type(self).__name__}(seq={self.seq}, t_s={self.t_s:.6f}, pay=({vals}))"
 
 
-class SlaveState:
-    """slave -> master: the slave position (m) and environment force (N)."""
+class MasterState(_State):
+    """master -> slave: the scheme's fields (pf: the master position, slave frame, m, and velocity, m/s)."""
 
-    __slots__ = ("seq", "t_s", "xs_m", "fs_N")
+    __slots__ = ()
 
-    def __init__(self, seq: int, t_s: float, xs_m: float, fs_N: float) -> None:
-        self.seq = seq
-        self.t_s = t_s
-        self.xs_m = xs_m
-        self.fs_N = fs_N
+    @property
+    def xm_m(self) -> float:
+        return self.pay[0]
 
-    def __repr__(self) -> str:
-        return f"SlaveState(seq={self.seq}, t_s={self.t_s:.6f}, xs_m={self.xs_m:.6f}, fs_N={self.fs_N:.3f})"
+    @property
+    def vm_m_per_s(self) -> float:
+        return self.pay[1]
+
+
+class SlaveState(_State):
+    """slave -> master: the scheme's fields (pf: the slave position, m, and environment force, N)."""
+
+    __slots__ = ()
+
+    @property
+    def xs_m(self) -> float:
+        return self.pay[0]
+
+    @property
+    def fs_N(self) -> float:
+        return self.pay[1]
 
 
 class FateNotice:

@@ -1,35 +1,37 @@
 """The one wire protocol between master, netem and slave: fixed little-endian binary layout.
 
-A state datagram (MASTER_STATE, SLAVE_STATE) is the 48-byte message below followed by zero bytes up
-to the run's packet size, ``traffic.payload_B`` (common/traffic.py): the datagrams on the sockets
-have the size the channel models charge airtime for. The padding carries nothing and receivers do
-not read it (not even to check it is zero); a state datagram of any other length is refused
-(``short`` / ``oversized``). A FATE_NOTICE is outside the emulated link (netem -> receiver, no
-airtime) and stays the bare 48 bytes whatever the run's size.
+A state datagram (MASTER_STATE, SLAVE_STATE) is the 32-byte head below, then the run's control
+scheme's payload fields for its direction as float64 (k of them, at most ``MAX_FIELDS``:
+common/schemes/, docs/wire.md section 3), then zero bytes up to the run's packet size,
+``traffic.payload_B`` (common/traffic.py): the datagrams on the sockets have the size the channel
+models charge airtime for. The padding carries nothing and receivers do not read it (not even to
+check it is zero); a state datagram of any other length is refused (``short`` / ``oversized``). A
+FATE_NOTICE is outside the emulated link (netem -> receiver, no airtime) and stays the bare 48 bytes
+whatever the run's size.
 
     offset size  field
     0      2     magic   b"TE"
     2      1     version (WIRE_VERSION)
-    3      1     type    (MSG_MASTER_STATE | MSG_SLAVE_STATE)
+    3      1     type    (MSG_MASTER_STATE | MSG_SLAVE_STATE | MSG_FATE_NOTICE)
     4      4     seq     uint32, per sender, +1 per message
     8      8     t_send_ns  int64, sender's CLOCK_MONOTONIC at send (ns); one clock on one host
     16     8     t_tick_s   float64, the sender's *intended* tick instant (s since the run's epoch)
     24     8     t_due_s    float64, the intended arrival at the receiver (s since the run's epoch):
                             the sender writes t_tick_s (a zero-delay link), the netem overwrites it
                             with the channel's emulated delivery time
-    32     8     float64  MASTER_STATE: x_m (m, slave frame)   SLAVE_STATE: x_s (m)      FATE_NOTICE: 1 dropped, 0 held
-    40     8     float64  MASTER_STATE: v_m (m/s)              SLAVE_STATE: F_s (N)      FATE_NOTICE: 0
-    48     n     zero     state datagrams only: padding to payload_B (n = payload_B - 48)
+    32     8 k   float64 x k  the scheme's fields for this direction, in its order (pf: x_m, v_m
+                            master -> slave; x_s, F_s slave -> master). FATE_NOTICE: 1 dropped / 0 held, 0
+    32+8k  n     zero     state datagrams only: padding to payload_B (n = payload_B - 32 - 8 k)
     total payload_B bytes (a state), 48 bytes (a fate notice)
 
 A FATE_NOTICE goes from the netem to a receiver, outside the emulated link, for a frame the
 channel dropped or holds (delay): its seq and t_tick_s are the frame's, t_due_s the emulated
 delivery (= t_tick_s when dropped). Only receivers take it; the netem refuses it as a ``type``.
 
+Why version 4: the payload became the scheme's vector of k fields (version 3 carried two, always).
+With ``pf`` the bytes are version 3's but for the version word; a peer written for version 3 is
+refused once, at the external roles' HELLO (docs/wire.md), rather than misreading a scheme's fields.
 Why version 3: the datagram's length became the run's ``payload_B`` (version 2 was always 48 bytes).
-The layout of the 48 bytes is version 2's, but a peer written for version 2 sends and expects 48
-bytes, so every datagram would be refused both ways after a successful start; the version word of
-the external roles' HELLO (docs/wire.md) turns that into one refusal at the start.
 
 Why two intended times (since version 2): a process that runs late sends late, and a receiver that runs
 late drains many packets at once, so arrival order in wall time is not the twin's information
@@ -44,9 +46,10 @@ and it costs ~0.2 us per message instead of ~1 us. A datagram that does not deco
 ``WireError`` (a RemoteProtocolError) with a ``kind`` the shells count; it never reaches a core.
 Non-finite and absurd numbers (``LIMITS``) are refused here, so they never reach the plant or the
 device; so are times that are not finite or a due time before the tick (``time``). A run's
-processes check tighter limits, derived from its plant and device (``WireLimits``; the composition
-layer builds them: testbed/nodes.py), and sequence numbers against a bounded forward window
-(``SeqWindow``): docs/realtime.md, "What a receiver accepts".
+processes check tighter limits, per field, derived from its plant, device and scheme
+(``WireLimits``; the composition layer builds them: testbed/nodes.py), and sequence numbers against
+a bounded forward window (``SeqWindow``): docs/realtime.md, "What a receiver accepts". How many
+fields a type carries is the length of its entry in the limits table.
 """
 
 from __future__ import annotations
@@ -60,16 +63,18 @@ from common.errors import RemoteProtocolError
 from common.messages import FateNotice, MasterState, SlaveState
 
 MAGIC = b"TE"
-WIRE_VERSION = 3
+WIRE_VERSION = 4
 MSG_MASTER_STATE = 1
 MSG_SLAVE_STATE = 2
 MSG_FATE_NOTICE = 3
 
 _HEADER = struct.Struct("<2sBBIqdd")  # through t_due_s: what the netem reads
-_STATE = struct.Struct("<2sBBIqdddd")
+HEAD_B = _HEADER.size  # 32: the payload fields start here
+MAX_FIELDS = 4  # payload fields a state carries at most (common/schemes/context.py NPAY)
+_STATE = struct.Struct("<2sBBIqdddd")  # a head and two fields: a fate notice, pf's states
 _DUE = struct.Struct("<d")
 DUE_OFFSET = 24
-MESSAGE_B = _STATE.size  # 48: a fate notice, and the smallest state datagram (payload_B = 48, no padding)
+MESSAGE_B = _STATE.size  # 48: a fate notice, and pf's smallest state datagram (payload_B = 48, no padding)
 MAX_DATAGRAM_B = 2048  # receive buffer per datagram: anything longer is oversized by definition
 #: the largest UDP payload IPv4 carries (65535 - 8 UDP - 20 IP): the largest payload_B a run can send
 MAX_UDP_PAYLOAD_B = 65507
@@ -81,35 +86,58 @@ def rx_buffer_B(size_B: int) -> int:
     oversized, never cut down to the accepted length."""
     return max(MAX_DATAGRAM_B, size_B + 1)
 
+def state_B(n_fields: int) -> int:
+    """The smallest state datagram that carries ``n_fields`` payload fields."""
+    return HEAD_B + 8 * n_fields
+
+
 #: every reason a datagram is refused, for the statistics
 ERROR_KINDS = ("short", "oversized", "magic", "version", "type", "time", "nonfinite", "range")
 #: beyond these no real master or slave can be: a position past 100 m, a velocity past 1 km/s, a force
 #: past 10 MN is corruption or an attack, and must not reach the plant or the device
-LIMITS = {MSG_MASTER_STATE: (100.0, 1e3), MSG_SLAVE_STATE: (100.0, 1e7), MSG_FATE_NOTICE: (1.0, 0.0)}
+#: (pf's fields; a table for another scheme says one limit per field: ``WireLimits.table``)
+LIMITS: dict[int, tuple[float, ...]] = {MSG_MASTER_STATE: (100.0, 1e3), MSG_SLAVE_STATE: (100.0, 1e7),
+                                        MSG_FATE_NOTICE: (1.0, 0.0)}
 #: A run's limits are this many times what its plant and device can physically produce: a margin
 #: for transients and model error, while a force of 1e6 N (~100x the plant's) is refused.
 LIMIT_FACTOR = 3.0
 
 
+#: The largest magnitude of a field of each kind (common/schemes/context.py KINDS), from a run's
+#: maxima: a wave (sqrt(W)) is at most (b v + F) / sqrt(2 b); a cumulative energy at most F v times
+#: the run's length.
+Field = tuple[str, str]  # (name with unit, kind)
+
+
 @dataclass(frozen=True)
 class WireLimits:
     """The largest magnitudes a run's receivers (and its netem) accept: LIMIT_FACTOR times the
-    physical maxima (``from_maxima``). Positions are in the slave frame, so one limit covers x_m
-    and x_s; the velocity is the master's (the slave's controller does not use it)."""
+    physical maxima (``from_maxima``), per field of each direction (the scheme's fields, by kind).
+    Positions are in the slave frame, so one limit covers x_m and x_s; the velocity limit is the
+    larger of the master's and the slave's."""
 
-    position_m: float
-    velocity_m_per_s: float
-    force_N: float
+    m2s: tuple[tuple[str, float], ...]
+    s2m: tuple[tuple[str, float], ...]
 
     @classmethod
-    def from_maxima(cls, stroke_m: float, speed_m_per_s: float, force_N: float) -> WireLimits:
+    def from_maxima(cls, stroke_m: float, speed_m_per_s: float, force_N: float,
+                    m2s: tuple[Field, ...] = (("x_m", "position"), ("v_m_per_s", "velocity")),
+                    s2m: tuple[Field, ...] = (("x_s", "position"), ("F_s_N", "force")),
+                    wave_b_Ns_per_m: float = 1.0, duration_s: float = 0.0) -> WireLimits:
         k = LIMIT_FACTOR
-        return cls(k * stroke_m, k * speed_m_per_s, k * force_N)
+        by_kind = {"position": stroke_m, "velocity": speed_m_per_s, "force": force_N,
+                   "wave": (wave_b_Ns_per_m * speed_m_per_s + force_N) / math.sqrt(2.0 * wave_b_Ns_per_m),
+                   "energy": force_N * speed_m_per_s * (duration_s + 1.0)}
+        return cls(tuple((n, k * by_kind[kind]) for n, kind in m2s), tuple((n, k * by_kind[kind]) for n, kind in s2m))
 
-    def table(self) -> dict[int, tuple[float, float]]:
-        """In ``decode``'s form: per message type, the limits of its two payload fields."""
-        return {MSG_MASTER_STATE: (self.position_m, self.velocity_m_per_s),
-                MSG_SLAVE_STATE: (self.position_m, self.force_N), MSG_FATE_NOTICE: (1.0, 0.0)}
+    def table(self) -> dict[int, tuple[float, ...]]:
+        """In ``decode``'s form: per message type, the limit of each payload field."""
+        return {MSG_MASTER_STATE: tuple(v for _n, v in self.m2s), MSG_SLAVE_STATE: tuple(v for _n, v in self.s2m),
+                MSG_FATE_NOTICE: (1.0, 0.0)}
+
+    def named(self) -> dict[str, dict[str, float]]:
+        """Per direction, each field's limit by name (what RUN tells an external role)."""
+        return {"m2s": dict(self.m2s), "s2m": dict(self.s2m)}
 
 
 #: How far ahead of the newest sequence number a receiver accepts one: this many seconds of the
@@ -174,30 +202,34 @@ class WireError(RemoteProtocolError):
         super().__init__(f"bad datagram ({kind}): {detail}")
 
 
-def _state(size_B: int) -> struct.Struct:
-    """The layout of a state datagram of ``size_B`` bytes: the message, then pad bytes (``x``, packed
-    as zeros and skipped on unpacking), so encoding stays one ``pack``."""
-    if not MESSAGE_B <= size_B <= MAX_UDP_PAYLOAD_B:  # a run refuses such sizes (testbed/nodes.py)
-        raise ValueError(f"a state datagram is {MESSAGE_B} to {MAX_UDP_PAYLOAD_B} bytes, not {size_B}")
-    st = _STATES[size_B] = struct.Struct(f"{_STATE.format}{size_B - MESSAGE_B}x")
+def _state(n_fields: int, size_B: int) -> struct.Struct:
+    """The layout of a state datagram of ``n_fields`` fields and ``size_B`` bytes: the head, the
+    fields, then pad bytes (``x``, packed as zeros and skipped on unpacking), so encoding stays one
+    ``pack``."""
+    if not state_B(n_fields) <= size_B <= MAX_UDP_PAYLOAD_B:  # a run refuses such sizes (testbed/nodes.py)
+        raise ValueError(f"a state datagram of {n_fields} fields is {state_B(n_fields)} to {MAX_UDP_PAYLOAD_B} "
+                         f"bytes, not {size_B}")
+    st = _STATES[n_fields, size_B] = struct.Struct(f"{_HEADER.format}{n_fields}d{size_B - state_B(n_fields)}x")
     return st
 
 
-_STATES: dict[int, struct.Struct] = {MESSAGE_B: _STATE}
+_STATES: dict[tuple[int, int], struct.Struct] = {(2, MESSAGE_B): _STATE}
+
+
+def _encode(mtype: int, msg: MasterState | SlaveState, t_send_ns: int, size_B: int) -> bytes:
+    t, pay = msg.t_s, msg.pay
+    st = _STATES.get((len(pay), size_B)) or _state(len(pay), size_B)
+    return st.pack(MAGIC, WIRE_VERSION, mtype, msg.seq & 0xFFFFFFFF, t_send_ns, t, t, *pay)
 
 
 def encode_master(msg: MasterState, t_send_ns: int, size_B: int = MESSAGE_B) -> bytes:
     """``msg.t_s`` is the master's intended tick instant; it goes out as both t_tick_s and t_due_s.
-    ``size_B``: the run's ``traffic.payload_B``, the datagram's length (zero padding after 48 bytes)."""
-    t = msg.t_s
-    return (_STATES.get(size_B) or _state(size_B)).pack(
-        MAGIC, WIRE_VERSION, MSG_MASTER_STATE, msg.seq & 0xFFFFFFFF, t_send_ns, t, t, msg.xm_m, msg.vm_m_per_s)
+    ``size_B``: the run's ``traffic.payload_B``, the datagram's length (zero padding after the fields)."""
+    return _encode(MSG_MASTER_STATE, msg, t_send_ns, size_B)
 
 
 def encode_slave(msg: SlaveState, t_send_ns: int, size_B: int = MESSAGE_B) -> bytes:
-    t = msg.t_s
-    return (_STATES.get(size_B) or _state(size_B)).pack(
-        MAGIC, WIRE_VERSION, MSG_SLAVE_STATE, msg.seq & 0xFFFFFFFF, t_send_ns, t, t, msg.xs_m, msg.fs_N)
+    return _encode(MSG_SLAVE_STATE, msg, t_send_ns, size_B)
 
 
 def encode_notice(seq: int, t_tick_s: float, t_due_s: float, dropped: bool, t_send_ns: int) -> bytes:
@@ -246,33 +278,32 @@ def peek_header(data: bytes, size_B: int = MESSAGE_B) -> tuple[int, int, int, fl
     return mtype, seq, t_ns, t_tick
 
 
-def decode(data: bytes, limits: Mapping[int, tuple[float, float]] = LIMITS, size_B: int = MESSAGE_B,
+def decode(data: bytes, limits: Mapping[int, tuple[float, ...]] = LIMITS, size_B: int = MESSAGE_B,
            ) -> tuple[int, MasterState | SlaveState | FateNotice, int, float]:
     """(type, message, t_send_ns, t_due_s); the message's ``t_s`` is the sender's intended tick.
-    ``limits``: per type, the largest magnitudes of the two payload fields (``WireLimits.table``).
-    ``size_B``: the run's state datagram length (``traffic.payload_B``); the padding is not read."""
-    if len(data) == size_B:  # one comparison and one unpack for the usual case; a bad header is classified below
-        magic, version, mtype, seq, t_ns, t_tick, t_due, a, b = _STATE.unpack_from(data)
-        if magic != MAGIC or version != WIRE_VERSION or mtype not in LIMITS:
-            peek_header(data, size_B)
-    else:
-        peek_header(data, size_B)  # raises, unless it is a (48-byte) fate notice
-        magic, version, mtype, seq, t_ns, t_tick, t_due, a, b = _STATE.unpack_from(data)
-    _check_times(t_tick, t_due)
-    if not (math.isfinite(a) and math.isfinite(b)):
-        raise WireError("nonfinite", f"payload ({a}, {b})")
-    lim_a, lim_b = limits[mtype]
-    if abs(a) > lim_a or abs(b) > lim_b:
-        raise WireError("range", f"payload ({a:g}, {b:g}) beyond ({lim_a:g}, {lim_b:g})")
+    ``limits``: per type, the largest magnitude of each payload field (``WireLimits.table``; its
+    length is the number of fields). ``size_B``: the run's state datagram length
+    (``traffic.payload_B``); the padding is not read."""
+    peek_header(data, size_B)  # raises, unless the length, magic, version, type and times are right
+    magic, version, mtype, seq, t_ns, t_tick, t_due = _HEADER.unpack_from(data)
+    lims = limits[mtype]
+    n = len(lims)
+    if len(data) < HEAD_B + 8 * n:  # a run refuses a payload_B too small for its fields (testbed/nodes.py)
+        raise WireError("short", f"{len(data)} bytes, {n} fields need {HEAD_B + 8 * n}")
+    pay = struct.unpack_from(f"<{n}d", data, HEAD_B)
+    if not all(math.isfinite(v) for v in pay):
+        raise WireError("nonfinite", f"payload {pay}")
+    if any(abs(v) > lim for v, lim in zip(pay, lims, strict=True)):
+        raise WireError("range", f"payload {tuple(float(f'{v:g}') for v in pay)} beyond {lims}")
     msg: MasterState | SlaveState | FateNotice
     if mtype == MSG_MASTER_STATE:
-        msg = MasterState(seq, t_tick, a, b)
+        msg = MasterState(seq, t_tick, *pay)
     elif mtype == MSG_SLAVE_STATE:
-        msg = SlaveState(seq, t_tick, a, b)
+        msg = SlaveState(seq, t_tick, *pay)
     else:
         if len(data) != MESSAGE_B:  # a notice of the run's state length (payload_B > 48)
             raise WireError("oversized", f"{len(data)} bytes, a fate notice is {MESSAGE_B}")
-        if a not in (0.0, 1.0):
-            raise WireError("range", f"fate notice outcome {a:g}, expected 0 or 1")
-        msg = FateNotice(seq, t_tick, t_due, a == 1.0)
+        if pay[0] not in (0.0, 1.0):
+            raise WireError("range", f"fate notice outcome {pay[0]:g}, expected 0 or 1")
+        msg = FateNotice(seq, t_tick, t_due, pay[0] == 1.0)
     return mtype, msg, t_ns, t_due

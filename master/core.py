@@ -16,14 +16,19 @@ import numpy as np
 
 from common.aot import Kernels
 from common.control import ControlParams
+from common.layout import Layout
 from common.messages import MasterState, SlaveState
 from common.peer import PeriodicCore
 from common.rt import kernels as _rk
+from common.schemes import context as sc
+from common.schemes import pf as _pf
+from common.schemes.setup import configure
 from common.wire import SEQ_NEW
 from master.device import MasterParams
 from master.operator import OperatorSource
 
-MASTER_TRACE_COLUMNS = ("t_s", "xm_m", "vm_m_per_s", "fm_N", "xs_rx_m", "fs_rx_N", "s2m_rx", "watchdog")
+MASTER_TRACE_COLUMNS = ("t_s", "xm_m", "vm_m_per_s", "fm_N", "xs_rx_m", "fs_rx_N", "s2m_rx", "watchdog",
+                        "fport_N", "vport_m_per_s", "obs_J")
 # A row also keeps the operator's intention of its tick (operator.csv), past the trace's columns.
 ROW_COLS = len(MASTER_TRACE_COLUMNS) + 2
 R_XINT, R_VINT = len(MASTER_TRACE_COLUMNS), len(MASTER_TRACE_COLUMNS) + 1
@@ -31,29 +36,33 @@ R_XINT, R_VINT = len(MASTER_TRACE_COLUMNS), len(MASTER_TRACE_COLUMNS) + 1
 # The core's tick and take are compiled: the twin calls them through MasterCore, the real-time
 # master from its compiled ticks (master/serve.py), so both run this one implementation. The
 # operator's intention comes in as an argument: the source stays Python (a script, a replay, a
-# device over the bridge).
+# device over the bridge). The control law is the scheme's (common/schemes/), dispatched here.
 _CI, _CF = "i8[::1]", "f8[::1]"
 KERNELS = Kernels(__file__, "master._core_aot", {
-    "take": f"i8({_CI}, {_CF}, i8, f8, f8, f8)",
+    "take": f"i8({_CI}, {_CF}, i8, f8[::1], f8)",
     "step": f"i8({_CI}, {_CF}, f8[:, ::1], f8, f8, f8)",
-    "eq16": "f8(f8, f8, f8, f8, f8, f8)",
     "hand_step": "UniTuple(f8, 2)(f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8)",
-}, depends=("common.rt.kernels",))
+}, depends=("common.rt.kernels", "common.schemes.fill", "common.schemes.pf", "common.schemes.pp",
+            "common.schemes.wave", "common.schemes.tdpa"))
 njit = KERNELS.njit()
 rk = KERNELS.dependency("common.rt.kernels")
+fill = KERNELS.dependency("common.schemes.fill")
+pf = KERNELS.dependency("common.schemes.pf")
+pp = KERNELS.dependency("common.schemes.pp")
+wave = KERNELS.dependency("common.schemes.wave")
+tdpa = KERNELS.dependency("common.schemes.tdpa")
+eq16 = _pf.eq16
 
-# The core's context after the peer's slots (common.rt.kernels.core_state): ints, then floats.
-MI_K, MI_SEQ, MI_ROWS, MI_RECORD, MI_HAS_XS, MI_IMPEDANCE = range(_rk.PEER_I, _rk.PEER_I + 6)
-(MF_XM, MF_VM, MF_FM, MF_XS_RX, MF_FS_RX, MF_T_LAST, MF_T0, MF_H, MF_G, MF_FMAX, MF_SCALE, MF_OFFSET,
- MF_DEV_X, MF_DEV_V, MF_DM, MF_DC, MF_DKH, MF_FB, MF_FBV, MF_NEXT) = range(_rk.PEER_F, _rk.PEER_F + 20)
+# The core's own context after the peer's slots (common.rt.kernels.core_state), before the
+# scheme's (common/schemes/context.py): ints, then floats.
+_mi = Layout(_rk.PEER_I)
+MI_K, MI_SEQ, MI_ROWS, MI_RECORD, MI_IMPEDANCE = (_mi.field() for _ in range(5))
+_mi.end(_rk.PEER_I + sc.ROLE_I, "the master's own ci")
+_mf = Layout(_rk.PEER_F)
+(MF_XM, MF_VM, MF_FM, MF_T_LAST, MF_T0, MF_SCALE, MF_OFFSET, MF_DEV_X, MF_DEV_V, MF_DM, MF_DC, MF_DKH, MF_FB,
+ MF_FBV, MF_FH, MF_NEXT) = (_mf.field() for _ in range(16))
+_mf.end(_rk.PEER_F + sc.ROLE_F, "the master's own cf")
 F_PERIOD = _rk.F_PERIOD
-
-
-@njit(cache=True)
-def eq16(H, G, f_max, fs_rx_N, xm_m, xs_rx_m):
-    """Eq. 16, F_m = H F_s* + G (x_m - x_s*), clamped to the device's peak (control.f_max_N)."""
-    f = H * fs_rx_N + G * (xm_m - xs_rx_m)
-    return f_max if f > f_max else (-f_max if f < -f_max else f)
 
 
 @njit(cache=True)
@@ -68,22 +77,36 @@ def hand_step(x, v, dt_s, x_int, v_int, fm_N, m_kg, c_Ns_per_m, kh_N_per_m, fb_N
 
 
 @njit(cache=True)
-def take(ci, cf, seq, xs_m, fs_N, now_s):
-    """A slave packet (seq, x_s, F_s) delivered at ``now_s``: its verdict; SEQ_NEW takes it (a
-    stale or duplicate one, or one beyond the sequence window, has no effect: common/wire.py)."""
+def take(ci, cf, seq, pay, now_s):
+    """A slave packet (its seq and payload fields) delivered at ``now_s``: its verdict; SEQ_NEW
+    takes it (a stale or duplicate one, or one beyond the sequence window, has no effect:
+    common/wire.py)."""
     v = rk.peer_take(ci, cf, seq, now_s)
     if v == SEQ_NEW:
-        cf[MF_XS_RX], cf[MF_FS_RX], ci[MI_HAS_XS] = xs_m, fs_N, 1
+        fill.take(ci, cf, seq, pay)
     return v
+
+
+@njit(cache=True)
+def law(ci, cf, starved, xm_m, vm_m_per_s, fh_N):
+    """The scheme's master law (common/schemes/): F_m, and the payload to send in Y_TX."""
+    s = ci[sc.X_SCHEME]
+    if s == sc.S_PF:
+        return pf.master_law(ci, cf, starved, xm_m, vm_m_per_s, fh_N)
+    if s == sc.S_PP:
+        return pp.master_law(ci, cf, starved, xm_m, vm_m_per_s, fh_N)
+    if s == sc.S_WAVE:
+        return wave.master_law(ci, cf, starved, xm_m, vm_m_per_s, fh_N)
+    return tdpa.master_law(ci, cf, starved, xm_m, vm_m_per_s, fh_N)
 
 
 @njit(cache=True)
 def step(ci, cf, rows, now_s, x_int, v_int):
     """The tick at ``now_s`` with the operator's intention (x_int, v_int; slave frame): the device
     moved to ``now_s`` under the force rendered since the last tick (rigid: it is the intention),
-    F_m from the held slave data (Eq. 16; 0 before any, or when starved), the trace row (into
-    ``rows`` when recording: the caller leaves room). The seq of the state it sends (x_m, v_m in
-    MF_XM, MF_VM)."""
+    what the law sees of the slave (the loss handling: common/schemes/fill.py), F_m from the
+    scheme's law (0 before any slave data, or when starved), the trace row (into ``rows`` when
+    recording: the caller leaves room). The seq of the state it sends (its fields in Y_TX)."""
     if ci[MI_IMPEDANCE]:
         scale, offset = cf[MF_SCALE], cf[MF_OFFSET]
         x, v = hand_step(cf[MF_DEV_X], cf[MF_DEV_V], now_s - cf[MF_T_LAST], (x_int - offset) / scale,
@@ -94,14 +117,16 @@ def step(ci, cf, rows, now_s, x_int, v_int):
         xm_m, vm_m_per_s = x_int, v_int
     cf[MF_XM], cf[MF_VM], cf[MF_T_LAST] = xm_m, vm_m_per_s, now_s
     starved, new = rk.peer_at_tick(ci, cf, now_s)
-    has_xs = ci[MI_HAS_XS] != 0
-    xs_rx_m = cf[MF_XS_RX]
-    f = 0.0 if not has_xs or starved else eq16(cf[MF_H], cf[MF_G], cf[MF_FMAX], cf[MF_FS_RX], xm_m, xs_rx_m)
+    fill.fill(ci, cf, new)
+    f = law(ci, cf, starved, xm_m, vm_m_per_s, cf[MF_FH])
     cf[MF_FM] = f
     if ci[MI_RECORD]:
         r = rows[ci[MI_ROWS]]
-        r[0], r[1], r[2], r[3], r[4], r[5] = now_s, xm_m, vm_m_per_s, f, xs_rx_m if has_xs else np.nan, cf[MF_FS_RX]
-        r[6], r[7], r[8], r[9] = new, 1.0 if starved else 0.0, x_int, v_int
+        r[0], r[1], r[2], r[3] = now_s, xm_m, vm_m_per_s, f
+        r[4], r[5] = cf[sc.Y_SEEN] if ci[sc.X_TAKEN] else np.nan, cf[sc.Y_SEEN + 1]
+        r[6], r[7] = new, 1.0 if starved else 0.0
+        r[8], r[9], r[10] = cf[sc.Y_PORT_F], cf[sc.Y_PORT_V], cf[sc.Y_OBS]
+        r[R_XINT], r[R_VINT] = x_int, v_int
         ci[MI_ROWS] += 1
     seq = ci[MI_SEQ]
     ci[MI_SEQ] = seq + 1
@@ -134,9 +159,10 @@ class MasterCore(PeriodicCore):
         ci, cf = self.ci, self.cf
         x_int, _ = source.intention(t0_s)
         d = master.device
+        configure(ci, cf, control, "master", period_s)
+        self._ntx = int(ci[sc.X_NF_TX])
         ci[MI_IMPEDANCE] = int(master.hand == "impedance")
         cf[MF_XM], cf[MF_T_LAST], cf[MF_T0] = x_int, t0_s, t0_s
-        cf[MF_H], cf[MF_G], cf[MF_FMAX] = control.H, control.G_N_per_m, control.f_max_N
         cf[MF_SCALE], cf[MF_OFFSET], cf[MF_DEV_X] = master.scale, master.offset_m, master.to_device(x_int)
         cf[MF_DM], cf[MF_DC], cf[MF_DKH], cf[MF_FB], cf[MF_FBV] = (d.m_kg, d.c_Ns_per_m, d.kh_N_per_m, d.fb_N,
                                                                    d.fb_v_m_per_s)
@@ -144,14 +170,14 @@ class MasterCore(PeriodicCore):
     def on_slave_state(self, msg: SlaveState, now_s: float) -> bool:
         """Take a slave packet; False (and no effect) for a stale or duplicate one, or one beyond the
         sequence window (common/wire.py: a bogus seq must not lock the real stream out)."""
-        return take(self.ci, self.cf, msg.seq, msg.xs_m, msg.fs_N, now_s) == SEQ_NEW
+        return take(self.ci, self.cf, msg.seq, np.asarray(msg.pay, dtype=np.float64), now_s) == SEQ_NEW
 
     def tick(self, now_s: float) -> MasterState:
         x_int, v_int = self.source.intention(now_s)
         self._room()
         cf = self.cf
         seq = step(self.ci, cf, self.rows, now_s, x_int, v_int)
-        return MasterState(seq, now_s, float(cf[MF_XM]), float(cf[MF_VM]))
+        return MasterState(seq, now_s, *cf[sc.Y_TX:sc.Y_TX + self._ntx].tolist())
 
     @property
     def xm_m(self) -> float:
@@ -167,12 +193,13 @@ class MasterCore(PeriodicCore):
 
     @property
     def xs_rx_m(self) -> float | None:
-        """The newest slave position received (None: nothing yet)."""
-        return float(self.cf[MF_XS_RX]) if self.ci[MI_HAS_XS] else None
+        """The newest slave packet's first field (pf: x_s; None: nothing yet)."""
+        return float(self.cf[sc.Y_RX]) if self.ci[sc.X_TAKEN] else None
 
     @property
     def fs_rx_N(self) -> float:
-        return float(self.cf[MF_FS_RX])
+        """The newest slave packet's second field (pf: F_s)."""
+        return float(self.cf[sc.Y_RX + 1])
 
 
 KERNELS.rebind(globals())  # the exported kernels are the built ones, when there is a current build

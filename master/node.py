@@ -163,11 +163,8 @@ class MasterNode(PeriodicNode):
             out["bridge"] = self.bridge.source.stats()
         return out
 
-    def payload(self, msg: MasterState) -> tuple[float, float]:
-        return msg.xm_m, msg.vm_m_per_s
-
-    def message(self, seq: int, t_s: float, a: float, b: float) -> SlaveState:
-        return SlaveState(seq, t_s, a, b)
+    def message(self, seq: int, t_s: float, *pay: float) -> SlaveState:
+        return SlaveState(seq, t_s, *pay)
 
     def deliver(self, msg: SlaveState, now_s: float) -> bool:
         return self.core.on_slave_state(msg, now_s)

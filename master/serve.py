@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from common.aot import Kernels
 from common.rt.kernels import SERVE_IO_SIG
+from common.schemes import context as sc
 from common.wire import SEQ_NEW
 
 KERNELS = Kernels(__file__, "master._serve_aot", {
@@ -37,11 +38,11 @@ def serve(st, ft, io, rx, rxi, rxf, addr, q, hq, rrx, rw, tx, txi, txf, rtm, ci,
         if r != rk.R_TICK:
             return r
         for j in range(st[rk.P_RX_FIRST], st[rk.P_RX_ROWS]):
-            row = rrx[j]  # seq, tick, sent, due, received, applied, host_late, a, b, kept
-            if core.take(ci, cf, int(row[0]), row[7], row[8], row[3]) != SEQ_NEW:  # at the delivery instant
+            row = rrx[j]  # seq, tick, sent, due, received, applied, host_late, kept, fields
+            if core.take(ci, cf, int(row[0]), row[rk.RX_P:], row[3]) != SEQ_NEW:  # at the delivery instant
                 rk.refuse(st, row)
         seq = core.step(ci, cf, rows, t, x_int[i], v_int[i])
-        rk.tick_end(st, io, tx, txi, txf, addr, rtm, seq, t, cf[core.MF_XM], cf[core.MF_VM], cf[core.MF_NEXT])
+        rk.tick_end(st, io, tx, txi, txf, addr, rtm, seq, t, cf[sc.Y_TX:sc.Y_TX + ci[sc.X_NF_TX]], cf[core.MF_NEXT])
 
 
 KERNELS.rebind(globals())  # the exported kernels are the built ones, when there is a current build

@@ -69,8 +69,6 @@ RELEASE_COLUMNS = ("direction", "seq", "offered_s", "emulated_s", "read_s", "act
 INPUT_COLUMNS = {"m2s": ("seq", "tick_s", "sent_s", "received_s", "xm_m", "vm_m_per_s"),
                  "s2m": ("seq", "tick_s", "sent_s", "received_s", "xs_m", "fs_N")}
 EXTERNAL_SENDS = {"master": "m2s", "slave": "s2m"}
-_PAYLOAD = struct.Struct("<dd")
-PAYLOAD_OFFSET = 32
 FATE_CHUNK = 20_000  # fate records kept in memory before a chunk goes to disk (~5 ms to write)
 ARRIVAL_HORIZON_S = 10.0  # an arrival stamp older than this belongs to a frame the channel dropped
 FUTURE_TICK_S = 1.0  # a sender's intended tick this far ahead of the netem's clock is not a real sender's
@@ -204,7 +202,6 @@ class NetemNode(Node):
         out, notice_dest = self.out, self._dest[direction]  # out[direction] is bound after this reader
         ns = time.monotonic_ns
         record_in = self.inputs[label].append if label in self.inputs else None
-        payload = _PAYLOAD.unpack_from
 
         def notice(seq: int, t_tick: float, t_del: float, dropped: bool) -> None:
             """Tell the receiver the fate of a frame not released just now, so it knows the frame is
@@ -247,7 +244,7 @@ class NetemNode(Node):
                 return
             counters[k_received] = counters.get(k_received, 0) + 1
             if record_in is not None:  # an external sender: its payload is its only trace
-                a, b = payload(data, PAYLOAD_OFFSET)
+                a, b = msg.pay[0], msg.pay[1]  # type: ignore[union-attr]
                 record_in((seq, t_tick, of_ns(t_sent_ns), of_ns(t_ns), a, b))
             hot = self.hot
             if hot is not None and hot.end_s - now < DRAIN_S:  # senders behind the clock: keep relaying

@@ -11,7 +11,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from common.rt import kernels as rk
-from common.rt.tick import ring_order, sockaddr, words8
+from common.rt.tick import payload_table, ring_order, sockaddr, words8
 from netem.fate_table import FateTable
 from netem.fates import OUTCOMES
 from netem.link import Direction
@@ -33,7 +33,7 @@ class CompiledRelay:
     def __init__(self, table: FateTable, *, size_B: int, rx_B: int, period_s: float,
                  inputs: Mapping[Direction, socket.socket], outputs: Mapping[Direction, socket.socket],
                  sources: Mapping[Direction, tuple[str, int]], dests: Mapping[Direction, tuple[str, int]],
-                 expect: Mapping[Direction, int], limits: Mapping[int, tuple[float, float]],
+                 expect: Mapping[Direction, int], limits: Mapping[int, tuple[float, ...]],
                  notify: bool, spin_s: float, end_cap_s: float, drain_s: float, future_s: float,
                  offset_ns: int, window: int) -> None:
         self.table = table
@@ -55,10 +55,10 @@ class CompiledRelay:
             st[o + rk.FD_IN], st[o + rk.FD_OUT], st[o + rk.EXPECT] = inputs[d].fileno(), outputs[d].fileno(), expect[d]
             st[o + rk.W_NEWEST], st[o + rk.W_CAND], st[o + rk.W_WINDOW] = -1, -1, window
             st[o + rk.T_PLANNED], st[o + rk.T_LAST] = int(d in table.dirs), -1
-            ft[f + rk.F_LIM_A], ft[f + rk.F_LIM_B] = limits[expect[d]]
             src, dest = sockaddr(*sources[d]), sockaddr(*dests[d])
             self.addr[d, rk.A_SRC, :len(src)] = np.frombuffer(src, np.uint8)
             self.addr[d, rk.A_DEST, :len(dest)] = np.frombuffer(dest, np.uint8)
+        payload_table(ft, limits)
         st[rk.G_FAMILY] = 6 if ":" in sources[Direction.M2S][0] else 4
         # Where the JIT runs, it compiles here, before the netem says READY, not in the run: a
         # call that returns at once (its end is long past).

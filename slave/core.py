@@ -12,34 +12,50 @@ chasing a position that is no longer being commanded. The first fresh command re
 
 from __future__ import annotations
 
+import numpy as np
+
 from common.aot import Kernels
 from common.control import ControlParams
 from common.errors import ConfigError
+from common.layout import Layout
 from common.messages import MasterState, SlaveState
 from common.peer import PeriodicCore
 from common.rt import kernels as _rk
+from common.schemes import context as sc
+from common.schemes.setup import configure
 from common.wire import SEQ_NEW
 from slave.plant import S_P1, S_P2, S_V, S_X, Plant, sensor_force_N
 
-SLAVE_TRACE_COLUMNS = ("t_s", "xs_m", "vs_m_per_s", "fs_N", "u_V", "xm_rx_m", "p1_Pa", "p2_Pa", "m2s_rx", "watchdog")
+SLAVE_TRACE_COLUMNS = ("t_s", "xs_m", "vs_m_per_s", "fs_N", "u_V", "xm_rx_m", "p1_Pa", "p2_Pa", "m2s_rx", "watchdog",
+                       "fport_N", "vport_m_per_s", "obs_J")
 
 # The core's tick and take are compiled: the twin calls them through SlaveCore, the real-time slave
 # from its compiled tick (slave/serve.py), so both run this one implementation. Built ahead of time
-# by `make` (common/aot.py), with the plant and the peer's window compiled into the same module.
+# by `make` (common/aot.py), with the plant, the peer's window and the schemes compiled into the
+# same module. The control law is the scheme's (common/schemes/), dispatched here.
 _CI, _CF, _ROWS = "i8[::1]", "f8[::1]", "f8[:, ::1]"
 KERNELS = Kernels(__file__, "slave._core_aot", {
-    "take": f"i8({_CI}, {_CF}, i8, f8, f8)",
+    "take": f"i8({_CI}, {_CF}, i8, f8[::1], f8)",
     "step": f"i8({_CI}, {_CF}, f8[::1], f8[::1], {_ROWS}, f8)",
-}, depends=("slave.plant", "common.rt.kernels"))
+}, depends=("slave.plant", "common.rt.kernels", "common.schemes.fill", "common.schemes.pf", "common.schemes.pp",
+            "common.schemes.wave", "common.schemes.tdpa"))
 njit = KERNELS.njit()
 plant_k = KERNELS.dependency("slave.plant")
 rk = KERNELS.dependency("common.rt.kernels")
+fill = KERNELS.dependency("common.schemes.fill")
+pf = KERNELS.dependency("common.schemes.pf")
+pp = KERNELS.dependency("common.schemes.pp")
+wave = KERNELS.dependency("common.schemes.wave")
+tdpa = KERNELS.dependency("common.schemes.tdpa")
 
 # The core's context (Drake's rule: the model is const, the state lives here), after the peer's
-# slots (common.rt.kernels.core_state): ints, then floats.
-SI_K, SI_SEQ, SI_ROWS, SI_NSUB, SI_RECORD = range(_rk.PEER_I, _rk.PEER_I + 5)
-(SF_XM_RX, SF_U, SF_X, SF_V, SF_P1, SF_P2, SF_F, SF_T0, SF_K, SF_UMAX, SF_H, SF_NEXT, SF_SENT_X,
- SF_SENT_F) = range(_rk.PEER_F, _rk.PEER_F + 14)
+# slots (common.rt.kernels.core_state), before the scheme's (common/schemes/context.py).
+_si = Layout(_rk.PEER_I)
+SI_K, SI_SEQ, SI_ROWS, SI_NSUB, SI_RECORD = (_si.field() for _ in range(5))
+_si.end(_rk.PEER_I + sc.ROLE_I, "the slave's own ci")
+_sf = Layout(_rk.PEER_F)
+SF_U, SF_X, SF_V, SF_P1, SF_P2, SF_F, SF_T0, SF_H, SF_NEXT = (_sf.field() for _ in range(9))
+_sf.end(_rk.PEER_F + sc.ROLE_F, "the slave's own cf")
 F_PERIOD = _rk.F_PERIOD
 
 
@@ -53,38 +69,48 @@ def substeps(period_s: float, substep_s: float) -> int:
 
 
 @njit(cache=True)
-def take(ci, cf, seq, xm_m, now_s):
-    """A master packet (its seq and x_m) delivered at ``now_s``: its verdict; SEQ_NEW takes it (a
-    stale or duplicate one, or one beyond the sequence window, has no effect: common/wire.py)."""
+def take(ci, cf, seq, pay, now_s):
+    """A master packet (its seq and payload fields) delivered at ``now_s``: its verdict; SEQ_NEW
+    takes it (a stale or duplicate one, or one beyond the sequence window, has no effect:
+    common/wire.py)."""
     v = rk.peer_take(ci, cf, seq, now_s)
     if v == SEQ_NEW:
-        cf[SF_XM_RX] = xm_m
+        fill.take(ci, cf, seq, pay)
     return v
 
 
 @njit(cache=True)
+def law(ci, cf, starved, xs_m, vs_m_per_s, fs_N):
+    """The scheme's slave law (common/schemes/): the valve input u, and the payload to send in Y_TX."""
+    s = ci[sc.X_SCHEME]
+    if s == sc.S_PF:
+        return pf.slave_law(ci, cf, starved, xs_m, vs_m_per_s, fs_N)
+    if s == sc.S_PP:
+        return pp.slave_law(ci, cf, starved, xs_m, vs_m_per_s, fs_N)
+    if s == sc.S_WAVE:
+        return wave.slave_law(ci, cf, starved, xs_m, vs_m_per_s, fs_N)
+    return tdpa.slave_law(ci, cf, starved, xs_m, vs_m_per_s, fs_N)
+
+
+@njit(cache=True)
 def step(ci, cf, state, p, rows, now_s):
-    """The tick at ``now_s``: u from the held x_m* and the sensed x_s (Eq. 15, or 0 when starved),
-    the trace row (into ``rows`` when recording: the caller leaves room), then the plant over one
-    period with u held. The seq of the state it sends, (x_s, F_s) in SF_SENT_X, SF_SENT_F."""
+    """The tick at ``now_s``: what the law sees of the master (the loss handling:
+    common/schemes/fill.py), u from the scheme's law and the sensed x_s, F_s (Eq. 15 for pf; 0 when
+    starved), the trace row (into ``rows`` when recording: the caller leaves room), then the plant
+    over one period with u held. The seq of the state it sends (its fields in Y_TX)."""
     x, v, p1, p2, f = cf[SF_X], cf[SF_V], cf[SF_P1], cf[SF_P2], cf[SF_F]
     starved, new = rk.peer_at_tick(ci, cf, now_s)
-    xm_rx_m = cf[SF_XM_RX]
-    if starved:
-        u = 0.0
-    else:
-        u = cf[SF_K] * (xm_rx_m - x)
-        u_max = cf[SF_UMAX]
-        u = u_max if u > u_max else (-u_max if u < -u_max else u)
+    fill.fill(ci, cf, new)
+    u = law(ci, cf, starved, x, v, f)
     cf[SF_U] = u
     if ci[SI_RECORD]:
         r = rows[ci[SI_ROWS]]
-        r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7] = now_s, x, v, f, u, xm_rx_m, p1, p2
+        r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7] = now_s, x, v, f, u, cf[sc.Y_SEEN], p1, p2
         r[8], r[9] = new, 1.0 if starved else 0.0
+        r[10], r[11], r[12] = cf[sc.Y_PORT_F], cf[sc.Y_PORT_V], cf[sc.Y_OBS]
         ci[SI_ROWS] += 1
     seq = ci[SI_SEQ]
     ci[SI_SEQ] = seq + 1
-    cf[SF_SENT_X], cf[SF_SENT_F] = x, f
     cf[SF_X], cf[SF_V], cf[SF_P1], cf[SF_P2], cf[SF_F] = plant_k.step_sense(state, u, ci[SI_NSUB], cf[SF_H], p)
     k = ci[SI_K] + 1
     ci[SI_K] = k
@@ -112,19 +138,20 @@ class SlaveCore(PeriodicCore):
         s = self.state  # what the first tick reads; later ticks get it back from the plant's step
         cf[SF_X], cf[SF_V], cf[SF_P1], cf[SF_P2] = s[S_X], s[S_V], s[S_P1], s[S_P2]
         cf[SF_F] = sensor_force_N(s, self._p)
-        cf[SF_XM_RX] = s[S_X]  # before the first master packet the slave holds its initial position
-        cf[SF_T0], cf[SF_K], cf[SF_UMAX], cf[SF_H] = t0_s, control.K_V_per_m, control.u_max_V, period_s / n_sub
+        configure(ci, cf, control, "slave", period_s, float(s[S_X]))
+        self._ntx = int(ci[sc.X_NF_TX])
+        cf[SF_T0], cf[SF_H] = t0_s, period_s / n_sub
 
     def on_master_state(self, msg: MasterState, now_s: float) -> bool:
         """Take a master packet; False (and no effect) for a stale or duplicate one, or one beyond the
         sequence window (common/wire.py: a bogus seq must not lock the real stream out)."""
-        return take(self.ci, self.cf, msg.seq, msg.xm_m, now_s) == SEQ_NEW
+        return take(self.ci, self.cf, msg.seq, np.asarray(msg.pay, dtype=np.float64), now_s) == SEQ_NEW
 
     def tick(self, now_s: float) -> SlaveState:
         self._room()
         cf = self.cf
         seq = step(self.ci, cf, self.state, self._p, self.rows, now_s)
-        return SlaveState(seq, now_s, float(cf[SF_SENT_X]), float(cf[SF_SENT_F]))
+        return SlaveState(seq, now_s, *cf[sc.Y_TX:sc.Y_TX + self._ntx].tolist())
 
     @property
     def u(self) -> float:
@@ -132,7 +159,8 @@ class SlaveCore(PeriodicCore):
 
     @property
     def xm_rx_m(self) -> float:
-        return float(self.cf[SF_XM_RX])
+        """The newest master packet's first field (pf: x_m; before any, x0)."""
+        return float(self.cf[sc.Y_RX])
 
     @property
     def fs_N(self) -> float:

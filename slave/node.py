@@ -40,11 +40,8 @@ class SlaveNode(PeriodicNode):
         c = self.core
         return int(serve(*self.kern.serve_args(), c.ci, c.cf, c.state, c._p, c.rows, self.duration_s, until_s))
 
-    def payload(self, msg: SlaveState) -> tuple[float, float]:
-        return msg.xs_m, msg.fs_N
-
-    def message(self, seq: int, t_s: float, a: float, b: float) -> MasterState:
-        return MasterState(seq, t_s, a, b)
+    def message(self, seq: int, t_s: float, *pay: float) -> MasterState:
+        return MasterState(seq, t_s, *pay)
 
     def deliver(self, msg: MasterState, now_s: float) -> bool:
         return self.core.on_master_state(msg, now_s)

@@ -23,8 +23,9 @@ os.environ["TELEOP_KERNELS"] = "jit"
 from common.aot import build, missing_tool  # noqa: E402
 
 # each defines KERNELS; a module after the ones it calls (common/aot.py ``depends``)
-KERNEL_MODULES = ("netem.models.dcf_core", "common.rt.kernels", "slave.plant", "slave.core", "slave.serve",
-                  "master.core", "master.serve")
+KERNEL_MODULES = ("netem.models.dcf_core", "common.rt.kernels", "slave.plant", "common.schemes.fill",
+                  "common.schemes.pf", "common.schemes.pp", "common.schemes.wave", "common.schemes.tdpa", "slave.core",
+                  "slave.serve", "master.core", "master.serve")
 
 
 def main() -> int:

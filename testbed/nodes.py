@@ -17,7 +17,8 @@ from pathlib import Path
 
 from common.errors import ConfigError, TeleopError
 from common.rt.node import Node, NodeRun
-from common.wire import MAX_UDP_PAYLOAD_B, MESSAGE_B, WireLimits
+from common.schemes.setup import fields
+from common.wire import MAX_UDP_PAYLOAD_B, WireLimits, state_B
 from testbed.scenario import Scenario, check_drive, load_scenario
 
 #: The fastest a human hand moves a device (m/s, device frame): a master velocity from a real
@@ -36,17 +37,23 @@ def wire_limits(scn: Scenario) -> WireLimits:
     valve_m_per_s = (p.cd * p.w_m2_per_m * p.kv_m_per_V * scn.control.u_max_V
                      * math.sqrt(2.0 * dp / p.rho_kg_per_m3) / p.area_m2)
     force_N = max(dp * p.area_m2, p.ks_N_per_m * max(0.0, p.stroke_m - p.contact_m))
-    return WireLimits.from_maxima(p.stroke_m, max(valve_m_per_s, HAND_PEAK_M_PER_S * scn.master.scale), force_N)
+    return WireLimits.from_maxima(p.stroke_m, max(valve_m_per_s, HAND_PEAK_M_PER_S * scn.master.scale), force_N,
+                                  fields(scn.control, "m2s"), fields(scn.control, "s2m"),
+                                  scn.control.wave.b_Ns_per_m, scn.duration_s)
 
 
 def check_packet_size(scn: Scenario) -> None:
-    """The real-time testbed sends datagrams of exactly ``traffic.payload_B`` bytes, the 48-byte state
-    message and zero padding (common/wire.py): a smaller size cannot hold the state, a larger one
-    is more than UDP carries. The twin and `teleop channel` only model the size, and take any."""
+    """The real-time testbed sends datagrams of exactly ``traffic.payload_B`` bytes: the 32-byte head,
+    the scheme's fields (8 B each) and zero padding (common/wire.py): a smaller size cannot hold the
+    state, a larger one is more than UDP carries. The twin and `teleop channel` only model the
+    size, and take any."""
     size = scn.traffic.payload_B
-    if size < MESSAGE_B:
-        raise ConfigError("traffic.payload_B", size, f"the real-time testbed's datagram carries {MESSAGE_B} B of "
-                          f"state, so it needs at least {MESSAGE_B} (the twin and teleop channel model any size)")
+    n = max(len(fields(scn.control, "m2s")), len(fields(scn.control, "s2m")))
+    need = state_B(n)
+    if size < need:
+        raise ConfigError("traffic.payload_B", size, f"the real-time testbed's datagram carries {need} B of state "
+                          f"(scheme {scn.control.scheme}: {n} fields after the 32-byte head), so it needs at least "
+                          f"{need} (the twin and teleop channel model any size)")
     if size > MAX_UDP_PAYLOAD_B:
         raise ConfigError("traffic.payload_B", size, f"more than one UDP datagram carries ({MAX_UDP_PAYLOAD_B} B)")
 

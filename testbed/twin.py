@@ -31,6 +31,7 @@ from netem.fates import FateLog, NullFateLog
 from netem.link import ChannelModel, Delivery, Direction, DirectionStats, Frame
 from slave.core import SLAVE_TRACE_COLUMNS, SlaveCore
 from slave.plant import Plant, warm_up
+from testbed.energy import EnergyAccumulator, EnergyAudit, audit
 from testbed.indices import IndexAccumulator, Indices, check_trial_length, compute_indices, short_trial_warning
 from testbed.scenario import Scenario
 
@@ -55,6 +56,7 @@ class TrialResult:
     region: str
     wall_s: float
     extra: dict = field(default_factory=dict)
+    energy: EnergyAudit | None = None
 
     def loss(self) -> dict[str, float]:
         return {d.label: self.stats[d].loss_ratio for d in Direction}
@@ -66,12 +68,14 @@ class TrialResult:
             "seed": self.seed,
             "duration_s": self.duration_s,
             "channel": self.scenario.channel.model,
+            "scheme": {"name": self.scenario.control.scheme, "loss_handling": self.scenario.control.loss_handling},
             "indices": self.indices.as_dict(),
             "region": self.region,
             "binding": self.indices.binding(th),
             "loss": self.loss(),
             "packets": {d.label: {"offered": s.offered, "delivered": s.delivered, "lost": dict(s.lost)}
                         for d, s in self.stats.items()},
+            "energy": self.energy.as_dict() if self.energy is not None else None,
             "warning": short_trial_warning(self.duration_s, self.scenario.indices),
             "wall_s": self.wall_s,
             "realtime_factor": self.duration_s / self.wall_s if self.wall_s > 0 else None,
@@ -342,20 +346,22 @@ def run_trial(scn: Scenario, seed: int | None = None, duration_s: float | None =
         m = columns(cores.master.trace, MASTER_TRACE_COLUMNS)
         s = columns(cores.slave.trace, SLAVE_TRACE_COLUMNS)
         idx = indices_from_traces(scn, m, s)
+        energy = audit(m, s, scn.traffic.period_s)
     else:
         m, s = {}, {}
-        idx = _run_segmented(scn, cores, T)
+        idx, energy = _run_segmented(scn, cores, T)
     wall = time.perf_counter() - w0
     region = idx.region(scn.indices.thresholds)
-    return TrialResult(scn, seed, T, m, s, cores.channel.stats, idx, region, wall)
+    return TrialResult(scn, seed, T, m, s, cores.channel.stats, idx, region, wall, energy=energy)
 
 
-def _run_segmented(scn: Scenario, cores: Cores, T: float) -> Indices:
+def _run_segmented(scn: Scenario, cores: Cores, T: float) -> tuple[Indices, EnergyAudit]:
     """`run_cores` to T in SEGMENT_S pieces -- the cores and the channel carry their state, so the
     pieces are the one run -- folding each piece's traces into an IndexAccumulator. A master
     sample is folded once the slave has a sample at or after it (the interpolation needs both
     neighbours); the last ones at the end, where np.interp holds the slave's last value."""
     acc = IndexAccumulator(scn.control.H, scn.indices)
+    energy = EnergyAccumulator(scn.traffic.period_s)
     assert cores.master.trace is not None and cores.slave.trace is not None
     pending = np.zeros((0, len(MASTER_TRACE_COLUMNS)))
     prev_slave = np.zeros((0, len(SLAVE_TRACE_COLUMNS)))
@@ -365,8 +371,11 @@ def _run_segmented(scn: Scenario, cores: Cores, T: float) -> Indices:
     while True:
         t_end = min(k * SEGMENT_S, T)
         run_cores(cores, t_end)
-        m = np.vstack((pending, cores.master.take_rows()[:, :pending.shape[1]]))  # the intention left out
-        sl = np.vstack((prev_slave, cores.slave.take_rows()))
+        m_new = cores.master.take_rows()[:, :pending.shape[1]]  # the intention left out
+        s_new = cores.slave.take_rows()
+        energy.add(columns(m_new, MASTER_TRACE_COLUMNS), columns(s_new, SLAVE_TRACE_COLUMNS))
+        m = np.vstack((pending, m_new))
+        sl = np.vstack((prev_slave, s_new))
         for stats in cores.channel.stats.values():
             stats.delay_s.clear()  # the summary needs no per-packet delays
         last = t_end >= T
@@ -377,7 +386,7 @@ def _run_segmented(scn: Scenario, cores: Cores, T: float) -> Indices:
             fs = np.interp(t, sl[:, i_s["t_s"]], sl[:, i_s["fs_N"]])
             acc.add(t, m[:n, im["xm_m"]], xs, m[:n, im["fm_N"]], fs)
         if last:
-            return acc.result()
+            return acc.result(), energy.result()
         pending, prev_slave = m[n:], sl[-1:]
         k += 1
 

@@ -96,14 +96,14 @@ def test_master_force_is_eq16_with_clamp_and_zero_before_data():
     m = MasterCore(c, MasterParams(), Hold(0.36), 1e-3)
     m.tick(0.0)
     assert m.fm_N == 0.0  # nothing heard from the slave yet
-    m.on_slave_state(SlaveState(0, 0.0, xs_m=0.355, fs_N=450.0), 0.0)
+    m.on_slave_state(SlaveState(0, 0.0, 0.355, 450.0), 0.0)
     m.tick(1e-3)
     assert m.fm_N == pytest.approx(1e-3 * 450.0 + 1.5 * (0.36 - 0.355))
-    m.on_slave_state(SlaveState(1, 1e-3, xs_m=0.40, fs_N=9000.0), 1e-3)
+    m.on_slave_state(SlaveState(1, 1e-3, 0.40, 9000.0), 1e-3)
     m.tick(2e-3)
     assert m.fm_N == 3.3  # clamped to what an Omni renders
     # An older packet arriving late (reordered) must not move the held slave data backwards.
-    m.on_slave_state(SlaveState(0, 0.0, xs_m=0.355, fs_N=450.0), 2e-3)
+    m.on_slave_state(SlaveState(0, 0.0, 0.355, 450.0), 2e-3)
     assert m.fs_rx_N == 9000.0
 
 

@@ -23,7 +23,7 @@ from common.messages import MasterState, SlaveState
 from common.records import read_blocks
 from common.rt import kernels as rk
 from common.rt.loop import open_udp
-from common.rt.tick import words8
+from common.rt.tick import payload_table, words8
 from common.wire import (
     LIMITS,
     MSG_FATE_NOTICE,
@@ -85,11 +85,16 @@ def test_the_kernels_datagram_checks_are_the_wires(size_B):
     limits = {MSG_MASTER_STATE: (1.83, 30.0), MSG_SLAVE_STATE: (1.83, 3.5e4), MSG_FATE_NOTICE: (1.0, 0.0)}
     buf = np.zeros(words8(rx_buffer_B(size_B)), np.uint8)
     seen: set = set()
+    tables = []
+    for lim in (limits, LIMITS):
+        ft = np.zeros(rk.FT_LEN)
+        payload_table(ft, lim)
+        tables.append(ft)
     for _ in range(6000):
         data = _fuzzed(rng, size_B)[:len(buf)]  # the socket's buffer truncates, as for the reader
-        for expect, lim in ((MSG_MASTER_STATE, limits), (MSG_SLAVE_STATE, LIMITS)):
+        for expect, lim, ft in ((MSG_MASTER_STATE, limits, tables[0]), (MSG_SLAVE_STATE, LIMITS, tables[1])):
             buf[:len(data)] = np.frombuffer(data, np.uint8)
-            k = rk.check_datagram(buf, len(data), size_B, expect, *lim[expect])
+            k = rk.check_datagram(buf, len(data), size_B, expect, ft)
             got = rk.COUNTER_NAMES[k] if k else None
             assert got == _wire_kind(data, size_B, expect, lim), data
             seen.add(got)
@@ -246,8 +251,7 @@ def test_the_receivers_compiled_checks_are_the_wires(size_B):
     rng = random.Random(size_B + 1)
     limits = {MSG_MASTER_STATE: (1.83, 30.0), MSG_SLAVE_STATE: (1.83, 3.5e4), MSG_FATE_NOTICE: (1.0, 0.0)}
     ft = np.zeros(rk.FT_LEN)
-    for mtype, (a, b) in limits.items():
-        ft[rk.PF_LIM + 2 * (mtype - 1)], ft[rk.PF_LIM + 2 * (mtype - 1) + 1] = a, b
+    payload_table(ft, limits)
     buf = np.zeros(words8(rx_buffer_B(size_B)), np.uint8)
     seen: set = set()
     for _ in range(6000):
@@ -290,7 +294,7 @@ def test_a_wait_for_fates_that_runs_out_is_recorded_and_suspends_the_next_until_
         assert k.counters() == {"received": 4, "waits": 1, "wait_overruns": 1}
         k.receive(6e-3)  # needs seq 5: evidence grew since the overrun, so it waits again
         assert k.counters()["waits"] == 2
-        assert k.send(7, 6e-3, 0.25, 0.0) > 0
+        assert k.send(7, 6e-3, np.array([0.25, 0.0])) > 0
         got = netem.recv(100)
         assert decode(got, LIMITS, 50)[1].seq == 7 and len(got) == 50
     finally:

@@ -27,7 +27,7 @@ from common.wire import (
 def test_layout_is_the_documented_48_bytes():
     data = encode_master(MasterState(7, 1.25, 0.3125, -0.5), 123456789)
     assert MESSAGE_B == 48 and len(data) == 48
-    assert data[:4] == b"TE\x03\x01"
+    assert data[:4] == b"TE\x04\x01"
     # the intended tick goes out twice: as t_tick_s, and as t_due_s for a zero-delay link
     assert struct.unpack("<Iqdddd", data[4:]) == (7, 123456789, 1.25, 1.25, 0.3125, -0.5)
 

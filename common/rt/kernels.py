@@ -55,6 +55,7 @@ from common.traffic import SIMULTANEOUS_S
 from common.wire import (
     DUE_OFFSET,
     MAGIC,
+    MAX_FIELDS,
     MESSAGE_B,
     MSG_FATE_NOTICE,
     RESYNC_PACKETS,
@@ -92,12 +93,16 @@ P_HOST_LATE, P_BAD_SEQ_NOTICE, P_WAITS, P_OVERRUNS, P_SENT, P_MSG_TYPE = 110, 11
 P_REFUSED, P_LATE_TICKS, P_SENDS = 116, 117, 118  # refused by the core as stale; ticks a period late; sends
 ST_LEN = 128
 # --- ft: per direction (d * F_DIR + slot), then global ---
-F_T_NEWEST, F_LIM_A, F_LIM_B = 0, 1, 2
+F_T_NEWEST = 0
 F_DIR = 4
 F_END, F_END_CAP, F_P_TICK, F_P_ARRIVED, F_P_READ, F_PERIOD, F_DRAIN, F_FUTURE = 8, 9, 10, 11, 12, 13, 14, 15
 PF_PREV_TICK, PF_PEER_T0, PF_WAIT_TOTAL = 16, 17, 18  # the last tick applied at; the peer's first tick
-PF_LIM = 19  # + 2 * (message type - 1): the largest magnitudes of its two payload fields
-FT_LEN = 32
+# Every message type's payload: how many fields it carries (PF_NF + type - 1) and the largest
+# magnitude of each (PF_LIM + MAX_FIELDS * (type - 1) + i): a master's, a slave's and the netem's
+# receive check the same table (common.wire.WireLimits.table).
+PF_LIM = 19
+PF_NF = PF_LIM + 3 * MAX_FIELDS
+FT_LEN = PF_NF + 3 + 2
 # --- a core's state (common.peer.PeerState compiled, then the role's own): ``ci`` ints, ``cf``
 # floats; the peer's sequence window in direction 0's slots, where ``seq_check`` keeps it
 # (W_*, F_T_NEWEST: the newest packet's arrival; F_PERIOD), the core's slots after that block ---
@@ -105,7 +110,9 @@ CORE_I, CORE_F = DIR_SLOTS, F_PERIOD + 3
 KI_NEW, KI_STARVED, KI_TRIPS = CORE_I, CORE_I + 1, CORE_I + 2  # common.peer.PeerState's new, starved, trips
 KF_WATCHDOG = CORE_F
 PEER_I, PEER_F = CORE_I + 3, CORE_F + 1  # a role's core slots start here
-CI_LEN, CF_LEN = PEER_I + 16, PEER_F + 24
+# What a core's context holds in all: the peer's slots, the role's own (master/core.py, slave/core.py)
+# and the control scheme's (common/schemes/context.py), each a declared layout checked against these.
+CI_LEN, CF_LEN = PEER_I + 48, PEER_F + 128
 # --- io: the syscalls' structures (int64 words) ---
 IO_MSG, IO_IOV, IO_TS, IO_TO, IO_POLL = 0, 8, 10, 12, 14  # msghdr (7), iovec (2), now, timeout, 3 pollfd
 IO_LEN = 17
@@ -113,9 +120,13 @@ IO_LEN = 17
 A_NAME, A_SRC, A_DEST, A_CTRL = 0, 1, 2, 3  # received sender, expected sender, destination, cmsg
 A_PARTS, A_B = 4, 64
 ROW_COLS = 7  # direction, seq, offered (t_tick), emulated (t_due), read, actual, kernel arrival
-Q_COLS = 7  # a drained packet: due, seq, tick, payload a, payload b, kernel arrival, sent (run s)
+# a drained packet: due, seq, tick, kernel arrival, sent (run s), then its payload fields
+Q_ARRIVED, Q_SENT, Q_P = 3, 4, 5
+Q_COLS = Q_P + MAX_FIELDS
 HQ_COLS = 3  # a notified held frame: seq, due, tick
-RX_COLS = 10  # an applied packet: seq, tick, sent, due, received, applied, host_late, a, b, kept
+# an applied packet: seq, tick, sent, due, received, applied, host_late, kept, then its payload fields
+RX_LATE, RX_KEPT, RX_P = 6, 7, 8
+RX_COLS = RX_P + MAX_FIELDS
 TM_COLS, W_COLS = 3, 6  # a send: seq, intended, actual; a wait: tick, started, waited, overrun, needed, evidence
 NOTICE_OK = -1  # check_received: a fate notice, taken
 # return codes
@@ -139,7 +150,7 @@ _TICK_RX = ("i8(i8[::1], f8[::1], i8[::1], u1[:, ::1], i8[:, ::1], f8[:, ::1], u
             "f8[:, ::1], f8[:, ::1], f8[:, ::1], f8)")
 KERNELS = Kernels(__file__, "common.rt._kernels_aot", {
     "relay": _SIG,
-    "check_datagram": "i8(u1[::1], i8, i8, i8, f8, f8)",
+    "check_datagram": "i8(u1[::1], i8, i8, i8, f8[::1])",
     "seq_check": "i8(i8[::1], f8[::1], i8, i8, f8)",
     "check_received": "i8(u1[::1], i8, i8, i8, f8[::1])",
     "on_datagram": "void(i8[::1], f8[::1], u1[:, ::1], i8[:, ::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], i8, f8, f8, b1)",
@@ -148,7 +159,7 @@ KERNELS = Kernels(__file__, "common.rt._kernels_aot", {
     "apply_due": "i8(i8[::1], f8[::1], f8[:, ::1], f8[:, ::1], f8)",
     "tick_rx": _TICK_RX,
     "drain": _DRAIN,
-    "tick_tx": "f8(i8[::1], i8[::1], u1[:, ::1], i8[:, ::1], f8[:, ::1], u1[:, :, ::1], f8[:, ::1], i8, f8, f8, f8)",
+    "tick_tx": "f8(i8[::1], i8[::1], u1[:, ::1], i8[:, ::1], f8[:, ::1], u1[:, :, ::1], f8[:, ::1], i8, f8, f8[::1])",
     "refuse": "void(i8[::1], f8[::1])",
     "peer_take": "i8(i8[::1], f8[::1], i8, f8)",
     "peer_at_tick": "Tuple((b1, i8))(i8[::1], f8[::1], f8)",
@@ -233,8 +244,26 @@ def _header_kind(buf, n, size_B):
     return 0
 
 
+@njit(cache=True, inline="always")
+def _payload_kind(buf, n, mtype, ft):
+    """``common.wire.decode``'s payload checks on the type's fields (``ft``'s PF_NF, PF_LIM): room
+    for them, every one finite, then every one within its limit; 0 if they pass."""
+    nf = int(ft[PF_NF + mtype - 1])
+    if n < HEADER_B + 8 * nf:
+        return C_SHORT
+    p = buf[HEADER_B:HEADER_B + 8 * nf].view(np.float64)
+    for i in range(nf):
+        if not math.isfinite(p[i]):
+            return C_NONFINITE
+    o = PF_LIM + MAX_FIELDS * (mtype - 1)
+    for i in range(nf):
+        if abs(p[i]) > ft[o + i]:
+            return C_RANGE
+    return 0
+
+
 @njit(cache=True)
-def check_datagram(buf, n, size_B, expect, lim_a, lim_b):
+def check_datagram(buf, n, size_B, expect, ft):
     """0 for a datagram the netem relays, else the counter slot of its refusal, in common/wire.py's
     order: ``peek_header``, the type the netem expects, then ``decode``'s payload checks."""
     kind = _header_kind(buf, n, size_B)
@@ -242,13 +271,7 @@ def check_datagram(buf, n, size_B, expect, lim_a, lim_b):
         return kind
     if buf[3] != expect:
         return C_TYPE
-    p = buf[HEADER_B:MESSAGE_B].view(np.float64)
-    a, b = p[0], p[1]
-    if not (math.isfinite(a) and math.isfinite(b)):
-        return C_NONFINITE
-    if abs(a) > lim_a or abs(b) > lim_b:
-        return C_RANGE
-    return 0
+    return _payload_kind(buf, n, expect, ft)
 
 
 @njit(cache=True, inline="always")
@@ -493,7 +516,7 @@ def _read(st, ft, io, rx, rxi, rxf, addr, ni, nf, to, td, oc, of, hf, hs, hd, hd
     if not _from_sender(st, addr, d):
         st[o + C_FOREIGN] += 1
         return R_UNTIL
-    kind = check_datagram(rx[d], n, st[G_SIZE], st[o + EXPECT], ft[f + F_LIM_A], ft[f + F_LIM_B])
+    kind = check_datagram(rx[d], n, st[G_SIZE], st[o + EXPECT], ft)
     if kind:
         st[o + kind] += 1
         return R_UNTIL
@@ -567,20 +590,18 @@ def relay(st, ft, io, rx, rxi, rxf, addr, ni, nf, to, td, oc, of, hf, hs, hd, hd
 def check_received(buf, n, size_B, expect, ft):
     """What a master or a slave makes of a datagram (common.wire.decode, then the node's type
     check): 0 a state of the type it expects, NOTICE_OK a fate notice, else the counter slot of
-    the refusal. ``ft[PF_LIM + 2 * (type - 1)]``: the limits of each type's two payload fields."""
+    the refusal. ``ft``'s PF_NF, PF_LIM: each type's fields and their limits."""
     kind = _header_kind(buf, n, size_B)
     if kind:
         return kind
     mtype = buf[3]
-    w = buf[:MESSAGE_B].view(np.float64)
-    a, b = w[4], w[5]
-    if not (math.isfinite(a) and math.isfinite(b)):
-        return C_NONFINITE
-    if abs(a) > ft[PF_LIM + 2 * (mtype - 1)] or abs(b) > ft[PF_LIM + 2 * (mtype - 1) + 1]:
-        return C_RANGE
+    kind = _payload_kind(buf, n, mtype, ft)
+    if kind:
+        return kind
     if mtype == MSG_NOTICE:
         if n != MESSAGE_B:
             return C_OVERSIZED
+        a = buf[:MESSAGE_B].view(np.float64)[4]
         if a != 0.0 and a != 1.0:
             return C_RANGE
         return NOTICE_OK
@@ -638,7 +659,9 @@ def on_datagram(st, ft, rx, rxi, rxf, q, hq, n, now, t_send_run_s, from_peer):
     st[C_RECEIVED] += 1
     cap = q.shape[0]
     r = q[(st[Q_HEAD] + st[Q_COUNT]) % cap]
-    r[0], r[1], r[2], r[3], r[4], r[5], r[6] = w[3], seq, w[2], w[4], w[5], now, t_send_run_s
+    r[0], r[1], r[2], r[Q_ARRIVED], r[Q_SENT] = w[3], seq, w[2], now, t_send_run_s
+    for i in range(int(ft[PF_NF + st[EXPECT] - 1])):
+        r[Q_P + i] = w[4 + i]
     st[Q_COUNT] += 1
     hcap = hq.shape[0]
     while st[HQ_COUNT] and hq[st[HQ_HEAD], 0] <= seq:  # FIFO: the held ones before it have arrived too
@@ -758,8 +781,10 @@ def apply_due(st, ft, q, rrx, t):
         # Due by the previous tick already: it was not in the socket when that tick drained it.
         late = causal and t_due <= prev + eps and (first or tick < prev - eps)
         r = rrx[st[P_RX_ROWS]]
-        r[0], r[1], r[2], r[3], r[4], r[5] = e[1], tick, e[6], t_due, e[5], t
-        r[6], r[7], r[8], r[9] = 1.0 if late else 0.0, e[3], e[4], 1.0
+        r[0], r[1], r[2], r[3], r[4], r[5] = e[1], tick, e[Q_SENT], t_due, e[Q_ARRIVED], t
+        r[RX_LATE], r[RX_KEPT] = 1.0 if late else 0.0, 1.0
+        for i in range(MAX_FIELDS):
+            r[RX_P + i] = e[Q_P + i]
         st[P_RX_ROWS] += 1
         if late:
             st[P_HOST_LATE] += 1
@@ -781,9 +806,10 @@ def tick_rx(st, ft, io, rx, rxi, rxf, addr, q, hq, rrx, rw, t):
 
 
 @njit(cache=True)
-def tick_tx(st, io, tx, txi, txf, addr, rtm, seq, t, a, b):
-    """Send the tick's state (common.wire.encode_master / encode_slave: ``st[P_MSG_TYPE]``) and
-    record it; the send's run time (its t_send_ns), NaN (nothing sent) when the record is full."""
+def tick_tx(st, io, tx, txi, txf, addr, rtm, seq, t, pay):
+    """Send the tick's state (common.wire.encode_master / encode_slave: ``st[P_MSG_TYPE]``; its
+    payload fields ``pay``) and record it; the send's run time (its t_send_ns), NaN (nothing sent)
+    when the record is full."""
     k = st[P_TM_ROWS]
     if k >= rtm.shape[0]:
         return np.nan
@@ -791,7 +817,9 @@ def tick_tx(st, io, tx, txi, txf, addr, rtm, seq, t, a, b):
     w, x = txi[0], txf[0]
     w[0] = _head_word(st[P_MSG_TYPE], seq)
     w[1] = t_ns
-    x[2], x[3], x[4], x[5] = t, t, a, b
+    x[2], x[3] = t, t
+    for i in range(pay.shape[0]):
+        x[4 + i] = pay[i]
     if _send(st, st[FD_OUT], tx.ctypes.data, st[G_SIZE], addr, 0) < 0:
         st[C_SEND_ERR] += 1  # the peer's port unreachable (ICMP) or a full buffer: counted, not fatal
     actual = _run_s(st, t_ns)
@@ -833,18 +861,19 @@ def tick_begin(st, ft, io, rx, rxi, rxf, addr, q, hq, rrx, rw, rtm, t, last_s, u
 def refuse(st, row):
     """The core refused this rx row as stale (replayed, duplicated or overtaken): counted, and not
     applied after all, nor host-late."""
-    row[9] = 0.0
+    row[RX_KEPT] = 0.0
     st[P_REFUSED] += 1
-    if row[6] != 0.0:
+    if row[RX_LATE] != 0.0:
         st[P_HOST_LATE] -= 1
 
 
 @njit(cache=True)
-def tick_end(st, io, tx, txi, txf, addr, rtm, seq, t, a, b, next_s):
-    """After the core's tick at ``t``: its state (seq, payload a, b) sent, and the tick counted
-    late when the clock already passed the next one's instant ``next_s`` (which then runs at once)."""
+def tick_end(st, io, tx, txi, txf, addr, rtm, seq, t, pay, next_s):
+    """After the core's tick at ``t``: its state (seq, payload fields ``pay``) sent, and the tick
+    counted late when the clock already passed the next one's instant ``next_s`` (which then runs
+    at once)."""
     if st[P_SENDS]:
-        tick_tx(st, io, tx, txi, txf, addr, rtm, seq, t, a, b)
+        tick_tx(st, io, tx, txi, txf, addr, rtm, seq, t, pay)
     if _run_s(st, _now_ns(io)) >= next_s:
         st[P_LATE_TICKS] += 1
 

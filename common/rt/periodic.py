@@ -82,12 +82,8 @@ class PeriodicNode(Node):
         """Hand a decoded message to the core; False when the core refused it as stale."""
         raise NotImplementedError
 
-    def payload(self, msg: Any) -> tuple[float, float]:
-        """The two payload fields of a state this role sends (common/wire.py)."""
-        raise NotImplementedError
-
-    def message(self, seq: int, t_s: float, a: float, b: float) -> Any:
-        """A state of the peer's, from its seq, tick and two payload fields."""
+    def message(self, seq: int, t_s: float, *pay: float) -> Any:
+        """A state of the peer's, from its seq, tick and payload fields."""
         raise NotImplementedError
 
     serve_ticks: Any = None  # (until_s) -> a return code: the compiled ticks, where the role has them
@@ -117,11 +113,11 @@ class PeriodicNode(Node):
         # The receive (drain, checks, the peer's sequence window, the causal queue, the wait for
         # fates) and the send are compiled (common/rt/tick.py, common/rt/kernels.py); the core,
         # the twin's, stays as it is and takes what they hand it.
+        limits = LIMITS if self.run_spec.limits is None else self.run_spec.limits.table()
         self.kern = TickKernel(
             self.sock, self.peer_addr, size_B=self.size_B, rx_B=rx_buffer_B(self.size_B), expect=self.expect_type,
             sends=SEND_TYPES[self.role],
-            limits=LIMITS if self.run_spec.limits is None else self.run_spec.limits.table(),
-            period_s=self.traffic.period_s,
+            limits=limits, period_s=self.traffic.period_s,
             # the master ticks at k * P, the slave at slave_t0 + k * P (common/traffic.py)
             peer_t0_s=0.0 if self.peer_ticks_first else self.traffic.slave_t0_s, peer_first=self.peer_ticks_first,
             causal=causal, budget_s=budget, offset_ns=stamps.offset_ns, spin_s=self.spin_s,
@@ -173,9 +169,10 @@ class PeriodicNode(Node):
             return
         rows = self.kern.rrx
         deliver, message = self.deliver, self.message
+        p0, p1 = rk.RX_P, rk.RX_P + self.kern.n_rx
         for i in range(lo, hi):
-            seq, tick, _sent, due, _received, _applied, late, a, b, _kept = rows[i].tolist()
-            if not deliver(message(int(seq), tick, a, b), due):  # the twin's cores see the delivery instant too
+            r = rows[i].tolist()
+            if not deliver(message(int(r[0]), r[1], *r[p0:p1]), r[3]):  # the twin's cores see the delivery instant too
                 self.kern.refuse(i)  # replayed, duplicated or overtaken: refused by sequence number
 
     def tick(self) -> None:
@@ -184,7 +181,7 @@ class PeriodicNode(Node):
         msg = self.core.tick(t)
         if not self._sends:  # traffic.directions: this station ticks but stays silent
             return
-        self.kern.send(msg.seq, t, *self.payload(msg))
+        self.kern.send(msg.seq, t, np.asarray(msg.pay, dtype=np.float64))
         if self._sends_st[P_TM_ROWS] >= FORMAT_EVERY:
             self._format_rows()
         now = self.clock.now_s()
@@ -214,7 +211,7 @@ class PeriodicNode(Node):
         yield
         yield from self.core_rows_steps(self.core.take_rows())
         yield
-        self.rx.append_rows(rx[rx[:, 9] == 1.0, :7])
+        self.rx.append_rows(rx[rx[:, rk.RX_KEPT] == 1.0, :7])
         self.timing.append_rows(tm)
         self.waits.append_rows(waits)
         yield

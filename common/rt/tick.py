@@ -12,7 +12,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from common.rt import kernels as rk
-from common.wire import MSG_FATE_NOTICE, SeqWindow
+from common.wire import MAX_FIELDS, MSG_FATE_NOTICE, SeqWindow
 
 RING = 1024  # drained packets and notified held frames to start with; doubled whenever one fills
 ROWS = 1 << 14  # rx, send and wait rows kept between two flushes (0.1 s at 5 kHz is 500 ticks)
@@ -22,6 +22,16 @@ COUNTERS = {rk.C_RECEIVED: "received", rk.C_FOREIGN: "foreign", rk.C_TYPE: "bad_
             rk.C_TIME: "bad_time", rk.C_NONFINITE: "bad_nonfinite", rk.C_RANGE: "bad_range",
             rk.P_BAD_SEQ_NOTICE: "bad_seq_notice", rk.P_WAITS: "waits", rk.P_OVERRUNS: "wait_overruns",
             rk.P_SENT: "sent"}
+
+
+def payload_table(ft: np.ndarray, limits: Mapping[int, tuple[float, ...]]) -> None:
+    """Each message type's field count and per-field limits into a kernel's ``ft`` (PF_NF, PF_LIM)."""
+    for mtype, lims in limits.items():
+        if len(lims) > MAX_FIELDS:
+            raise ValueError(f"message type {mtype}: {len(lims)} fields, the wire carries at most {MAX_FIELDS}")
+        ft[rk.PF_NF + mtype - 1] = len(lims)
+        o = rk.PF_LIM + MAX_FIELDS * (mtype - 1)
+        ft[o:o + len(lims)] = lims
 
 
 def words8(n_B: int) -> int:
@@ -50,7 +60,7 @@ class TickKernel:
     order), ``causal`` (intended times shared: an orchestrated run) and the wait budget."""
 
     def __init__(self, sock: socket.socket, peer: tuple[str, int], *, size_B: int, rx_B: int, expect: int,
-                 sends: int, limits: Mapping[int, tuple[float, float]], period_s: float, peer_t0_s: float,
+                 sends: int, limits: Mapping[int, tuple[float, ...]], period_s: float, peer_t0_s: float,
                  peer_first: bool, causal: bool, budget_s: float, offset_ns: int, spin_s: float = 0.0,
                  sends_on: bool = True) -> None:
         st = self.st = np.zeros(rk.ST_LEN, np.int64)
@@ -76,9 +86,9 @@ class TickKernel:
         st[rk.G_FAMILY] = 6 if ":" in peer[0] else 4
         st[rk.G_SPIN_NS], st[rk.P_SENDS] = int(spin_s * 1e9), int(sends_on)  # the compiled serve's
         ft[rk.F_PERIOD], ft[rk.PF_PEER_T0], ft[rk.PF_PREV_TICK] = period_s, peer_t0_s, -math.inf
-        for mtype, (a, b) in limits.items():
-            ft[rk.PF_LIM + 2 * (mtype - 1)], ft[rk.PF_LIM + 2 * (mtype - 1) + 1] = a, b
-        ft[rk.PF_LIM + 2 * (MSG_FATE_NOTICE - 1)], ft[rk.PF_LIM + 2 * (MSG_FATE_NOTICE - 1) + 1] = 1.0, 0.0
+        payload_table(ft, {**limits, MSG_FATE_NOTICE: (1.0, 0.0)})
+        self.n_tx = len(limits[sends])  # the fields this role sends
+        self.n_rx = len(limits[expect])  # and those its peer sends
         addr = sockaddr(*peer)
         for part in (rk.A_SRC, rk.A_DEST):
             self.addr[0, part, :len(addr)] = np.frombuffer(addr, np.uint8)
@@ -90,7 +100,7 @@ class TickKernel:
         rx_args = (idle_st, idle_ft, *self._rx_args()[2:])
         rk.tick_rx(*rx_args, 0.0)
         rk.drain(*rx_args[:-2])
-        rk.tick_tx(idle_st, self.io, *self._tx_args, self.addr, self.rtm[:0], 0, 0.0, 0.0, 0.0)
+        rk.tick_tx(idle_st, self.io, *self._tx_args, self.addr, self.rtm[:0], 0, 0.0, np.zeros(self.n_tx))
 
     def serve_args(self) -> tuple:
         """The receive's and the send's arrays, in the order a compiled serve takes them
@@ -137,10 +147,10 @@ class TickKernel:
             self._make_room()
         return int(self.st[rk.P_RX_FIRST]), int(self.st[rk.P_RX_ROWS])
 
-    def send(self, seq: int, t: float, a: float, b: float) -> float:
-        """Send the tick's state; its send time (run seconds)."""
+    def send(self, seq: int, t: float, pay: np.ndarray) -> float:
+        """Send the tick's state (its payload fields ``pay``); its send time (run seconds)."""
         while True:
-            actual = rk.tick_tx(self.st, self.io, *self._tx_args, self.addr, self.rtm, seq, t, a, b)
+            actual = rk.tick_tx(self.st, self.io, *self._tx_args, self.addr, self.rtm, seq, t, pay)
             if actual == actual:
                 return actual
             self._make_room()

@@ -53,38 +53,12 @@ import math
 import numpy as np
 
 from common.aot import Kernels
+from common.layout import Layout  # the house's declared layouts
 
 # Built ahead of time by `make` (common/aot.py): `teleop channel` then never imports numba. F, I,
 # in_t, in_i as DcfState allocates them (C-contiguous); the status code back.
 KERNELS = Kernels(__file__, "netem.models._dcf_aot", {"run": "i8(f8, f8, i8, f8[::1], i8[::1], f8[::1], i8[:, ::1])"})
 njit = KERNELS.njit()  # numba's, or as written when the build runs
-
-# --- the layout helper --------------------------------------------------------------------------
-
-class Layout:
-    """Named blocks laid end to end in one flat array; each `field` call returns the next offset.
-
-    Every record and buffer below is declared as a sequence of ``field`` calls, so no offset is
-    written by hand: inserting a field moves the ones after it. The offsets are plain module-level
-    ints computed once at import, which numba freezes into the kernel as compile-time constants (as
-    fast as literals). A block given a ``view`` name becomes a named numpy view (`views`).
-    """
-
-    def __init__(self, start: int = 0) -> None:
-        self.size = start
-        self._views: list[tuple[str, int, tuple[int, ...]]] = []
-
-    def field(self, *shape: int, view: str = "") -> int:
-        """Reserve ``prod(shape)`` elements (one by default); their offset."""
-        off = self.size
-        self.size += math.prod(shape)
-        if view:
-            self._views.append((view, off, shape))
-        return off
-
-    def views(self, buf: np.ndarray) -> dict[str, np.ndarray]:
-        return {name: buf[off:off + math.prod(shape)].reshape(shape) for name, off, shape in self._views}
-
 
 # --- event kinds and statuses -------------------------------------------------------------------
 STATUS_DONE = 0  # next event is past t_end

@@ -1,0 +1,48 @@
+"""A core's scheme blocks written from the control settings (common/schemes/context.py)."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import numpy as np
+
+from common.schemes import REGISTRY, kinds
+from common.schemes import context as sc
+
+Role = Literal["master", "slave"]
+
+
+def fields(control: Any, direction: Literal["m2s", "s2m"]) -> tuple[tuple[str, str], ...]:
+    """The named fields ``direction`` carries under ``control``'s scheme."""
+    s = REGISTRY[control.scheme]
+    return s.m2s(control) if direction == "m2s" else s.s2m(control)
+
+
+def configure(ci: np.ndarray, cf: np.ndarray, control: Any, role: Role, period_s: float,
+              x0_m: float = 0.0) -> None:
+    """The scheme's blocks of a new core: which scheme and loss handling, how many fields each way
+    and their kinds, its parameters and its own initial state (the slave's at its position x0)."""
+    s = REGISTRY[control.scheme]
+    rx = fields(control, "s2m" if role == "master" else "m2s")
+    tx = fields(control, "m2s" if role == "master" else "s2m")
+    ci[sc.X_SCHEME] = s.id
+    ci[sc.X_LOSS] = sc.LOSS_HANDLINGS.index(control.loss_handling)
+    ci[sc.X_NF_RX], ci[sc.X_NF_TX] = len(rx), len(tx)
+    ci[sc.X_KIND:sc.X_KIND + len(rx)] = kinds(rx)
+    if s.name == "tdpa":
+        ci[sc.X_OPT] = 0 if control.tdpa.over == "pf" else 1
+        ci[sc.X_PC] = int(control.tdpa.controller)
+    par = (s.master_params if role == "master" else s.slave_params)(control, period_s)
+    assert len(par) <= sc.NPAR, (s.name, len(par))
+    cf[sc.Y_PAR:sc.Y_PAR + len(par)] = par
+    if role == "slave":
+        # before the first master packet the slave holds where it is: a position field starts at x0
+        for i, k in enumerate(kinds(rx)):
+            if k == sc.K_POS:
+                cf[sc.Y_RX + i] = x0_m
+        state = s.slave_state(control, x0_m)
+        cf[sc.Y_LAW:sc.Y_LAW + len(state)] = state
+    cf[sc.Y_OBS] = np.nan  # a scheme with an observer writes it at every tick
+    cf[sc.Y_LOSS_CAP] = control.loss.extrapolate_cap_ticks
+    cf[sc.Y_KF_Q] = control.loss.kalman_tracking_index ** 2
+    cf[sc.Y_RX_SEQ], cf[sc.Y_RX_PREV_SEQ] = -1.0, -2.0

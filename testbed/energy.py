@@ -1,0 +1,101 @@
+"""The energy audit of the communication two-port, from each port's own samples.
+
+Each core records its port's force and velocity at each tick (the trace's ``fport_N`` and
+``vport_m_per_s``, slave frame; which samples each scheme uses: common/schemes/*.py and
+docs/schemes.md). The energy that went into the channel at the master port is
+E_m(t) = T sum of F v over the master's ticks up to t; what came out at the slave port, E_s(t), the
+same over the slave's. The energy stored in the channel is E_m(t) - E_s(t): the channel is passive
+when it never goes below zero (it never gave out more than it took in), and the most negative value
+is the energy it *produced*. Both ports' ticks are the instants the stored energy is looked at,
+each counting every tick of either port up to and including it (the twin's order: a master and a
+slave tick at one instant both count).
+
+The schemes with a passivity observer (``tdpa``) also record it (``obs_J``: what the port may still
+give out, after its controller); the audit keeps each side's minimum.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class EnergyAudit:
+    in_J: float  # into the channel at the master port, over the trial
+    out_J: float  # out of it at the slave port
+    stored_final_J: float
+    stored_min_J: float
+    produced_J: float  # max(0, -stored_min_J): energy the channel generated
+    observer_min_J: dict[str, float] | None  # a passivity observer's minimum per side (tdpa)
+
+    @property
+    def passive(self) -> bool:
+        return self.produced_J <= 1e-9 * max(1.0, abs(self.in_J), abs(self.out_J))
+
+    def as_dict(self) -> dict:
+        return {"in_J": self.in_J, "out_J": self.out_J, "stored_final_J": self.stored_final_J,
+                "stored_min_J": self.stored_min_J, "produced_J": self.produced_J, "passive": self.passive,
+                "observer_min_J": self.observer_min_J}
+
+
+def stored_energy(tm: np.ndarray, pm: np.ndarray, ts: np.ndarray, ps: np.ndarray, period_s: float,
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """(instants, stored energy at each): every tick of either port, in time order."""
+    em = np.cumsum(pm) * period_s
+    es = np.cumsum(ps) * period_s
+    t = np.concatenate((tm, ts))
+    order = np.argsort(t, kind="stable")
+    t = t[order]
+    im = np.searchsorted(tm, t, "right")  # master ticks up to and including t
+    i_s = np.searchsorted(ts, t, "right")
+    e_in = np.where(im > 0, em[np.maximum(im - 1, 0)], 0.0)
+    e_out = np.where(i_s > 0, es[np.maximum(i_s - 1, 0)], 0.0)
+    return t, e_in - e_out
+
+
+def _observer_min(cols: dict[str, np.ndarray]) -> float | None:
+    obs = cols.get("obs_J")
+    if obs is None or not len(obs) or np.isnan(obs).all():
+        return None
+    return float(np.nanmin(obs))
+
+
+def audit(master: dict[str, np.ndarray], slave: dict[str, np.ndarray], period_s: float) -> EnergyAudit:
+    """The audit of one trial from the two cores' trace columns."""
+    pm = master["fport_N"] * master["vport_m_per_s"]
+    ps = slave["fport_N"] * slave["vport_m_per_s"]
+    _t, e = stored_energy(master["t_s"], pm, slave["t_s"], ps, period_s)
+    e_in, e_out = float(pm.sum() * period_s), float(ps.sum() * period_s)
+    lo = float(e.min()) if len(e) else 0.0
+    obs = {k: v for k, v in (("master", _observer_min(master)), ("slave", _observer_min(slave))) if v is not None}
+    return EnergyAudit(e_in, e_out, e_in - e_out, lo, max(0.0, -lo), obs or None)
+
+
+class EnergyAccumulator:
+    """The audit folded segment by segment (the twin without traces): each segment holds both
+    ports' ticks up to the same instant, so the running sums carry over exactly."""
+
+    def __init__(self, period_s: float) -> None:
+        self.period_s = period_s
+        self.e_in = self.e_out = 0.0
+        self.lo = 0.0
+        self.obs: dict[str, float] = {}
+
+    def add(self, master: dict[str, np.ndarray], slave: dict[str, np.ndarray]) -> None:
+        pm = master["fport_N"] * master["vport_m_per_s"]
+        ps = slave["fport_N"] * slave["vport_m_per_s"]
+        _t, e = stored_energy(master["t_s"], pm, slave["t_s"], ps, self.period_s)
+        if len(e):
+            self.lo = min(self.lo, float(e.min()) + self.e_in - self.e_out)
+        self.e_in += float(pm.sum() * self.period_s)
+        self.e_out += float(ps.sum() * self.period_s)
+        for side, cols in (("master", master), ("slave", slave)):
+            m = _observer_min(cols)
+            if m is not None:
+                self.obs[side] = min(self.obs.get(side, m), m)
+
+    def result(self) -> EnergyAudit:
+        return EnergyAudit(self.e_in, self.e_out, self.e_in - self.e_out, self.lo, max(0.0, -self.lo),
+                           self.obs or None)

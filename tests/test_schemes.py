@@ -1,0 +1,211 @@
+"""The control schemes (common/schemes/), in virtual time: each shows what its source proves.
+
+The twin runs the same compiled cores as the real-time testbed, so these hold there too (the
+wall-clock checks of every scheme are in tests/test_schemes_realtime.py)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from common.control import ControlParams
+from common.errors import ConfigError
+from common.messages import MasterState, SlaveState
+from common.schemes import REGISTRY
+from common.schemes import context as sc
+from common.schemes.setup import configure, fields
+from master.core import MasterCore
+from master.device import MasterParams
+from slave.core import SlaveCore
+from slave.plant import Plant, PlantParams
+from testbed.energy import stored_energy
+from testbed.scenario import load_scenario
+from testbed.twin import run_trial
+
+TOL_J = 1e-9  # float rounding of sums of ~1e4 products of order 1 J
+
+
+def trial(sets: list[str], seed: int = 1, T: float = 10.0):
+    return run_trial(load_scenario("S3", [f"duration_s={T:g}", *sets]), seed=seed)
+
+
+def stored(res) -> np.ndarray:
+    m, s = res.master, res.slave
+    P = res.scenario.traffic.period_s
+    return stored_energy(m["t_s"], m["fport_N"] * m["vport_m_per_s"], s["t_s"], s["fport_N"] * s["vport_m_per_s"], P)[1]
+
+
+# --- wave variables: passive for any constant delay, and with zero-fill or passive fill under loss ---
+
+WAVE = ["control.scheme=wave"]
+
+
+def test_wave_channel_is_passive_over_a_constant_delay():
+    res = trial(WAVE + ["channel.model=delay", "channel.delay_s=0.05"])
+    e = stored(res)
+    assert e.min() >= -TOL_J  # at every sample of either port
+    assert e.max() > 0.1  # the waves in flight hold energy: the check is not vacuous
+    assert res.energy is not None and res.energy.passive
+
+
+@pytest.mark.parametrize("fill", ["zero", "passive"])
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_wave_channel_stays_passive_under_loss_with_zero_or_passive_fill(fill, seed):
+    res = trial(WAVE + [f"control.loss_handling={fill}", "channel.model=bernoulli", "channel.loss=0.3",
+                        "channel.delay_s=0.05"], seed=seed)
+    assert stored(res).min() >= -TOL_J
+    obs = res.energy.observer_min_J  # what each side let out against what arrived
+    assert obs is not None and min(obs.values()) >= -TOL_J
+
+
+def test_holding_waves_creates_energy():
+    """The known failure: a held wave is energy no packet brought. Each receiver lets out more wave
+    energy than arrived (every seed); without the received waves' filter the channel as a whole
+    then gives out more than it took in (most seeds)."""
+    created, negative = [], 0
+    for seed in (1, 2, 3, 4, 5):
+        res = trial(WAVE + ["control.loss_handling=hold", "control.wave.filter_Hz=0", "channel.model=bernoulli",
+                            "channel.loss=0.3"], seed=seed)
+        created.append(min(res.energy.observer_min_J.values()))
+        negative += stored(res).min() < -1e-3
+    assert max(created) < -1.0  # joules, on every seed
+    assert negative >= 3
+
+
+def test_wave_transforms_are_the_power_balance():
+    """One tick of each side by hand: the ports' powers are (u^2 - w^2)/2 at the master and the
+    slave, from the waves each side used (b = 2e4, no filter)."""
+    c = ControlParams(scheme="wave", wave=ControlParams().wave.__class__(b_Ns_per_m=2e4, filter_Hz=0.0))
+    m = MasterCore(c, MasterParams(), _Hold(0.3, 0.05), 1e-3)
+    m.on_slave_state(SlaveState(0, 0.0, -3.0, 0.3), 0.0)
+    msg = m.tick(1e-3)
+    b, w = 2e4, -3.0
+    f_sl = b * 0.05 - math.sqrt(2 * b) * w
+    u = math.sqrt(2 * b) * 0.05 - w
+    assert msg.pay == pytest.approx((u, 0.3))
+    assert m.fm_N == pytest.approx(min(3.3, 1e-3 * f_sl))
+    row = m.trace[-1]
+    assert row[8] * row[9] == pytest.approx((u * u - w * w) / 2)
+
+
+# --- TDPA: the observer never below zero after its controller ---
+
+TDPA_CASES = [["channel.model=bernoulli", f"channel.loss={p}"] for p in (0.0, 0.25, 0.5)]
+TDPA_CASES += [["channel.model=burst", "channel.burst.p_gb=0.01", "channel.burst.p_bg=0.1"]]  # mean burst 10
+TDPA_CASES += [["channel.model=delay", f"channel.delay_s={d}"] for d in (0.01, 0.05, 0.1)]
+
+
+@pytest.mark.parametrize("over", ["pf", "pp"])
+@pytest.mark.parametrize("case", TDPA_CASES, ids=lambda c: ",".join(x.split("=")[1] for x in c))
+def test_tdpa_observers_stay_non_negative(over, case):
+    res = trial(["control.scheme=tdpa", f"control.tdpa.over={over}", "traffic.payload_B=56", *case], T=5)
+    obs = res.energy.observer_min_J
+    assert obs is not None and min(obs.values()) >= -TOL_J, obs
+
+
+def test_without_its_controller_the_observer_goes_negative():
+    worst = min(min(trial(["control.scheme=tdpa", "control.tdpa.controller=false", *case], T=5)
+                    .energy.observer_min_J.values()) for case in TDPA_CASES[:2])
+    assert worst < -0.1  # joules: the pf loop alone gives out energy it never got
+
+
+# --- position-position ---
+
+def test_pp_has_no_steady_state_error_in_free_motion():
+    c = ControlParams(scheme="pp")
+    s = SlaveCore(c, Plant(PlantParams()), 1e-3)
+    x0 = s.state[0]
+    target = x0 + 0.02
+    for k in range(3000):  # 3 s at 1 kHz, the master still at the target
+        s.on_master_state(MasterState(k, k * 1e-3, target, 0.0), k * 1e-3)
+        s.tick(k * 1e-3)
+    assert s.state[0] == pytest.approx(target, abs=1e-5)
+
+
+def test_pp_felt_force_is_the_coupling_stiffness():
+    c = ControlParams(scheme="pp")
+    m = MasterCore(c, MasterParams(), _Hold(0.3520, 0.0), 1e-3)
+    m.on_slave_state(SlaveState(0, 0.0, 0.3500, 0.0), 0.0)
+    m.tick(1e-3)
+    assert m.fm_N == pytest.approx(c.H * c.pp.Kp_N_per_m * 0.002)  # 0.8 N for 2 mm
+
+
+# --- the loss handlings, one tick at a time ---
+
+def _slave(loss: str, **kw) -> SlaveCore:
+    return SlaveCore(ControlParams(loss_handling=loss, **kw), Plant(PlantParams()), 1e-3)
+
+
+def _seen_after(s: SlaveCore, samples: list[tuple[int, float]], ticks: int) -> list[float]:
+    """Feed (seq, x_m) at ticks seq, then tick on with nothing more: x_m as the law saw it."""
+    out = []
+    k = 0
+    for seq, x in samples:
+        s.on_master_state(MasterState(seq, seq * 1e-3, x, 0.0), seq * 1e-3)
+        s.tick(k * 1e-3)
+        k += 1
+    for _ in range(ticks):
+        s.tick(k * 1e-3)
+        out.append(float(s.cf[sc.Y_SEEN]))
+        k += 1
+    return out
+
+
+def test_hold_keeps_the_last_sample():
+    assert _seen_after(_slave("hold"), [(0, 0.30), (1, 0.31)], 3) == [0.31] * 3
+
+
+def test_extrapolate_continues_the_line_then_holds_at_the_cap():
+    got = _seen_after(_slave("extrapolate", loss=ControlParams().loss.__class__(extrapolate_cap_ticks=2)),
+                      [(0, 0.30), (1, 0.31)], 4)
+    assert got == pytest.approx([0.32, 0.33, 0.33, 0.33])
+
+
+def test_zero_fill_zeroes_efforts_and_holds_positions():
+    s = SlaveCore(ControlParams(scheme="wave", loss_handling="zero"), Plant(PlantParams()), 1e-3)
+    s.on_master_state(MasterState(0, 0.0, 2.5, 0.31), 0.0)
+    s.tick(0.0)
+    s.tick(1e-3)  # nothing new: the wave is zero, the position held
+    assert s.cf[sc.Y_SEEN] == 0.0 and s.cf[sc.Y_SEEN + 1] == 0.31
+
+
+def test_kalman_predicts_a_ramp_through_a_gap():
+    """A constant-velocity predictor that has seen a ramp continues it; the steady state error on a
+    ramp is zero for this model."""
+    samples = [(k, 0.30 + 1e-4 * k) for k in range(200)]
+    got = _seen_after(_slave("kalman"), samples, 5)
+    assert got == pytest.approx([0.30 + 1e-4 * (199 + i) for i in range(1, 6)], abs=2e-7)
+
+
+# --- the registry and the settings ---
+
+def test_every_scheme_fits_the_wire_and_declares_its_loss_handlings():
+    for name, s in REGISTRY.items():
+        c = ControlParams(scheme=name)
+        for d in ("m2s", "s2m"):
+            assert 2 <= len(fields(c, d)) <= sc.NPAY
+        assert set(s.loss_handlings) <= set(sc.LOSS_HANDLINGS)
+        ci, cf = np.zeros(200, np.int64), np.zeros(400)
+        configure(ci, cf, c, "slave", 1e-3, 0.3)  # every parameter block fits
+
+
+@pytest.mark.parametrize("sets, key", [
+    (["control.scheme=pf", "control.loss_handling=passive"], "control.loss_handling"),
+    (["control.scheme=pf", "control.wave.b_Ns_per_m=10"], "control.wave.b_Ns_per_m"),
+    (["control.scheme=wave", "control.G_N_per_m=2"], "control.G_N_per_m"),
+    (["control.loss_handling=hold", "control.loss.extrapolate_cap_ticks=3"], "control.loss.extrapolate_cap_ticks"),
+])
+def test_a_setting_the_scheme_does_not_read_is_one_line(sets, key):
+    with pytest.raises(ConfigError) as e:
+        load_scenario("S3", sets)
+    assert str(e.value).startswith(key)
+
+
+class _Hold:
+    def __init__(self, x: float, v: float) -> None:
+        self.x, self.v = x, v
+
+    def intention(self, t_s: float) -> tuple[float, float]:
+        return self.x, self.v
