@@ -98,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
         print_summary(summary)
         _print_bridge(summary.get("bridge"))
         _print_external(summary.get("external"))
-    return 130 if summary.get("interrupted") else 0
+    return int(summary.get("exit_code") or 0)  # 128 + the signal's number when one stopped the run
 
 
 def _foxglove(args: argparse.Namespace, scn):

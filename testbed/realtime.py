@@ -168,6 +168,13 @@ class _Stop:
     def stopping(self) -> bool:
         return self.signal is not None or self.failure is not None
 
+    def exit_code(self) -> int:
+        """What ``teleop run`` exits with: 1 for a failure, else 128 + the signal's number when one
+        stopped the run (the shell's convention: 130 after SIGINT, 143 after SIGTERM), else 0."""
+        if self.failure is not None:
+            return 1
+        return 0 if self.signal is None else 128 + signal.Signals[self.signal].value
+
 
 def run_realtime(scenario: str | Scenario, overrides: list[str] | tuple[str, ...] = (), seed: int | None = None,
                  duration_s: float | None = None, out_dir: Path | None = None, quiet: bool = True,
@@ -313,7 +320,7 @@ def _write_summary(run_dir: Path, scn: Scenario, stop: _Stop, *, ready_s, cpus, 
         summary["external"] = {**external.info, **(external_records or {})}
     summary["interrupted"] = stop.signal is not None
     summary["reason"] = _end_reason(stop, t0_ns, t_launch)
-    summary["exit_code"] = 1 if stop.failure is not None else (130 if stop.signal is not None else 0)
+    summary["exit_code"] = stop.exit_code()
     summary["events"] = stop.events
     summary["killed_after_grace"] = killed
     summary["netem_restarts_at_s"] = restarts

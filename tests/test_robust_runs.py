@@ -1,6 +1,7 @@
 """Any role dying at any phase, and a stop at any phase (issue 13, items 2-7 and 9): the run stops
 everything, leaves summary.json with what was recorded and the reason in plain words, and exits
-0 (done), 1 (a runtime failure: one line naming the record and the log) or 130 (interrupted).
+0 (done), 1 (a runtime failure: one line naming the record and the log) or 128 + the signal's number
+(interrupted: 130 after SIGINT, 143 after SIGTERM).
 
 Integration tests on 127.0.0.1 with free ports. They assert on accounting and on the record, not on
 timing: a loaded host may make a phase slow, never make the record wrong."""
@@ -28,10 +29,10 @@ ROLES = ("master", "netem", "slave")
 
 
 
-def _teleop_run(run_dir: Path, port_overrides: list[str], *extra: str) -> subprocess.Popen:
+def _teleop_run(run_dir: Path, port_overrides: list[str], *extra: str, session: bool = False) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "teleop", "run", "S3", "--out", str(run_dir), "--quiet", *extra,
            *sum((["--set", o] for o in port_overrides), [])]
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=session)
 
 
 def _wait_for(cond, what: str, proc: subprocess.Popen | None = None, timeout_s: float = 60.0) -> None:
@@ -53,10 +54,10 @@ def test_sigterm_during_start_up_stops_everything_and_leaves_a_summary(tmp_path,
     _wait_for(lambda: all(pid_of(r, tmp_path) for r in ROLES), "children started", p)
     p.send_signal(signal.SIGTERM)
     out, err = p.communicate(timeout=60)
-    assert p.returncode == 130, err
+    assert p.returncode == 143, err  # 128 + 15, the shell's convention (issue 27, item 8: it was 130)
     assert _gone(tmp_path)
     s = json.loads((tmp_path / "summary.json").read_text())
-    assert s["interrupted"] and not s["complete"] and s["exit_code"] == 130
+    assert s["interrupted"] and not s["complete"] and s["exit_code"] == 143
     assert s["reason"].startswith("interrupted (SIGTERM) during start-up"), s["reason"]
     # every child saw the stop (SIGTERM in its setup, or STOP/EOF at its handshake): none was killed
     assert s["killed_after_grace"] == []
@@ -70,13 +71,76 @@ def test_sigterm_during_the_run_stops_everything_with_records_and_reason(tmp_pat
     _wait_for(lambda: m.exists() and m.stat().st_size > 32_000, "the run under way", p)
     p.send_signal(signal.SIGTERM)
     p.communicate(timeout=60)
-    assert p.returncode == 130
+    assert p.returncode == 143
     s = json.loads((tmp_path / "summary.json").read_text())
-    assert s["interrupted"] and s["records_complete"] and s["killed_after_grace"] == []
+    assert s["interrupted"] and s["records_complete"] and s["killed_after_grace"] == [] and s["exit_code"] == 143
     assert s["reason"].startswith("interrupted (SIGTERM) at t = "), s["reason"]
     for d in ("m2s", "s2m"):
         pk = s["packets"][d]
         assert pk["sent"] > 100 and pk["lost_in_channel"] + pk["received"] + pk["lost_outside_channel"] == pk["sent"]
+
+
+# What a role's log must never hold after a stop: a signal written to asyncio's closed wakeup socket
+# ("Exception ignored when trying to write to the signal wakeup fd ... Bad file descriptor"), a
+# KeyboardInterrupt's traceback.
+NOISE = ("Exception ignored", "Traceback", "Error:")
+
+
+# A bare node's whole life, with a SIGTERM at the worst instant of its end: inside loop.close(),
+# after asyncio closed its self-pipe and before it unset the wakeup fd (where the orchestrator's
+# SIGTERM to a child that said DONE used to land). Placed there by wrapping the loop's private
+# step: a real run meets that instant only by chance.
+_LATE_STOP = """
+import os, signal, sys
+from pathlib import Path
+from common.rt.node import Node, NodeRun
+from common.rt.params import RealtimeParams
+from common.traffic import TrafficParams
+node = Node(NodeRun("late-stop", 1, 0.05, TrafficParams(), RealtimeParams(start_delay_s=0.0, priority="normal"),
+                    Path(sys.argv[1])))
+close_pipe = node.loop._close_self_pipe
+def close_then_stop():
+    close_pipe()
+    os.kill(os.getpid(), signal.SIGTERM)
+node.loop._close_self_pipe = close_then_stop
+sys.exit(node.run())
+"""
+
+
+def test_a_stop_that_comes_while_a_node_closes_is_ignored_and_writes_nothing(tmp_path):
+    p = subprocess.run([sys.executable, "-c", _LATE_STOP, str(tmp_path)], capture_output=True, text=True,
+                       timeout=60)
+    assert not any(w in p.stderr for w in NOISE), p.stderr
+    assert p.returncode == 0, p.stderr  # not killed by it either: the run was over, its files written
+    assert json.loads((tmp_path / "node.json").read_text())["role"] == "node"
+    assert p.stdout.splitlines()[-1].startswith("DONE ")
+
+
+@pytest.mark.slow
+def test_ctrl_c_to_the_process_group_stops_the_run_cleanly_every_time(tmp_path, port_overrides):
+    """What a terminal's Ctrl-C does: SIGINT to every process of ``teleop run``, so each child gets it
+    and, on its heels, the orchestrator's SIGTERM, and then another from the orchestrator's stop
+    once it said DONE -- while it closed its asyncio loop, 4 runs in 5 (issue 27, item 8). Three
+    runs, stopped at different moments (just after start-up, early, under way): bounded, and the
+    old race shows in at least one of them ~99 times in 100."""
+    for i, after_B in enumerate((0, 8_000, 32_000)):
+        run_dir = tmp_path / f"run{i}"
+        run_dir.mkdir()
+        # a session of its own: a process group like a terminal's foreground job, the test's apart
+        p = _teleop_run(run_dir, port_overrides, "--duration", "30", session=True)
+        m = block_path(run_dir / "master.csv")
+        _wait_for(lambda m=m, b=after_B: m.exists() and m.stat().st_size > b, f"run {i}: the trace past {after_B} B", p)
+        os.killpg(p.pid, signal.SIGINT)
+        _, err = p.communicate(timeout=60)
+        assert p.returncode == 130, err
+        assert _gone(run_dir)
+        s = json.loads((run_dir / "summary.json").read_text())
+        assert s["interrupted"] and s["exit_code"] == 130 and s["killed_after_grace"] == []
+        assert s["reason"].startswith("interrupted (SIGINT)"), s["reason"]
+        for role in ROLES:
+            log = (run_dir / f"{role}.log").read_text()
+            assert not any(w in log for w in NOISE), f"run {i}, {role}.log:\n{log}"
+        assert not any(w in err for w in NOISE), err
 
 
 def _kill(pid: int) -> None:

@@ -22,6 +22,7 @@ import gc
 import json
 import os
 import signal
+import socket
 import sys
 import threading
 import time
@@ -97,6 +98,7 @@ class Node:
         self._wall0 = 0.0
         self._recorders: list[BlockRecorder] = []  # this process's traces, made CSV when it ends
         self._rss: tuple[float, int | None] = (-float("inf"), None)  # (when read, resident kB): _report
+        self._wakeup: tuple[socket.socket, socket.socket] | None = None  # _catch_stops: (read end, write end)
 
     # --- for subclasses -------------------------------------------------------------------------
     def recorder(self, name: str, columns: tuple[str, ...],
@@ -167,13 +169,54 @@ class Node:
         except _StoppedBeforeStart:
             return 0  # nothing ran, nothing to write: the orchestrator's summary says why
         finally:
+            self._ignore_stops()
             self.loop.close()
+
+    def _catch_stops(self) -> None:
+        """From here on SIGINT/SIGTERM stop the run (its files written): the signal's number reaches
+        the shell's loop as a byte on a socket (``signal.set_wakeup_fd``) that the loop waits on.
+
+        What ``loop.add_signal_handler`` does, but with the socket ours, so that ``_ignore_stops``
+        can take it down in the one safe order: asyncio's ``loop.close()`` closes its socket first
+        and unsets the wakeup fd after, and a signal in between (the orchestrator's SIGTERM to a
+        child that said DONE, right behind the terminal's SIGINT to the whole group) made Python
+        write to a closed socket: "Exception ignored when trying to write to the signal wakeup fd
+        ... Bad file descriptor" (or Broken pipe) in the role's log, in 4 runs in 5."""
+        r, w = socket.socketpair()
+        r.setblocking(False)
+        w.setblocking(False)  # a signal handler must never block on a full socket
+        self._wakeup = (r, w)
+
+        def woken() -> None:
+            with contextlib.suppress(BlockingIOError, InterruptedError):
+                if any(n in _STOP_SIGNUMS for n in r.recv(64)):
+                    self.stop()
+
+        self.loop.add_reader(r.fileno(), woken)
+        # The fd before the handlers: a signal in between still finds the start-up handler (it ends
+        # the process at once, as in start-up) instead of being lost.
+        signal.set_wakeup_fd(w.fileno(), warn_on_full_buffer=False)
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, _noted)
+
+    def _ignore_stops(self) -> None:
+        """The process is ending (its files written and DONE said, or stopped in start-up): a stop
+        that still comes has nothing left to stop. Ignored in the kernel first (no handler runs,
+        so nothing writes to the wakeup socket), the wakeup fd unset next, the socket closed last."""
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, signal.SIG_IGN)
+        signal.set_wakeup_fd(-1)
+        if self._wakeup is not None:
+            self.loop.remove_reader(self._wakeup[0].fileno())
+            for sk in self._wakeup:
+                sk.close()
+            self._wakeup = None
 
     async def _main(self) -> int:
         # Until the handshake a stop ends the process at once: setup is synchronous (numba's cache
         # load takes a second or more), so a flag set by the loop's handler would only be seen
         # after it, and then the process would wait for a START that never comes.
-        for sig in (signal.SIGINT, signal.SIGTERM):
+        for sig in STOP_SIGNALS:
             signal.signal(sig, _raise_stopped)
         check_priority(self.rt.priority)
         await self.setup()
@@ -182,8 +225,7 @@ class Node:
         gc.collect()
         gc.freeze()
         drops0 = udp_socket_drops(self.ports)
-        for sig in (signal.SIGINT, signal.SIGTERM):  # from here on a stop lets the files be written
-            self.loop.add_signal_handler(sig, self.stop)
+        self._catch_stops()  # from here on a stop lets the files be written
         epoch = await self._handshake()
         if epoch is None:  # stopped before START (a signal, STOP, or the orchestrator gone)
             self._say("DONE", {"role": self.role, "started": False})
@@ -286,12 +328,24 @@ class Node:
         sys.stdout.flush()
 
 
-class _StoppedBeforeStart(BaseException):
-    """A stop during start-up (BaseException: no ``except Exception`` in a setup may swallow it)."""
+class _StoppedBeforeStart(SystemExit):
+    """A stop during start-up. A SystemExit: no ``except Exception`` in a setup may swallow it, and
+    neither may asyncio, which lets only SystemExit and KeyboardInterrupt out of the callbacks it
+    runs -- raised as a plain BaseException while the shell's loop was between two steps of the
+    start-up (a Ctrl-C to the process group often lands there), it was logged and dropped with the
+    task it stopped, and the process waited for ever until the orchestrator's SIGKILL."""
 
 
 def _raise_stopped(signum: int, frame: Any) -> None:
     raise _StoppedBeforeStart(signal.Signals(signum).name)
+
+
+def _noted(signum: int, frame: Any) -> None:
+    """Nothing: the wakeup byte carries the signal to the shell's loop (Node._catch_stops)."""
+
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+_STOP_SIGNUMS = frozenset(int(s) for s in STOP_SIGNALS)
 
 
 def rss_kB() -> int | None:
