@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.chain_floor import chain_floor
+from bench.chain_floor import LATE_RATIO_MAX, LATE_RUN_S, LATE_RUNS, LATE_SLACK, chain_floor, late_share_criterion
 from bench.loopback import blocking_rtt_us, start_echo, stop_echo
 from bench.report import Row
 
@@ -69,6 +69,30 @@ def chain_rate(f: dict, duration_s: float) -> float:
     return min(duration_s / f["wall_s"], 1.0) if f.get("wall_s") else 0.0
 
 
+def late_share(summary: dict, rate_hz: float, duration_s: float) -> float:
+    """A testbed run's share of ticks a period late, on its worse side (as the bare chain's)."""
+    t = summary["timing"]
+    return max(t[r]["late_ticks"] for r in ("master", "slave")) / (rate_hz * duration_s)
+
+
+def late_tick_row(wait: bool, runs: int = LATE_RUNS, run_s: float = LATE_RUN_S) -> Row:
+    """The 5 kHz late-tick target: ``runs`` short runs of the bare chain and of the testbed,
+    alternated, judged by bench.chain_floor.late_share_criterion (the testbed's median at most
+    LATE_RATIO_MAX times the chain's, plus LATE_SLACK): relative to the host, which sets as much
+    of the figure as the testbed does."""
+    extra = () if wait else ("realtime.wait_budget_ms=0",)
+    floor, bed = [], []
+    for _ in range(runs):
+        floor.append(chain_floor(5000.0, run_s, wait=wait)["late_share"])
+        bed.append(late_share(testbed(5000.0, run_s, extra=extra), 5000.0, run_s))
+    c = late_share_criterion(bed, floor)
+    tag = "5 kHz" + ("" if wait else ", no fate waits")
+    spread = f"{min(bed) * 100:.2f}-{max(bed) * 100:.2f} %, the chain {min(floor) * 100:.2f}-{max(floor) * 100:.2f} %"
+    return Row(f"{tag}: ticks a period late (worse side), median of {runs} x {run_s:g} s ({spread})",
+               c["testbed"] * 100, "%", "the bare chain, same runs", c["floor"] * 100,
+               target=f"<= {LATE_RATIO_MAX:g}x + {LATE_SLACK * 100:g} %", ok=c["ok"])
+
+
 def testbed(rate_hz: float, duration_s: float, delay_s: float = 0.0, extra: tuple[str, ...] = ()) -> dict:
     from testbed.realtime import run_realtime
 
@@ -99,7 +123,8 @@ def rows(duration_s: float = 30.0) -> list[Row]:
         out.append(Row(f"{tag}: achieved send rate", floor_rate[wait], "%", "target rate", 100.0))
     # The budget of a hot path here: the same chain with work put back in (CPU burnt before each
     # send, per tick and per relayed datagram). The testbed's hot path adds ~20 us per tick and
-    # ~22 us per datagram (docs/realtime.md); where these rows stay under 1 %, a cheaper one would.
+    # ~22 us per datagram (docs/realtime.md); where these rows stay near the bare chain's own, a cheaper
+    # one would meet the late-tick target (late_tick_row).
     for work_us in WORK_US:
         f = chain_floor(5000.0, floor_s, wait=True, work_us=(work_us, work_us))
         out.append(Row(f"5 kHz, the bare chain + {work_us:g} us per tick and per datagram: ticks a period late",
@@ -133,11 +158,13 @@ def rows(duration_s: float = 30.0) -> list[Row]:
         err = t["master"]["send_error_us"]
         period_us = 1e6 / rate
         out.append(Row(f"{tag}: master send lateness p99", err["p99"], "us", "one period", period_us))
-        late = max(t[r]["late_ticks"] for r in ("master", "slave")) / (rate * duration_s) * 100
+        late = late_share(s, rate, duration_s) * 100
         if rate == 5000.0:  # against the floor: what is the testbed's, and what is the host's
             f = floor[not extra]
-            out.append(Row(f"{tag}: ticks a period late or more (worse side)", late, "%", "the bare chain",
-                           f["late_share"] * 100, target="< 1"))
+            out.append(Row(f"{tag}: ticks a period late or more (worse side), this run", late, "%", "the bare chain",
+                           f["late_share"] * 100))
+            # the target, over several short runs of each (one stall in one long run decided it)
+            out.append(late_tick_row(wait=not extra))
         else:
             out.append(Row(f"{tag}: ticks a period late or more (worse side)", late, "%", "none", 0.0))
         out.append(Row(f"{tag}: ready after launch", s["ready_s"], "s", "2 s target", 2.0, target="<= 2"))

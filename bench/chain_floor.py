@@ -16,6 +16,11 @@ slave, per datagram the relay forwards). What it stays on time with is the budge
 on this host (the testbed's adds ~20 us per tick and ~22 us per datagram: docs/realtime.md).
 
 The relay is the zero-delay channel (`ideal`), which is what the 5 kHz rows of the bench run.
+
+``late_share_criterion`` is the bench's 5 kHz late-tick target, relative to this chain: how often
+a tick is a period late is the host's as much as the testbed's (on one quiet 2-vCPU VM the bare
+chain was 1.0-1.5 % late and the testbed 0.8-1.7 %, where this one's benches had the chain at
+0.2-0.65 %), so an absolute "< 1 %" judged the host.
 """
 
 from __future__ import annotations
@@ -26,6 +31,8 @@ import select
 import socket
 import struct
 import time
+from collections.abc import Sequence
+from statistics import median
 from typing import Any
 
 from common.rt.loop import open_udp, quiet_tick_epoch_ns, sched_policy, set_timer_slack_ns
@@ -165,3 +172,30 @@ def chain_floor(rate_hz: float, duration_s: float, wait: bool = True,
     out["late_share"] = max(out[r]["late_ticks"] for r in ("master", "slave")) / n
     out["cpu_cores"] = sum(out[r]["cpu_s"] for r in ("master", "slave", "netem")) / span
     return out
+
+
+# The 5 kHz late-tick target (bench/bench_realtime.py, docs/realtime.md "Timing targets"): over
+# LATE_RUNS short runs, each of the bare chain and of the testbed, alternated so that the host's
+# minute weighs on both alike, the testbed's median share of ticks a period late is at most
+# LATE_RATIO_MAX times the bare chain's median, plus LATE_SLACK.
+LATE_RUNS = 5
+LATE_RUN_S = 4.0
+LATE_RATIO_MAX = 1.5  # the testbed then costs at most half as much again as the design does here
+# A share of the ticks below which two small counts' ratio is noise: one 4 ms host stall in a 4 s
+# run at 5 kHz makes 20 ticks (0.1 %) late, in whichever of the two it falls; without it a floor of
+# 0 % (a quiet host) would ask the testbed for no late tick at all.
+LATE_SLACK = 0.001
+
+
+def late_share_criterion(testbed: Sequence[float], floor: Sequence[float], max_ratio: float = LATE_RATIO_MAX,
+                         slack: float = LATE_SLACK) -> dict[str, Any]:
+    """The testbed's shares of ticks a period late (fractions, one per run) against the bare
+    chain's from the same session: the median of each (one stall in one run moves neither), their
+    ratio (None where the chain had none late), the bound ``max_ratio * floor + slack`` on the
+    testbed's median, and whether it holds (``ok``)."""
+    if not testbed or not floor:
+        raise ValueError("late_share_criterion: needs at least one run of each")
+    t, f = median(testbed), median(floor)
+    bound = max_ratio * f + slack
+    return {"testbed": t, "floor": f, "ratio": t / f if f > 0 else None, "bound": bound, "ok": t <= bound,
+            "runs": (len(testbed), len(floor))}
