@@ -138,3 +138,49 @@ def test_python_m_netem_ns2_points_to_the_teleop_command(capsys):
 
     assert main(["cases"]) == 2
     assert "teleop ns2" in capsys.readouterr().err
+
+
+def _seeds(mean_ms: float, sd_ms: float, n: int, shift: int = 0) -> np.ndarray:
+    """``n`` made-up per-seed medians with exactly this mean and sample standard deviation."""
+    z = np.roll(np.linspace(-1.0, 1.0, n), shift) ** 3 + np.linspace(-0.5, 0.5, n)
+    z = (z - z.mean()) / z.std(ddof=1)
+    return mean_ms + sd_ms * z
+
+
+def test_the_delay_rule_allows_ns2s_own_spread_near_saturation_and_no_real_offset():
+    """Issue 27, item 17. Two-way 1 kHz near the medium's capacity, 10 seeds each: NS2 25.85 +- 1.60
+    ms, dcf 26.78 +- 0.96 ms (+3.6 %): NS2's seeds alone move the mean by more than that."""
+    ns2, dcf = _seeds(25.85, 1.60, 10), _seeds(26.78, 0.96, 10, shift=3)
+    v = compare.delay_criterion(ns2, dcf)
+    assert v["ns2_p50_ms"] == pytest.approx(25.85) and v["d_p50_ms"] == pytest.approx(0.93)
+    assert v["p50_se_ms"] == pytest.approx(1.60 * np.sqrt(2 / 10))
+    assert v["p50_bound_ms"] == pytest.approx(3 * 1.60 * np.sqrt(0.2)) and v["ok"]  # 2.15 ms, 8.3 %
+    # a real 15 % offset with a tight spread fails...
+    tight = compare.delay_criterion(_seeds(26.0, 0.2, 5), _seeds(29.9, 0.2, 5, shift=1))
+    assert tight["p50_bound_ms"] == pytest.approx(0.05 * 26.0) and not tight["ok"]
+    # ...and so does one behind the saturated spread, which ten seeds' range (the old spread term,
+    # 19 % of the delay here) let through
+    assert np.ptp(ns2) > 0.15 * 25.85
+    assert not compare.delay_criterion(ns2, _seeds(25.85 * 1.15, 0.96, 10, shift=3))["ok"]
+    # NaN (a seed with no delivery) is left out; without spread the 5 % floor judges alone
+    v = compare.delay_criterion([10.0, np.nan, 10.0], [10.4, 10.4])
+    assert v["ns2_p50_ms"] == 10.0 and v["p50_se_ms"] == 0.0 and v["p50_bound_ms"] == pytest.approx(0.5) and v["ok"]
+
+
+def test_a_case_near_saturation_runs_more_seeds_on_both_sides():
+    near = next(c for c in compare.CASES if c.name == "paper-2w-1k-25m")  # needs ~139 % of the medium
+    light = next(c for c in compare.CASES if c.name == "paper-2w-250-40m-s8")  # ~56 %, no queue drops
+    seen: list[int] = []
+
+    def ns2(setup):  # a stand-in for NS2: the command's own result for the seed
+        seen.append(setup.seed)
+        return 0.0, compare.run_command(near if setup.label == near.name else light, CMD, setup.seed, 0.2).dirs
+
+    rows = compare.run_case(near, CMD, [1, 2, 3], 0.2, ns2)
+    assert seen == list(range(1, compare.SATURATED_SEEDS + 1)) == list(range(1, 11))
+    assert rows[0].verdict()["seeds"] == (10, 10)
+    seen.clear()
+    assert compare.run_case(light, CMD, [1, 2, 3], 0.2, ns2)[0].verdict()["seeds"] == (3, 3) and seen == [1, 2, 3]
+    # a queue that filled makes a case near saturation whatever the load estimate said
+    full = compare.Side([{"m2s": compare.DirResult(100, 90, 4, 6, np.zeros(0))}])
+    assert not compare.near_saturation(light, CMD, 0.2) and compare.near_saturation(light, CMD, 0.2, full)

@@ -77,14 +77,16 @@ def _run(cases: list[cmp.Case], args: argparse.Namespace) -> tuple[int, int, str
         for r in rows:
             v = r.verdict()
             print(f"{case.name:28s} {r.direction}: NS2 {v['ns2_loss']:6.2f} %  dcf {v['dcf_loss']:6.2f} %  "
-                  f"p50 {v['ns2_p50_ms']:.4g} / {v['dcf_p50_ms']:.4g} ms  "
+                  f"p50 {v['ns2_p50_ms']:.4g} / {v['dcf_p50_ms']:.4g} ms  {v['seeds'][0]} seeds  "
                   f"{'ok' if r.ok else 'DIFFERS'}", flush=True)
     all_rows = [r for _, rows in results for r in rows]
     table = cmp.markdown_table(all_rows)
     speed = cmp.speed_table(results)
     n_ok = sum(1 for r in all_rows if r.ok)
-    summary = (f"{n_ok} of {len(all_rows)} rows agree; {len(seeds)} seeds per side, {args.duration:g} s of "
-               f"traffic per run; total {time.perf_counter() - t0:.0f} s.")
+    more = sum(1 for _, rows in results if len(rows[0].ns2.runs) > len(seeds))
+    summary = (f"{n_ok} of {len(all_rows)} rows agree; {len(seeds)} seeds per side"
+               f"{f', {cmp.SATURATED_SEEDS} in the {more} near saturation' if more else ''}, "
+               f"{args.duration:g} s of traffic per run; total {time.perf_counter() - t0:.0f} s.")
     print()
     print(table)
     print()
@@ -134,7 +136,8 @@ def cmd_store(args: argparse.Namespace) -> int:
         return 2
     seeds = list(range(1, args.seeds + 1))
     cmp.warm_up(args.command)
-    results = [(c, cmp.run_case(c, args.command, seeds, args.duration, cmp.ns2_runner))
+    # the seeds asked, near saturation too: the tests replay the stored NS2 side on these seeds
+    results = [(c, cmp.run_case(c, args.command, seeds, args.duration, cmp.ns2_runner, saturated_seeds=0))
                for c in _cases(list(cmp.STORED), False)]
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

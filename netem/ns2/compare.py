@@ -12,7 +12,11 @@ command: ``--seed N``) and the two are compared on the mean over seeds of, per d
 
 - delivered loss ``1 - received / sent`` -- agreement when the means differ by at most
   ``max(2 pp, NS2's own range over its seeds)``;
-- median one-way delay (application to application) -- within ``max(5 %, NS2's range)``.
+- median one-way delay (application to application) -- within ``max(5 %, 3 standard errors of
+  the difference of the two means)``, the standard error from NS2's own spread over its seeds
+  (`delay_criterion`). Near saturation, where queueing sets the delay and NS2's median moves by
+  +-6 % from one seed to the next, a case runs at least SATURATED_SEEDS seeds per side
+  (`near_saturation`, `run_case`).
 
 The split of the losses (interface queue vs MAC retry limit) is shown but not judged: NS2 logs retry
 drops only with its MAC trace on, so its "mac" column is "sent - received - queue drops".
@@ -36,6 +40,17 @@ from netem.ns2.script import Ns2Setup
 
 LOSS_TOL_PP = 2.0
 DELAY_TOL = 0.05
+# The delay's spread term: this many standard errors of the difference between the two sides' mean
+# medians, from NS2's seed-to-seed spread (the reference's own noise; a model noisier than NS2 does
+# not widen its own bound). It was max(5 %, NS2's range over its seeds): a range of three seeds
+# is an erratic measure of the spread, and of ten a lax one for a difference of means (at +-6 %
+# a seed, ten seeds' range is ~19 %, wide enough to pass a real 15 % offset).
+DELAY_Z = 3.0
+# Near saturation (queueing sets the delay): at least this many seeds per side. On a two-way 1 kHz
+# case near the medium's capacity NS2's median delay spread over 10 seeds as 25.85 +- 1.60 ms
+# (dcf 26.78 +- 0.96, loss 21.7 and 21.9 %): three seeds could not tell that from an offset.
+SATURATED_SEEDS = 10
+NEAR_SATURATION = 0.8  # of the medium, shared by the sending directions (netem.channel_sim.medium_load)
 MIN_DELIVERED = 20  # fewer deliveries (over all seeds) on either side: no median delay to compare
 
 # Table VI's S5 radio (n = 3.0, Pt = 30 mW, Pmin = CS = -70 dBm) puts ~0 % to ~100 % frame loss
@@ -229,6 +244,24 @@ class Side:
         return lost / sent if sent else math.nan
 
 
+def delay_criterion(ns2_p50s_ms: Sequence[float], dcf_p50s_ms: Sequence[float]) -> dict[str, Any]:
+    """The median-delay rule on the two sides' per-seed medians (ms; NaN: a seed with no delivery,
+    left out): the mean of each, their difference, and the bound ``max(DELAY_TOL * NS2's mean,
+    DELAY_Z * se)``, ``se = s * sqrt(1 / n_ns2 + 1 / n_dcf)`` with ``s`` NS2's sample standard
+    deviation over its seeds -- what the difference of two means of ``n`` seeds each moves by
+    when the model draws from NS2's distribution."""
+    pn = np.asarray(ns2_p50s_ms, dtype=float)
+    pd = np.asarray(dcf_p50s_ms, dtype=float)
+    pn, pd = pn[np.isfinite(pn)], pd[np.isfinite(pd)]
+    p50_n = float(pn.mean()) if len(pn) else math.nan
+    p50_d = float(pd.mean()) if len(pd) else math.nan
+    se = float(pn.std(ddof=1)) * math.sqrt(1 / len(pn) + 1 / len(pd)) if len(pn) > 1 and len(pd) else 0.0
+    bound = max(DELAY_TOL * p50_n, DELAY_Z * se) if math.isfinite(p50_n) else math.nan
+    dd = p50_d - p50_n
+    return {"ns2_p50_ms": p50_n, "dcf_p50_ms": p50_d, "d_p50_ms": dd, "p50_se_ms": se, "p50_bound_ms": bound,
+            "ok": bool(abs(dd) <= bound + 1e-12)}
+
+
 @dataclass
 class Row:
     case: Case
@@ -239,17 +272,13 @@ class Row:
     def verdict(self) -> dict[str, Any]:
         d = self.direction
         ln, ld = self.ns2.losses(d) * 100, self.dcf.losses(d) * 100
-        pn, pd = self.ns2.p50s_ms(d), self.dcf.p50s_ms(d)
         loss_bound = max(LOSS_TOL_PP, float(np.ptp(ln)) if len(ln) > 1 else 0.0)
         dl = float(ld.mean() - ln.mean())
-        p50_n = float(np.nanmean(pn)) if np.isfinite(pn).any() else math.nan
-        p50_d = float(np.nanmean(pd)) if np.isfinite(pd).any() else math.nan
-        p_rng = float(np.nanmax(pn) - np.nanmin(pn)) if np.isfinite(pn).sum() > 1 else 0.0
-        delay_bound = max(DELAY_TOL * p50_n, p_rng) if math.isfinite(p50_n) else math.nan
-        dd = p50_d - p50_n
+        delay = delay_criterion(self.ns2.p50s_ms(d), self.dcf.p50s_ms(d))
+        p50_n, p50_d, dd, delay_bound = (delay[k] for k in ("ns2_p50_ms", "dcf_p50_ms", "d_p50_ms", "p50_bound_ms"))
         loss_ok = abs(dl) <= loss_bound + 1e-9
         delay_na = min(self.ns2.delivered(d), self.dcf.delivered(d)) < MIN_DELIVERED
-        delay_ok = delay_na or abs(dd) <= delay_bound + 1e-12
+        delay_ok = delay_na or delay["ok"]
         return {
             "ns2_loss": float(ln.mean()), "ns2_loss_min": float(ln.min()), "ns2_loss_max": float(ln.max()),
             "dcf_loss": float(ld.mean()), "dcf_loss_min": float(ld.min()), "dcf_loss_max": float(ld.max()),
@@ -260,7 +289,7 @@ class Row:
             "dcf_queue": self.dcf.share(self.direction, "queue_drops") * 100,
             "dcf_mac": self.dcf.share(self.direction, "mac_drops") * 100,
             "ns2_p50_ms": p50_n, "dcf_p50_ms": p50_d, "d_p50_ms": dd, "p50_bound_ms": delay_bound,
-            "delay_ok": bool(delay_ok), "delay_na": bool(delay_na),
+            "delay_ok": bool(delay_ok), "delay_na": bool(delay_na), "seeds": (len(self.ns2.runs), len(self.dcf.runs)),
         }
 
     @property
@@ -269,13 +298,29 @@ class Row:
         return v["loss_ok"] and v["delay_ok"]
 
 
+def near_saturation(c: Case, cmd: Command, duration_s: float, *sides: Side) -> bool:
+    """Whether queueing sets the case's delay: the traffic needs NEAR_SATURATION of the medium or
+    more (an estimate that ignores collisions), or either side's runs so far dropped a packet at
+    the interface queue (the queue filled: whatever the estimate said)."""
+    from netem.channel_sim import medium_load
+
+    scn = c.scenario(cmd, 1, duration_s)
+    directions = 2 if scn.traffic.directions == "both" else 1
+    if medium_load(scn.channel, scn.traffic.rate_hz, directions)["shared"] >= NEAR_SATURATION:
+        return True
+    return any(r.queue_drops > 0 for side in sides for run in side.runs for r in run.values())
+
+
 def run_case(c: Case, cmd: Command, seeds: Sequence[int], duration_s: float,
              ns2: Callable[[Ns2Setup], tuple[float, dict[str, DirResult]]] | None,
-             stored: Side | None = None) -> list[Row]:
-    """NS2 side from ``ns2`` (a runner) or from ``stored``; the command's side always run here."""
+             stored: Side | None = None, saturated_seeds: int = SATURATED_SEEDS) -> list[Row]:
+    """NS2 side from ``ns2`` (a runner) or from ``stored``; the command's side always run here.
+    A case near saturation (`near_saturation`) that ``seeds`` leave short of ``saturated_seeds``
+    runs the next seeds too, on both sides (not with a stored NS2 side: it has the seeds it has)."""
     ns_side = stored if stored is not None else Side()
     dcf_side = Side()
-    for seed in seeds:
+
+    def one(seed: int) -> None:
         if stored is None:
             assert ns2 is not None
             wall, dirs = ns2(c.setup(cmd, seed, duration_s))
@@ -284,6 +329,13 @@ def run_case(c: Case, cmd: Command, seeds: Sequence[int], duration_s: float,
         r = run_command(c, cmd, seed, duration_s)
         dcf_side.runs.append(r.dirs)
         dcf_side.wall_s.append(r.run_s)
+
+    for seed in seeds:
+        one(seed)
+    short = saturated_seeds - len(seeds)
+    if stored is None and seeds and short > 0 and near_saturation(c, cmd, duration_s, ns_side, dcf_side):
+        for seed in range(max(seeds) + 1, max(seeds) + 1 + short):
+            one(seed)
     return [Row(c, d, ns_side, dcf_side) for d in dcf_side.runs[0]]
 
 
@@ -303,8 +355,8 @@ def ns2_runner(setup: Ns2Setup) -> tuple[float, dict[str, DirResult]]:
 
 def markdown_table(rows: list[Row]) -> str:
     head = ("| case | dir | NS2 loss % (min-max) | dcf loss % (min-max) | diff pp (bound) | "
-            "NS2 queue/mac/arp % | dcf queue/mac % | NS2 p50 ms | dcf p50 ms | diff % (bound) | ok |")
-    sep = "|" + "---|" * 11
+            "NS2 queue/mac/arp % | dcf queue/mac % | NS2 p50 ms | dcf p50 ms | diff % (bound) | seeds | ok |")
+    sep = "|" + "---|" * 12
     out = [head, sep]
     for r in rows:
         v = r.verdict()
@@ -320,7 +372,8 @@ def markdown_table(rows: list[Row]) -> str:
             f"| {v['dcf_loss']:.2f} ({v['dcf_loss_min']:.1f}-{v['dcf_loss_max']:.1f}) "
             f"| {v['d_loss_pp']:+.2f} ({v['loss_bound_pp']:.1f}) "
             f"| {v['ns2_queue']:.1f} / {v['ns2_mac']:.1f}{arp} | {v['dcf_queue']:.1f} / {v['dcf_mac']:.1f} "
-            f"| {v['ns2_p50_ms']:.4g} | {v['dcf_p50_ms']:.4g} | {p50_rel:+.2f} ({bound_rel:.1f}) | {ok} |"
+            f"| {v['ns2_p50_ms']:.4g} | {v['dcf_p50_ms']:.4g} | {p50_rel:+.2f} ({bound_rel:.1f}) "
+            f"| {v['seeds'][0]} | {ok} |"
         )
     return "\n".join(out)
 
