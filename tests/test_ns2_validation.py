@@ -5,7 +5,8 @@ tests/data/ns2/small.json was written by ``teleop ns2 store`` (NS2 2.35, Debian 
 ns2 2.35+dfsg): three cases, each a list of ``teleop channel`` options, three seeds each, 3 s of
 traffic. The dcf side is the command's own function. The agreement rule is the validation's
 (netem/ns2/compare.py): mean delivered loss within max(2 pp, NS2's range over its seeds), median
-delay within max(5 %, NS2's range). The full table is docs/ns2-validation.md.
+delay within max(5 %, 3 standard errors of the difference of the means from NS2's seed spread),
+near saturation over 10 seeds per side. The full table is docs/ns2-validation.md.
 """
 
 from __future__ import annotations
