@@ -244,7 +244,8 @@ class Side:
         return lost / sent if sent else math.nan
 
 
-def delay_criterion(ns2_p50s_ms: Sequence[float], dcf_p50s_ms: Sequence[float]) -> dict[str, Any]:
+def delay_criterion(ns2_p50s_ms: Sequence[float] | np.ndarray,
+                    dcf_p50s_ms: Sequence[float] | np.ndarray) -> dict[str, Any]:
     """The median-delay rule on the two sides' per-seed medians (ms; NaN: a seed with no delivery,
     left out): the mean of each, their difference, and the bound ``max(DELAY_TOL * NS2's mean,
     DELAY_Z * se)``, ``se = s * sqrt(1 / n_ns2 + 1 / n_dcf)`` with ``s`` NS2's sample standard
