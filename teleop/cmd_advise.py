@@ -27,11 +27,11 @@ def run(args: argparse.Namespace) -> int:
     from analysis.advise import advise, describe, sanity_warnings
     from analysis.charts import models_for, radio_dict
     from common.errors import TeleopError
-    from testbed.scenario import load_scenario
+    from testbed.scenario import load_radio
 
     if args.distance is None and args.pt_mw is None:
         raise TeleopError("give --distance M, --pt-mw P, or both")
-    scn = load_scenario(args.scenario, [*args.overrides, *([f"channel.radio.n={args.n!r}"] if args.n else [])])
+    scn = load_radio(args.scenario, [*args.overrides, *([f"channel.radio.n={args.n!r}"] if args.n else [])])
     radio = scn.channel.radio  # what is reported is what is computed with, --n included
     fm, fu, label = f_from_args(args)
     results = [advise(radio, radio.n, fm, fu, m, args.distance, args.pt_mw)

@@ -17,7 +17,8 @@ def add_radio_args(p: argparse.ArgumentParser, default: str = "table-vi") -> Non
     p.add_argument("scenario", nargs="?", default=default,
                    help=f"scenario whose radio (gains, carrier, L, d0, sigma, Pmin) the charts use (default {default})")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a setting, e.g. --set channel.radio.sigma_dB=6 (repeatable)")
+                   help="override a radio or MAC setting (channel.radio.*, channel.mac.*: all that is read), "
+                        "e.g. --set channel.radio.sigma_dB=6 (repeatable)")
 
 
 def add_f_args(p: argparse.ArgumentParser) -> None:
@@ -91,9 +92,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from analysis.chart_figures import radio_line, write_charts
-    from testbed.scenario import load_scenario
+    from testbed.scenario import load_radio
 
-    scn = load_scenario(args.scenario, args.overrides)
+    scn = load_radio(args.scenario, args.overrides)
     fm, fu, label = f_from_args(args)
     rep = write_charts(scn, fm, fu, label, float_list(args.ns, "--n", hi=N_MAX),
                        float_list(args.pts, "--pt-mw", *PT_RANGE_MW),

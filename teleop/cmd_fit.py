@@ -15,7 +15,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--base", default="table-vi", metavar="SCENARIO",
                    help="scenario whose radio supplies Pt, gains, carrier, d0, Pmin (default table-vi)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a setting of the base scenario (repeatable)")
+                   help="override a radio or MAC setting of the base (channel.radio.*, channel.mac.*; repeatable)")
     p.add_argument("--d0", type=positive_float, default=None, metavar="M", help="reference distance (base's d0_m)")
     p.add_argument("--pmin-dbm", type=float, default=None, metavar="DBM",
                    help="loss fit: the receive threshold (default: the base's pmin_dBm)")
@@ -38,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     from analysis.fit import channel_yaml, fit_loss, fit_power, plot_fit, read_measurements
     from common.errors import ConfigError
     from netem.propagation import mean_rx_dbm
-    from testbed.scenario import load_scenario
+    from testbed.scenario import load_radio
 
     if not 0.5 <= args.confidence < 1.0:
         raise ConfigError("--confidence", args.confidence, "expected a level in [0.5, 1)")
@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     # --d0 is the base radio's d0_m: it gets that setting's bounds (Friis at d0 needs a real one)
     d0_set = [] if args.d0 is None else [f"channel.radio.d0_m={args.d0!r}"]
     try:
-        base = load_scenario(args.base, [*args.overrides, *d0_set])
+        base = load_radio(args.base, [*args.overrides, *d0_set])
     except ConfigError as e:
         if d0_set and e.path == "channel.radio.d0_m":
             raise ConfigError("--d0", args.d0, e.why) from None

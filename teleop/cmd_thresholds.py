@@ -140,7 +140,9 @@ def plan_from_args(args: argparse.Namespace):
     if not 0.5 <= args.confidence < 1.0:
         raise ConfigError("--confidence", args.confidence, "expected a level in [0.5, 1)")
     overrides = [*args.overrides, *threshold_overrides(args.index_thresholds)]
-    scn = load_scenario(args.scenario, overrides)  # one-line errors here, before any worker starts
+    # one-line errors here, before any worker starts; a radio override counts where the loss model
+    # reads the radio (phy), whatever the scenario's own model
+    scn = load_scenario(args.scenario, overrides, radio_reader=args.loss_model)
     from testbed.scenario import check_drive
 
     check_drive(scn)

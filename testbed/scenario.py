@@ -24,12 +24,13 @@ from common.errors import ConfigError, InputFileError
 from common.paths import SCENARIO_DIR
 from common.records import read_json_object
 from common.rt.params import RealtimeParams
-from common.schema import build, spec
+from common.schema import build, spec, to_plain
 from common.traffic import IPV4_HEADER_B, UDP_HEADER_B, TrafficParams
 from master.device import MasterParams
 from master.operator import OperatorParams, Spring
 from master.recording import check_operator_drive
-from netem.config import ChannelConfig
+from netem.config import ChannelConfig, RadioParams
+from netem.mac_params import MacParams
 from netem.schedule import model_reads, reads_list
 from slave.params import PlantParams
 from testbed.indices import IndexParams
@@ -174,9 +175,11 @@ def apply_override(data: dict[str, Any], assignment: str) -> None:
 
 
 def load_scenario(name: str, overrides: list[str] | tuple[str, ...] = (), seed: int | None = None,
-                  duration_s: float | None = None) -> Scenario:
+                  duration_s: float | None = None, radio_reader: str | None = None) -> Scenario:
     """A scenario by name or file, with ``--set`` overrides; ``seed`` and ``duration_s`` (numbers,
-    from the command line) win over both."""
+    from the command line) win over both. ``radio_reader``: the channel model whose reading of
+    ``channel.radio`` decides whether a radio override counts, when it is not the scenario's own
+    (``teleop thresholds --loss-model phy`` puts its loss on the radio of a bernoulli scenario)."""
     path = find_scenario(name)
     if path.suffix == ".json":  # a resolved scenario (a run's scenario.json): nothing to extend
         return scenario_from_plain(read_json_object(path, "a mapping of settings (a scenario)"))
@@ -192,8 +195,41 @@ def load_scenario(name: str, overrides: list[str] | tuple[str, ...] = (), seed: 
     data["source_file"] = str(path)
     _take_mac_size(data, resolved=False)
     scn = build(Scenario, data)
-    _check_radio_overrides(scn, overrides)
+    _check_radio_overrides(radio_reader or scn.channel.model, overrides)
     return scn
+
+
+# What `load_radio` lets the command line change: the blocks Eq. 5 and the 802.11 retries read.
+RADIO_BLOCKS = ("channel.radio", "channel.mac")
+
+
+def load_radio(name: str, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
+    """A scenario read for its radio and MAC only (teleop advise, charts, fit: they compute Eq. 5
+    and the retries from those blocks themselves, whatever the scenario's channel model). ``--set``
+    may change only those blocks, each setting checked as a setting of its block: the scenario's
+    model does not judge them (``advise paper --n 2.7`` on the bernoulli preset), and a setting
+    outside them is refused, as nothing the command computes would read it."""
+    scn = load_scenario(name)
+    blocks = {"channel": {"radio": to_plain(scn.channel.radio), "mac": to_plain(scn.channel.mac)}}
+    del blocks["channel"]["mac"]["packet_B"]  # derived from traffic.payload_B (Scenario.__post_init__)
+    for a in overrides:
+        _check_radio_keys(a)
+        apply_override(blocks, a)
+    radio = build(RadioParams, blocks["channel"]["radio"], "channel.radio")
+    mac = build(MacParams, blocks["channel"]["mac"], "channel.mac")
+    return replace(scn, channel=replace(scn.channel, radio=radio, mac=mac))
+
+
+def _check_radio_keys(assignment: str) -> None:
+    """One ``--set`` of `load_radio`: every key path it sets is in RADIO_BLOCKS, and not the MAC's
+    derived packet size."""
+    key, _, raw = assignment.partition("=")
+    for path, value in _leaf_keys(key.strip(), raw):
+        if path == MAC_SIZE_KEY:
+            raise ConfigError(path, value, "not a setting: the MAC carries traffic.payload_B + the UDP/IP header")
+        if not any(path.startswith(b + ".") for b in RADIO_BLOCKS):
+            raise ConfigError(path, value, "not read by this command: it reads only channel.radio.* and "
+                              "channel.mac.* of the scenario")
 
 
 def scenario_from_plain(data: dict[str, Any]) -> Scenario:
@@ -205,17 +241,17 @@ def scenario_from_plain(data: dict[str, Any]) -> Scenario:
 MAC_SIZE_KEY = "channel.mac.packet_B"
 
 
-def _check_radio_overrides(scn: Scenario, overrides: list[str] | tuple[str, ...]) -> None:
+def _check_radio_overrides(model: str, overrides: list[str] | tuple[str, ...]) -> None:
     """A radio setting given on the command line (``--set``, ``sweep --param``) must be read by the
     model. From a file it is the scenario's geometry on record and stays (netem.config.check_reads)."""
-    if model_reads(scn.channel.model, "radio.d_m"):
+    if model_reads(model, "radio.d_m"):
         return
     for a in overrides:
         key, _, raw = a.partition("=")
         for path, value in _leaf_keys(key.strip(), raw):
             if path.startswith("channel.radio."):
-                raise ConfigError(path, value, f"model {scn.channel.model} does not read this setting "
-                                  f"(it reads: {reads_list(scn.channel.model)}); pick a model that reads it")
+                raise ConfigError(path, value, f"model {model} does not read this setting "
+                                  f"(it reads: {reads_list(model)}); pick a model that reads it")
 
 
 def _leaf_keys(key: str, raw: str) -> list[tuple[str, Any]]:

@@ -76,3 +76,48 @@ def test_cli_json(capsys):
     assert main(["advise", "--n", "2"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--distance" in err[0]
+
+
+def test_advise_reads_the_radio_of_the_paper_preset_whatever_its_channel_model(capsys):
+    # issue 27 item 12: the paper's own example on the paper preset (a bernoulli channel) was refused
+    # as "model bernoulli does not read this setting"; advise reads the radio itself
+    assert main(["advise", "paper", "--n", "2.7", "--distance", "95.2", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["radio"]["n"] == out["results"][0]["n"] == 2.7
+    eq5 = next(r for r in out["results"] if r["model"] == "eq5")
+    paper = load_scenario("paper").channel.radio
+    expect = advise(paper, 2.7, 0.2, 0.4, LossModel("eq5"), d_m=95.2)["min_pt_mW"]["marginal"]
+    assert eq5["min_pt_mW"]["marginal"] == pytest.approx(expect)
+    # the MAC's retry limit is read too (the retry model: p^R)
+    assert main(["advise", "paper", "--distance", "95.2", "--set", "channel.mac.short_retry_limit=4", "--json"]) == 0
+    retry = next(r for r in json.loads(capsys.readouterr().out)["results"] if r["model"] == "retry")
+    assert "R = 4 transmissions" in retry["model_label"]
+
+
+@pytest.mark.parametrize("argv", [
+    ["charts", "paper", "--set", "channel.radio.sigma_dB=6", "--fm", "0.2", "--fu", "0.4", "--json"],
+    ["fit", "POWER_CSV", "--base", "paper", "--d0", "2", "--json"],
+    ["fit", "POWER_CSV", "--base", "paper", "--set", "channel.radio.pt_mW=60", "--json"],
+])
+def test_the_commands_that_read_only_the_radio_take_its_settings_on_any_model(argv, tmp_path, capsys):
+    csv = tmp_path / "survey.csv"
+    csv.write_text("d_m,rx_dBm\n10,-50\n20,-58.5\n40,-66\n80,-75.2\n")
+    argv = [str(csv) if a == "POWER_CSV" else a for a in argv]
+    if argv[0] == "charts":
+        argv += ["--out", str(tmp_path / "charts")]
+    assert main(argv) == 0, capsys.readouterr().err
+    out = json.loads(capsys.readouterr().out)
+    if argv[0] == "charts":
+        assert out["radio"]["sigma_dB"] == 6.0
+    else:
+        assert "n" in out and out["points"] == 4
+
+
+@pytest.mark.parametrize("cmd", [["advise", "paper", "--distance", "95"], ["charts", "paper", "--paper-f"]])
+@pytest.mark.parametrize("setting", ["channel.loss=0.3", "plant.ks_N_per_m=3e4", "channel.model=phy"])
+def test_a_setting_a_radio_command_does_not_read_is_refused_in_one_line(cmd, setting, tmp_path, capsys):
+    extra = ["--out", str(tmp_path / "c")] if cmd[0] == "charts" else []
+    assert main([*cmd, *extra, "--set", setting]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    key, value = setting.split("=")
+    assert len(err) == 1 and f"{key} = " in err[0] and "not read by this command" in err[0], err

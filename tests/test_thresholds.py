@@ -358,3 +358,16 @@ def test_a_host_limited_wall_trial_is_judged_on_the_reference_in_every_method(mo
     print_human({**wall, "executor": "serial"})
     out = capsys.readouterr().out
     assert out.count("host-limited: 1 of 2 trials judged on the reference twin's traces") == 2
+
+
+def test_a_radio_setting_counts_where_the_loss_model_reads_the_radio(capsys):
+    # issue 27 item 12: `thresholds paper --loss-model phy` puts its loss on the radio, so a radio
+    # setting is read, though the paper preset's own model (bernoulli) does not read it
+    assert main(["thresholds", "paper", "--loss-model", "phy", "--set", "channel.radio.sigma_dB=6", "--method",
+                 "stepped", "--trials", "1", "--levels", "0,0.5", "--trial-s", "0.5", "--jobs", "1", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["loss_model"]["name"] == "phy"
+    # and with a loss model that does not read the radio, nothing would: refused, on a phy scenario too
+    assert main(["thresholds", "S3", "--loss-model", "bernoulli", "--set", "channel.radio.sigma_dB=6",
+                 "--json"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "channel.radio.sigma_dB = 6: model bernoulli does not read" in err[0]
