@@ -30,6 +30,7 @@ import numpy as np
 from scipy import stats
 
 from common.errors import InputFileError, TeleopError
+from common.records import read_user_text
 
 # --- reading measurements -------------------------------------------------------------------------
 
@@ -90,11 +91,10 @@ def read_measurements(path: Path, kind: str = "auto") -> Measurements:
 
 def _data_rows(path: Path) -> tuple[list[list[str]], list[int]]:
     """The file's CSV rows, comments and blank lines skipped, and the physical line number of each."""
-    try:
-        text = path.read_text()
-    except OSError as e:
-        raise InputFileError(f"{path}: cannot read ({e.strerror})") from None
-    kept = [(i + 1, line) for i, line in enumerate(text.splitlines())
+    text = read_user_text(path)
+    # split at newlines only: str.splitlines also breaks at form feeds and the like, and the line
+    # numbers in the messages would not be the editor's
+    kept = [(i + 1, line.removesuffix("\r")) for i, line in enumerate(text.split("\n"))
             if line.strip() and not line.lstrip().startswith("#")]
     rows = list(csv.reader(line for _, line in kept))
     if not rows:

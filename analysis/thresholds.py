@@ -332,10 +332,10 @@ def read_result(path: Path, method: str | None = None) -> tuple[float, float, st
     """(F_M, F_U, label) from a `teleop thresholds --json` file."""
     import json
 
+    from common.records import read_user_text
+
     try:
-        data = json.loads(Path(path).read_text())
-    except OSError as e:
-        raise InputFileError(f"{path}: cannot read ({e.strerror})") from None
+        data = json.loads(read_user_text(Path(path)))
     except ValueError as e:
         raise InputFileError(f"{path}: not JSON ({e})") from None
     if not isinstance(data, dict) or "methods" not in data:

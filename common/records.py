@@ -15,6 +15,7 @@ offline tools; rows formatted ``BATCH`` (16) at a time, one format call per batc
 
 from __future__ import annotations
 
+import codecs
 import csv
 import itertools
 import json
@@ -258,7 +259,36 @@ def csv_rows(path: Path) -> Iterator[tuple[list[str], Iterator[tuple[int, list[s
 
 
 def _not_text(path: Path, e: UnicodeDecodeError) -> InputFileError:
-    return InputFileError(f"{path}: not UTF-8 text (byte 0x{e.object[e.start]:02x}); expected a CSV file")
+    # the error of a streamed read knows its offset in a chunk only: the line comes from the file
+    return not_utf8(path, path.read_bytes()) or InputFileError(f"{path}: not UTF-8 text; expected a CSV file")
+
+
+def read_user_text(path: Path) -> str:
+    """The text of a file the user handed us (a scenario, measurements, a JSON result), UTF-8 with
+    or without a byte-order mark; a file that cannot be read, or is not UTF-8, is one
+    InputFileError naming the file (and the line of the first byte that is not text)."""
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise InputFileError(f"{path}: cannot read ({e.strerror})") from None
+    err = not_utf8(path, data)
+    if err is not None:
+        raise err
+    return data.decode("utf-8-sig")
+
+
+def not_utf8(path: Path, data: bytes) -> InputFileError | None:
+    """None for UTF-8 ``data``, else the one-line error: line, column and byte where it stops being
+    text (a Latin-1 'é' in one row of an export is the usual case: the line is what to fix)."""
+    body = data[len(codecs.BOM_UTF8):] if data.startswith(codecs.BOM_UTF8) else data
+    try:
+        body.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = body.count(b"\n", 0, e.start) + 1
+        col = e.start - (body.rfind(b"\n", 0, e.start) + 1) + 1
+        return InputFileError(f"{path}: line {line}: not UTF-8 text (byte 0x{body[e.start]:02x} at column {col}); "
+                              "save the file as UTF-8")
+    return None
 
 
 def json_default(o: object) -> object:
@@ -279,9 +309,7 @@ def read_json_object(path: Path, what: str = "a JSON object") -> dict:
     import json
 
     try:
-        data = json.loads(path.read_text())
-    except OSError as e:
-        raise InputFileError(f"{path}: cannot read ({e.strerror})") from None
+        data = json.loads(read_user_text(path))
     except ValueError as e:
         raise InputFileError(f"{path}: not valid JSON ({e})") from None
     if not isinstance(data, dict):

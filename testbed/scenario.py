@@ -22,7 +22,7 @@ import yaml
 from common.control import ControlParams
 from common.errors import ConfigError, InputFileError
 from common.paths import SCENARIO_DIR
-from common.records import read_json_object
+from common.records import read_json_object, read_user_text
 from common.rt.params import RealtimeParams
 from common.schema import build, spec, to_plain
 from common.traffic import IPV4_HEADER_B, UDP_HEADER_B, TrafficParams
@@ -112,9 +112,7 @@ def find_scenario(name: str) -> Path:
 
 def _read_yaml(path: Path) -> dict[str, Any]:
     try:
-        data = parse_yaml(path.read_text())
-    except OSError as e:
-        raise InputFileError(f"{path}: cannot read ({e.strerror})") from None
+        data = parse_yaml(read_user_text(path))
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" line {mark.line + 1}" if mark is not None else ""

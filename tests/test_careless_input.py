@@ -139,3 +139,29 @@ def test_a_power_too_small_to_reach_d0_charts_as_all_unacceptable(tmp_path, caps
     assert main(["charts", "--pt-mw", "1e-4", "--fm", "0.1", "--fu", "0.2", "--loss-model", "eq5",
                  "--out", str(tmp_path), "--json"]) == 0
     assert (tmp_path / "fig11-eq5.png").stat().st_size > 0
+
+
+LATIN1 = "é".encode("latin-1")  # one byte, 0xe9: not UTF-8 on its own
+
+
+@pytest.mark.parametrize("name, content, argv", [
+    # the header reads; a later row has a spreadsheet's Latin-1 note in it (issue 27 item 11)
+    ("survey.csv", b"d_m,rx_dBm\n10,-50\n20,-58\n# mesur" + LATIN1 + b" ici\n40,-66\n", ["fit", "FILE"]),
+    ("bom.csv", "\ufeff".encode() + b"d_m,rx_dBm\n10,-50\n20,-5" + LATIN1 + b"8\n40,-66\n", ["fit", "FILE"]),
+    ("loss.csv", b"d_m,sent,received\n10,100,99\n20,100,90\n40,100," + LATIN1 + b"\n", ["fit", "FILE"]),
+    ("rec.csv", b"t_s,xm_m\n0,0.30\n0.5,0.31\n1,0.3" + LATIN1 + b"\n",
+     ["sim", "S3", "--duration", "1", "--replay", "FILE"]),
+    ("mine.yaml", b"extends: S3\n\ndescription: caf" + LATIN1 + b"\n", ["sim", "FILE", "--duration", "0.3"]),
+    ("mine.json", b'{\n"seed": 1,\n"name": "caf' + LATIN1 + b'"}\n', ["sim", "FILE", "--duration", "0.3"]),
+    ("th.json", b'{\n"methods": {},\n"note": "' + LATIN1 + b'"}\n',
+     ["advise", "--distance", "90", "--thresholds", "FILE"]),
+])
+def test_a_file_that_stops_being_utf8_on_a_later_line_is_one_line_naming_that_line(
+        tmp_path, capsys, name, content, argv):
+    f = tmp_path / name
+    f.write_bytes(content)
+    line = content[:content.index(LATIN1)].count(b"\n") + 1
+    assert main([str(f) if a == "FILE" else a for a in argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    assert f"{f}: line {line}: not UTF-8 text (byte 0xe9" in err, err
