@@ -9,7 +9,15 @@ from pathlib import Path
 from typing import Any
 
 from common.errors import ConfigError
-from teleop.cli import add_json_arg, add_scenario_args, output_dir, positive_float, print_json, scenario_from_args
+from teleop.cli import (
+    add_json_arg,
+    add_scenario_args,
+    console,
+    output_dir,
+    positive_float,
+    print_json,
+    scenario_from_args,
+)
 
 # teleop/live.py's DEFAULT_HOST and DEFAULT_PORT, spelt here: the CLI imports a command's modules only
 # when it runs (teleop/live.py loads testbed.summary, ~0.2 s)
@@ -90,15 +98,20 @@ def run(args: argparse.Namespace) -> int:
             dash.stop()
         if fox is not None:
             fox.stop()
-    if args.json:
-        print_json(summary)
-    else:
-        from testbed.summary import print_summary
-
-        print_summary(summary)
-        _print_bridge(summary.get("bridge"))
-        _print_external(summary.get("external"))
+    show_summary(summary, args.json)
     return 130 if summary.get("interrupted") else 0
+
+
+def show_summary(summary: dict[str, Any], as_json: bool) -> None:
+    """The run's summary on stdout, as JSON or as the human's table (not wrapped off a terminal)."""
+    if as_json:
+        print_json(summary)
+        return
+    from testbed.summary import print_summary
+
+    print_summary(summary, console())
+    _print_bridge(summary.get("bridge"))
+    _print_external(summary.get("external"))
 
 
 def _foxglove(args: argparse.Namespace, scn):

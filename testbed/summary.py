@@ -436,10 +436,13 @@ def placement_hint(s: dict[str, Any]) -> str | None:
             "its own, which runs a run in lock step faster, at more CPU (docs/realtime.md, Placement)")
 
 
-def print_summary(s: dict[str, Any]) -> None:
-    from rich.console import Console
+def print_summary(s: dict[str, Any], c: Any = None) -> None:
+    """The summary as the human reads it, on ``c`` (a rich Console: the CLI's, which does not wrap
+    off a terminal, teleop.cli.console); a plain rich Console by default."""
+    if c is None:
+        from rich.console import Console
 
-    c = Console()
+        c = Console()
     c.print(f"[bold]{s['scenario']}[/bold] real time, {s['duration_s']:g} s at {s['rate_hz']:g} Hz, "
             f"channel {s['channel']}, seed {s['seed']} -> {s['run_dir']}")
     if not s.get("complete", True):

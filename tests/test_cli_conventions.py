@@ -114,3 +114,24 @@ def test_no_wrapping_when_stdout_is_not_a_terminal():
         title = next(ln for ln in r.stdout.splitlines() if long_name in ln)
         assert "seed 1" in title  # the whole title on one line, however long
         assert "\x1b[" not in r.stdout  # no colour codes in a pipe
+
+
+def test_teleop_run_through_a_pipe_is_not_wrapped_either(tmp_path, port_overrides):
+    # issue 27 item 13: `teleop run S3 > log` broke "verdict: ... for these" / "packet fates)" and
+    # the m2s / s2m lines at 80 columns (its summary table used a Console of its own)
+    long_name = "S3-" + "x" * 100
+    r = subprocess.run([sys.executable, "-m", "teleop", "run", "S3", "--duration", "0.5", "--out", str(tmp_path),
+                        "--set", f"name={long_name}", *sum((["--set", o] for o in port_overrides), [])],
+                       stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert lines[0].startswith(long_name) and lines[0].endswith(f"-> {tmp_path}")
+    verdict = next(ln for ln in lines if ln.startswith("verdict: "))
+    assert verdict.endswith("packet fates)") or verdict.endswith("is not the channel's because"), verdict
+    s = json.loads((tmp_path / "summary.json").read_text())
+    for d in ("m2s", "s2m"):
+        row = next(ln for ln in lines if ln.startswith(f"{d}: "))
+        assert f"sent {s['packets'][d]['sent']}" in row and row.endswith(" us"), row
+    timing = next(ln for ln in lines if ln.startswith("timing: "))
+    assert timing.endswith("% of a core") and max(map(len, (verdict, timing))) > 80
+    assert "\x1b[" not in r.stdout
