@@ -17,9 +17,14 @@ class TeleopError(Exception):
 
 class RunFailedError(TeleopError):
     """The run itself failed (a process died, never became ready, ...): not the user's mistake.
-    Exit code 1; the message names the log that tells more."""
+    Exit code 1; the message names the log that tells more. ``summary``: what the run wrote to
+    its summary.json all the same (None where it wrote none), for the CLI to show."""
 
     exit_code = 1
+
+    def __init__(self, message: str, summary: dict | None = None) -> None:
+        super().__init__(message)
+        self.summary = summary
 
 
 class ConfigError(TeleopError):

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from common.errors import ConfigError
+from common.errors import ConfigError, RunFailedError
 from teleop.cli import (
     add_json_arg,
     add_scenario_args,
@@ -84,22 +84,30 @@ def run(args: argparse.Namespace) -> int:
         from teleop.dashboard import Dashboard
 
         dash = Dashboard(scn.duration_s, scn.indices.thresholds, scn.control.H)
+    failed: RunFailedError | None = None
+    summary: dict[str, Any] | None = None
     try:
         if dash is not None:
             dash.start()
         plain = _plain_log(scn.duration_s) if fox is not None and dash is None and not (args.quiet or args.json) \
             else None  # the orchestrator logs its plain status lines only when nothing else is shown
         show = combine(dash.update if dash else None, fox.update if fox else None, plain)
-        summary = run_testbed(scn, args.out, quiet=args.quiet or args.json, show=show)
-        if fox is not None:
+        try:
+            summary = run_testbed(scn, args.out, quiet=args.quiet or args.json, show=show)
+        except RunFailedError as e:  # a failed run wrote its summary too: what it recorded is shown below
+            failed, summary = e, e.summary
+        if fox is not None and summary is not None and failed is None:
             fox.final(summary)
     finally:
         if dash is not None:
             dash.stop()
         if fox is not None:
             fox.stop()
-    show_summary(summary, args.json)
-    return 130 if summary.get("interrupted") else 0
+    if summary is not None:  # after the dashboard has gone: the table stays on the screen
+        show_summary(summary, args.json)
+    if failed is not None:
+        raise failed  # the one line, exit 1, under the table
+    return 130 if summary is not None and summary.get("interrupted") else 0
 
 
 def show_summary(summary: dict[str, Any], as_json: bool) -> None:

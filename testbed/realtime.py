@@ -261,7 +261,7 @@ def run_testbed(scn: Scenario, out_dir: Path | None = None, quiet: bool = True, 
                                  started=tuple(children), external=external)
         if stop.failure is not None:
             more = f", {stop.failure.log}" if stop.failure.log is not None else ""
-            raise RunFailedError(f"{stop.failure.reason} (see {run_dir / 'summary.json'}{more})")
+            raise RunFailedError(f"{stop.failure.reason} (see {run_dir / 'summary.json'}{more})", summary)
         return summary
     finally:
         for s, h in old.items():

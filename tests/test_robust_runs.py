@@ -63,6 +63,32 @@ def test_sigterm_during_start_up_stops_everything_and_leaves_a_summary(tmp_path,
     assert s["packets"]["m2s"]["sent"] == 0 and s["ran_s"] == 0.0
 
 
+@pytest.mark.parametrize("as_json", [False, True], ids=["table", "json"])
+def test_a_failed_run_shows_the_summary_it_wrote_then_the_one_line_error(tmp_path, port_overrides, as_json):
+    # issue 27 item 9b: exit 1 printed the error line only, not the table of the summary.json it wrote
+    cmd = [sys.executable, "-m", "teleop", "run", "S3", "--duration", "30", "--out", str(tmp_path),
+           *(["--json"] if as_json else []), *sum((["--set", o] for o in port_overrides), [])]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _wait_for(lambda: pid_of("master", tmp_path), "the master started", p)
+    _kill(pid_of("master", tmp_path))  # in its start-up: the run fails (exit 1) with a summary
+    out, err = p.communicate(timeout=60)
+    assert p.returncode == 1, err
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["exit_code"] == 1 and s["reason"].startswith("the master ")
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("teleop run: error: the master ") and "summary.json" in last
+    if as_json:
+        assert json.loads(out) == s
+        return
+    lines = out.splitlines()
+    assert lines[0].startswith("S3 real time, 30 s at 1000 Hz") and lines[0].endswith(f"-> {tmp_path}")
+    assert s["reason"] in lines
+    for d in ("m2s", "s2m"):
+        row = next(ln for ln in lines if ln.startswith(f"{d}: "))
+        assert f"sent {s['packets'][d]['sent']}  received {s['packets'][d]['received']}" in row
+    assert any(ln.startswith("verdict: host-limited") for ln in lines)
+
+
 @pytest.mark.slow
 def test_sigterm_during_the_run_stops_everything_with_records_and_reason(tmp_path, port_overrides):
     p = _teleop_run(tmp_path, port_overrides, "--duration", "30")
