@@ -274,15 +274,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     import json
 
     from analysis.executors import make_executor
+    from common.outdir import check_out_dir
 
     ap = argparse.ArgumentParser(prog="python -m analysis.paper", description=__doc__.split("\n")[0])
-    ap.add_argument("--out", type=Path, default=Path("paper"), help="output directory")
+    ap.add_argument("--out", type=Path, default=Path("paper"), help="output directory, new or empty")
+    ap.add_argument("--force", action="store_true", help="write into a --out directory that is not empty")
     ap.add_argument("--quick", action="store_true", help="few short trials (rough numbers; for tests)")
     ap.add_argument("--trials", type=int, default=None, help="trials per thresholds method (10)")
     ap.add_argument("--jobs", type=int, default=None)
     ap.add_argument("--scheduler", default=None)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
+    check_out_dir(args.out, args.force)  # the teleop CLI's rule: a previous report is never lost
     st = ReportSettings.quick() if args.quick else ReportSettings()
     if args.trials:
         st = st.with_trials(args.trials)

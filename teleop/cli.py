@@ -128,6 +128,24 @@ def output_dir(text: str) -> Path:
     return p
 
 
+def add_out_dir(p: argparse.ArgumentParser, help: str, default: Path | None = None) -> None:
+    """``--out DIR`` and its ``--force``: every command that writes a directory takes both, and
+    `main` refuses a DIR that holds anything before the command starts (common/outdir.py)."""
+    p.add_argument("--out", type=output_dir, default=default, metavar="DIR", help=help)
+    p.add_argument("--force", action="store_true",
+                   help="write into --out DIR even if it is not empty, replacing its files of the same names "
+                        "(without it, a DIR that holds anything is refused: a previous result is never lost)")
+    p.set_defaults(out_dir_option=True)
+
+
+def check_out(args: argparse.Namespace) -> None:
+    """The check `add_out_dir` promises, for the command ``args`` were parsed for."""
+    if getattr(args, "out_dir_option", False) and args.out is not None:
+        from common.outdir import check_out_dir
+
+        check_out_dir(Path(args.out), args.force)
+
+
 def output_file(text: str) -> Path:
     """An output FILE: its directory must exist (we never create directories for a file)."""
     p = Path(text)
@@ -234,6 +252,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     func: Callable[[argparse.Namespace], int] = args.func
     try:
+        check_out(args)
         return int(func(args) or 0)
     except TeleopError as e:
         print(f"teleop {args.command}: error: {e}", file=sys.stderr)

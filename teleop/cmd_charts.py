@@ -10,7 +10,7 @@ import argparse
 import math
 from pathlib import Path
 
-from teleop.cli import add_json_arg, output_dir, positive_float, print_json
+from teleop.cli import add_json_arg, add_out_dir, positive_float, print_json
 
 
 def add_radio_args(p: argparse.ArgumentParser, default: str = "table-vi") -> None:
@@ -85,7 +85,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--loss-model", choices=("eq5", "retry", "both"), default="both",
                    help="eq5 (per frame, no retries), retry (p^R after 802.11 retries) or both (default)")
     p.add_argument("--fig2-n", type=positive_float, default=2.7, metavar="N", help="Fig. 2's path loss exponent (2.7)")
-    p.add_argument("--out", type=output_dir, default=Path("charts"), metavar="DIR", help="output directory (./charts)")
+    add_out_dir(p, "output directory, new or empty (./charts)", default=Path("charts"))
     add_json_arg(p)
     p.set_defaults(func=run)
 

@@ -8,13 +8,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from teleop.cli import add_json_arg, output_dir, print_json
+from teleop.cli import add_json_arg, add_out_dir, print_json
 from teleop.cmd_thresholds import add_executor_args, executor_from_args, progress_bar
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("paper", help="reproduce the paper's numbers: DIR/paper-report.md with figures")
-    p.add_argument("--out", type=output_dir, default=Path("paper"), metavar="DIR", help="output directory (./paper)")
+    add_out_dir(p, "output directory, new or empty (./paper; `make paper` writes docs/ with --force)",
+                default=Path("paper"))
     p.add_argument("--trials", type=int, default=None, metavar="N",
                    help="trials per thresholds method and per setting of the paper-procedure study (10)")
     p.add_argument("--quick", action="store_true", help="a few short trials: rough numbers, for a smoke test")

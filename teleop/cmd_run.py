@@ -11,9 +11,9 @@ from typing import Any
 from common.errors import ConfigError, RunFailedError
 from teleop.cli import (
     add_json_arg,
+    add_out_dir,
     add_scenario_args,
     console,
-    output_dir,
     positive_float,
     print_json,
     scenario_from_args,
@@ -28,8 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="run the real-time testbed: three UDP processes in wall-clock time")
     add_scenario_args(p, scenario_default="S3")
     add_json_arg(p)
-    p.add_argument("--out", type=output_dir, default=None, metavar="DIR",
-                   help="run directory (default runs/<scenario>-<time>)")
+    add_out_dir(p, "run directory, new or empty (default: a new runs/<scenario>-<time>)")
     p.add_argument("--quiet", action="store_true", help="no dashboard or log, only the result")
     p.add_argument("--external", choices=("master", "slave"), default=None, metavar="ROLE",
                    help="master or slave: do not start that role; wait for an outside process that speaks "

@@ -6,15 +6,15 @@ import argparse
 import json
 from pathlib import Path
 
-from teleop.cli import add_json_arg, add_scenario_args, output_dir, print_json, scenario_from_args
+from teleop.cli import add_json_arg, add_out_dir, add_scenario_args, print_json, scenario_from_args
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sim", help="run one trial in virtual time (faster than real time)")
     add_scenario_args(p, scenario_default="S3")
     add_json_arg(p)
-    p.add_argument("--out", type=output_dir, default=None, metavar="DIR",
-                   help="also write trace.csv, operator.csv, scenario.json, summary.json and plot.png into DIR")
+    add_out_dir(p, "also write trace.csv, operator.csv, scenario.json, summary.json and plot.png into DIR "
+                "(new or empty)")
     from teleop.cmd_run import add_replay_args
 
     add_replay_args(p)

@@ -13,7 +13,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from teleop.cli import positive_float, print_json
+from teleop.cli import add_out_dir, positive_float, print_json
 
 EXAMPLES = """examples:
   teleop sweep S3 --set channel.model=bernoulli --param channel.loss --values 0,0.2,0.4 --trials 10 --markdown
@@ -43,8 +43,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", dest="seed_refused", default=None, help=argparse.SUPPRESS)
     p.add_argument("--confidence", type=float, default=0.95, metavar="C", help="confidence level of the CIs (0.95)")
     add_executor_args(p)
-    p.add_argument("--out", type=Path, default=None, metavar="DIR",
-                   help="write sweep.json, sweep.csv and the plot (sweep.png/.pdf/.svg) into DIR")
+    add_out_dir(p, "write sweep.json, sweep.csv and the plot (sweep.png/.pdf/.svg) into DIR (new or empty)")
     fmt = p.add_mutually_exclusive_group()
     fmt.add_argument("--json", action="store_true", help="print the results as JSON")
     fmt.add_argument("--markdown", action="store_true", help="print a Markdown table (the default on a pipe)")

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import argparse
 
-from teleop.cli import add_json_arg, output_dir, positive_float, print_json
+from teleop.cli import add_json_arg, add_out_dir, positive_float, print_json
 
 METHODS = {"ramp": ("ramp",), "stepped": ("stepped",), "paper": ("paper",), "both": ("ramp", "stepped"),
            "all": ("ramp", "stepped", "paper")}
@@ -124,8 +124,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--confidence", type=float, default=0.95, metavar="C", help="confidence level of the intervals")
     add_executor_args(p)
     add_json_arg(p)
-    p.add_argument("--out", type=output_dir, default=None, metavar="DIR",
-                   help="write thresholds.json and the index-vs-loss plots indices-METHOD.png/.pdf/.svg into DIR")
+    add_out_dir(p, "write thresholds.json and the index-vs-loss plots indices-METHOD.png/.pdf/.svg into DIR "
+                "(new or empty)")
     p.add_argument("--width", choices=("column", "page"), default="page",
                    help="the plots' print width: column (3.5 in) or page (7 in, default)")
     p.set_defaults(func=run)

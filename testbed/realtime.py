@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from common.errors import ConfigError, RunFailedError, TeleopError
-from common.records import settle_blocks
+from common.records import BLOCK_SUFFIX, settle_blocks
 from common.roles import START_ORDER
 from common.rt.loop import check_priority, open_udp, quiet_tick_epoch_ns, rcvbuf_errors
 from common.schema import to_plain
@@ -271,13 +271,44 @@ def run_testbed(scn: Scenario, out_dir: Path | None = None, quiet: bool = True, 
 def _prepare(scn: Scenario, out_dir: Path | None) -> tuple[Path, bool, str | None]:
     """The run directory with the resolved scenario every child reads, whether the netem releases
     on arrival (it decides the placement), and the warning the run starts with, if any."""
-    run_dir = out_dir or Path("runs") / f"{scn.name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    run_dir.mkdir(parents=out_dir is None, exist_ok=True)  # a given --out: its parent was checked
+    if out_dir is None:
+        run_dir = _new_run_dir(Path("runs") / f"{scn.name}-{time.strftime('%Y%m%d-%H%M%S')}")
+    else:
+        run_dir = out_dir
+        run_dir.mkdir(exist_ok=True)  # a given --out: its parent was checked, its contents too (--force)
+        _forget_previous_run(run_dir)
     (run_dir / "scenario.json").write_text(json.dumps(to_plain(scn), indent=2) + "\n")
     on_arrival = releases_on_arrival(scn.channel)  # how often the netem wakes
     warning = (saturation_warning(scn.channel, scn.traffic.rate_hz)
                or placement_warning(scn.realtime, scn.traffic.rate_hz, on_arrival))
     return run_dir, on_arrival, warning
+
+
+def _new_run_dir(base: Path) -> Path:
+    """``base``, made now, or ``base-2``, ``base-3``, ... when a run started in the same second has
+    it: a default run directory is always a new one."""
+    d, k = base, 1
+    while True:
+        try:
+            d.mkdir(parents=True)
+            return d
+        except FileExistsError:
+            k += 1
+            d = base.with_name(f"{base.name}-{k}")
+
+
+# The records a run writes, by name. A run written over another (teleop run --force) removes the
+# previous run's first: a reader would take a netem restart's segments, the traces' blocks or a
+# trace a role of this run did not get to write as this run's.
+_RUN_RECORDS = (*(f"{r}*{ext}" for r in START_ORDER for ext in (".csv", ".json", ".log", f".csv{BLOCK_SUFFIX}")),
+                "fates*.npz", "operator.csv", "summary.json")
+
+
+def _forget_previous_run(run_dir: Path) -> None:
+    for pattern in _RUN_RECORDS:
+        for p in run_dir.glob(pattern):
+            if p.is_file():
+                p.unlink()
 
 
 class _Spawner:

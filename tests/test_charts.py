@@ -183,7 +183,7 @@ def test_cli_charts_json_and_errors(tmp_path, capsys):
                       (["--thresholds", str(tmp_path / "none.json")], "cannot read"),
                       (["--paper-f", "--fm", "0.1", "--fu", "0.2"], "only one of"),
                       (["--n", "2,x"], "--n")):
-        assert main(["charts", "--out", str(tmp_path), *args]) == 2
+        assert main(["charts", "--out", str(tmp_path / "none-written"), *args]) == 2  # the first, now full, is refused
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and msg in err[0], err
 
