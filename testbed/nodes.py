@@ -84,8 +84,9 @@ def build_node(role: str, scn: Scenario, run_dir: Path, orchestrated: bool = Fal
 def run_node(role: str, scn: Scenario, run_dir: Path | None = None, orchestrated: bool = False,
              segment: int = 0, sockets: tuple[int, ...] = ()) -> int:
     run_dir = run_dir or Path("runs") / f"{role}-{time.strftime('%Y%m%d-%H%M%S')}"
-    run_dir.mkdir(parents=True, exist_ok=True)
-    return build_node(role, scn, run_dir, orchestrated, segment, sockets).run()
+    node = build_node(role, scn, run_dir, orchestrated, segment, sockets)  # refuses a mistake first
+    run_dir.mkdir(parents=True, exist_ok=True)  # only then: a refused process leaves no empty run directory
+    return node.run()
 
 
 def add_node_args(p: argparse.ArgumentParser) -> None:

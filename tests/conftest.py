@@ -18,6 +18,26 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 
+def _checkout_entries() -> set[str]:
+    """What the checkout holds at its top and in runs/ (dot-entries aside: caches, .venv, .git)."""
+    top = {p.name for p in ROOT.iterdir() if not p.name.startswith(".")}
+    runs = ROOT / "runs"
+    return top | ({f"runs/{p.name}" for p in runs.iterdir()} if runs.is_dir() else set())
+
+
+@pytest.fixture(autouse=True)
+def _nothing_written_into_the_checkout():
+    """Tests write only into temporary directories (issue 27 item 14: `make test` left empty
+    runs/master-*, runs/netem-*, runs/slave-* behind). Checked around every test, so that the
+    failure names the test that wrote."""
+    before = _checkout_entries()
+    yield
+    new = sorted(_checkout_entries() - before)
+    if new:
+        pytest.fail(f"the test wrote into the checkout: {', '.join(new)} (write into tmp_path: --out, --run-dir)",
+                    pytrace=False)
+
+
 def free_udp_ports(n: int) -> list[int]:
     """n distinct UDP ports free on 127.0.0.1 right now (bound together, then released)."""
     socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
