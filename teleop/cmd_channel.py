@@ -135,8 +135,15 @@ def channel_summary(args: argparse.Namespace, quiet: bool = False) -> tuple[dict
     return summary, res
 
 
+# The part of a scenario the channel alone reads: any other --set would be read by nothing.
+CHANNEL_READS = ("channel.", "traffic.", "name", "seed", "duration_s")
+
+
 def scenario(args: argparse.Namespace):  # -> testbed.scenario.Scenario
     """The resolved scenario the command runs (``--rate-hz`` is ``--set traffic.rate_hz``)."""
+    from testbed.scenario import check_overrides_read
+
+    check_overrides_read(args.overrides, CHANNEL_READS)
     over = list(args.overrides)
     if args.rate_hz is not None:
         over.append(f"traffic.rate_hz={args.rate_hz!r}")

@@ -197,8 +197,9 @@ def load_scenario(name: str, overrides: list[str] | tuple[str, ...] = (), seed: 
     return scn
 
 
-# What `load_radio` lets the command line change: the blocks Eq. 5 and the 802.11 retries read.
-RADIO_BLOCKS = ("channel.radio", "channel.mac")
+# What `load_radio` lets the command line change: the blocks Eq. 5 and the 802.11 retries read
+# (a trailing "." stands for the whole block, as in netem.schedule.MODEL_SETTINGS).
+RADIO_READS = ("channel.radio.", "channel.mac.")
 
 
 def load_radio(name: str, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
@@ -210,24 +211,26 @@ def load_radio(name: str, overrides: list[str] | tuple[str, ...] = ()) -> Scenar
     scn = load_scenario(name)
     blocks = {"channel": {"radio": to_plain(scn.channel.radio), "mac": to_plain(scn.channel.mac)}}
     del blocks["channel"]["mac"]["packet_B"]  # derived from traffic.payload_B (Scenario.__post_init__)
+    check_overrides_read(overrides, RADIO_READS)
     for a in overrides:
-        _check_radio_keys(a)
         apply_override(blocks, a)
     radio = build(RadioParams, blocks["channel"]["radio"], "channel.radio")
     mac = build(MacParams, blocks["channel"]["mac"], "channel.mac")
     return replace(scn, channel=replace(scn.channel, radio=radio, mac=mac))
 
 
-def _check_radio_keys(assignment: str) -> None:
-    """One ``--set`` of `load_radio`: every key path it sets is in RADIO_BLOCKS, and not the MAC's
-    derived packet size."""
-    key, _, raw = assignment.partition("=")
-    for path, value in _leaf_keys(key.strip(), raw):
-        if path == MAC_SIZE_KEY:
-            raise ConfigError(path, value, "not a setting: the MAC carries traffic.payload_B + the UDP/IP header")
-        if not any(path.startswith(b + ".") for b in RADIO_BLOCKS):
-            raise ConfigError(path, value, "not read by this command: it reads only channel.radio.* and "
-                              "channel.mac.* of the scenario")
+def check_overrides_read(overrides: list[str] | tuple[str, ...], reads: tuple[str, ...]) -> None:
+    """Refuse a ``--set`` of a command that reads only part of a scenario (``reads``: key paths, a
+    trailing "." for a whole block) outside that part: nothing would read it, and a setting nothing
+    reads is a wrong experiment that looks right. The MAC's packet size is refused as everywhere."""
+    for a in overrides:
+        key, _, raw = a.partition("=")
+        for path, value in _leaf_keys(key.strip(), raw):
+            if path == MAC_SIZE_KEY:
+                raise ConfigError(path, value, "not a setting: the MAC carries traffic.payload_B + the UDP/IP header")
+            if not any(path == r or (r.endswith(".") and path.startswith(r)) for r in reads):
+                shown = ", ".join(r + "*" if r.endswith(".") else r for r in reads)
+                raise ConfigError(path, value, f"not read by this command: it reads only {shown} of the scenario")
 
 
 def scenario_from_plain(data: dict[str, Any]) -> Scenario:

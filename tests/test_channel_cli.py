@@ -128,3 +128,12 @@ def test_user_mistakes_are_one_line_errors(capsys, args, needle):
     assert main(["channel", *args, "--duration", "0.1"]) == 2
     err = capsys.readouterr().err.strip()
     assert needle in err and len(err.splitlines()) == 1
+
+
+def test_a_setting_the_channel_alone_does_not_read_is_refused_in_one_line(capsys):
+    # the rule of the house, for a command that reads only part of a scenario (issue 27 item 12)
+    assert main(["channel", "S3", "--duration", "0.2", "--set", "plant.ks_N_per_m=30000"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "plant.ks_N_per_m = 30000: not read by this command" in err[0], err
+    assert main(["channel", "S3", "--duration", "0.2", "--set", "traffic.rate_hz=500", "--json"]) == 0
+    capsys.readouterr()
