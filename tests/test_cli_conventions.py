@@ -122,7 +122,7 @@ def test_teleop_run_through_a_pipe_is_not_wrapped_either(tmp_path, port_override
     long_name = "S3-" + "x" * 100
     r = subprocess.run([sys.executable, "-m", "teleop", "run", "S3", "--duration", "0.5", "--out", str(tmp_path),
                         "--set", f"name={long_name}", *sum((["--set", o] for o in port_overrides), [])],
-                       stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, timeout=120)
+                       capture_output=True, text=True, timeout=120)  # stdout is a pipe, not a terminal
     assert r.returncode == 0, r.stderr
     lines = r.stdout.splitlines()
     assert lines[0].startswith(long_name) and lines[0].endswith(f"-> {tmp_path}")
