@@ -8,8 +8,16 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from common.errors import ConfigError
-from teleop.cli import add_json_arg, add_scenario_args, output_dir, positive_float, print_json, scenario_from_args
+from common.errors import ConfigError, RunFailedError
+from teleop.cli import (
+    add_json_arg,
+    add_out_dir,
+    add_scenario_args,
+    console,
+    positive_float,
+    print_json,
+    scenario_from_args,
+)
 
 # teleop/live.py's DEFAULT_HOST and DEFAULT_PORT, spelt here: the CLI imports a command's modules only
 # when it runs (teleop/live.py loads testbed.summary, ~0.2 s)
@@ -20,8 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="run the real-time testbed: three UDP processes in wall-clock time")
     add_scenario_args(p, scenario_default="S3")
     add_json_arg(p)
-    p.add_argument("--out", type=output_dir, default=None, metavar="DIR",
-                   help="run directory (default runs/<scenario>-<time>)")
+    add_out_dir(p, "run directory, new or empty (default: a new runs/<scenario>-<time>)")
     p.add_argument("--quiet", action="store_true", help="no dashboard or log, only the result")
     p.add_argument("--external", choices=("master", "slave"), default=None, metavar="ROLE",
                    help="master or slave: do not start that role; wait for an outside process that speaks "
@@ -76,29 +83,42 @@ def run(args: argparse.Namespace) -> int:
         from teleop.dashboard import Dashboard
 
         dash = Dashboard(scn.duration_s, scn.indices.thresholds, scn.control.H)
+    failed: RunFailedError | None = None
+    summary: dict[str, Any] | None = None
     try:
         if dash is not None:
             dash.start()
         plain = _plain_log(scn.duration_s) if fox is not None and dash is None and not (args.quiet or args.json) \
             else None  # the orchestrator logs its plain status lines only when nothing else is shown
         show = combine(dash.update if dash else None, fox.update if fox else None, plain)
-        summary = run_testbed(scn, args.out, quiet=args.quiet or args.json, show=show)
-        if fox is not None:
+        try:
+            summary = run_testbed(scn, args.out, quiet=args.quiet or args.json, show=show)
+        except RunFailedError as e:  # a failed run wrote its summary too: what it recorded is shown below
+            failed, summary = e, e.summary
+        if fox is not None and summary is not None and failed is None:
             fox.final(summary)
     finally:
         if dash is not None:
             dash.stop()
         if fox is not None:
             fox.stop()
-    if args.json:
-        print_json(summary)
-    else:
-        from testbed.summary import print_summary
+    if summary is not None:  # after the dashboard has gone: the table stays on the screen
+        show_summary(summary, args.json)
+    if failed is not None:
+        raise failed  # the one line, exit 1, under the table
+    return int(summary.get("exit_code") or 0) if summary is not None else 0  # 128 + the signal's number
 
-        print_summary(summary)
-        _print_bridge(summary.get("bridge"))
-        _print_external(summary.get("external"))
-    return int(summary.get("exit_code") or 0)  # 128 + the signal's number when one stopped the run
+
+def show_summary(summary: dict[str, Any], as_json: bool) -> None:
+    """The run's summary on stdout, as JSON or as the human's table (not wrapped off a terminal)."""
+    if as_json:
+        print_json(summary)
+        return
+    from testbed.summary import print_summary
+
+    print_summary(summary, console())
+    _print_bridge(summary.get("bridge"))
+    _print_external(summary.get("external"))
 
 
 def _foxglove(args: argparse.Namespace, scn):

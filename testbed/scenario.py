@@ -22,14 +22,15 @@ import yaml
 from common.control import ControlParams
 from common.errors import ConfigError, InputFileError
 from common.paths import SCENARIO_DIR
-from common.records import read_json_object
+from common.records import read_json_object, read_user_text
 from common.rt.params import RealtimeParams
-from common.schema import build, spec
+from common.schema import build, spec, to_plain
 from common.traffic import IPV4_HEADER_B, UDP_HEADER_B, TrafficParams
 from master.device import MasterParams
 from master.operator import OperatorParams, Spring
 from master.recording import check_operator_drive
-from netem.config import ChannelConfig
+from netem.config import ChannelConfig, RadioParams
+from netem.mac_params import MacParams
 from netem.schedule import model_reads, reads_list
 from slave.params import PlantParams
 from testbed.indices import IndexParams
@@ -111,9 +112,7 @@ def find_scenario(name: str) -> Path:
 
 def _read_yaml(path: Path) -> dict[str, Any]:
     try:
-        data = parse_yaml(path.read_text())
-    except OSError as e:
-        raise InputFileError(f"{path}: cannot read ({e.strerror})") from None
+        data = parse_yaml(read_user_text(path))
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" line {mark.line + 1}" if mark is not None else ""
@@ -174,9 +173,11 @@ def apply_override(data: dict[str, Any], assignment: str) -> None:
 
 
 def load_scenario(name: str, overrides: list[str] | tuple[str, ...] = (), seed: int | None = None,
-                  duration_s: float | None = None) -> Scenario:
+                  duration_s: float | None = None, radio_reader: str | None = None) -> Scenario:
     """A scenario by name or file, with ``--set`` overrides; ``seed`` and ``duration_s`` (numbers,
-    from the command line) win over both."""
+    from the command line) win over both. ``radio_reader``: the channel model whose reading of
+    ``channel.radio`` decides whether a radio override counts, when it is not the scenario's own
+    (``teleop thresholds --loss-model phy`` puts its loss on the radio of a bernoulli scenario)."""
     path = find_scenario(name)
     if path.suffix == ".json":  # a resolved scenario (a run's scenario.json): nothing to extend
         return scenario_from_plain(read_json_object(path, "a mapping of settings (a scenario)"))
@@ -192,8 +193,44 @@ def load_scenario(name: str, overrides: list[str] | tuple[str, ...] = (), seed: 
     data["source_file"] = str(path)
     _take_mac_size(data, resolved=False)
     scn = build(Scenario, data)
-    _check_radio_overrides(scn, overrides)
+    _check_radio_overrides(radio_reader or scn.channel.model, overrides)
     return scn
+
+
+# What `load_radio` lets the command line change: the blocks Eq. 5 and the 802.11 retries read
+# (a trailing "." stands for the whole block, as in netem.schedule.MODEL_SETTINGS).
+RADIO_READS = ("channel.radio.", "channel.mac.")
+
+
+def load_radio(name: str, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
+    """A scenario read for its radio and MAC only (teleop advise, charts, fit: they compute Eq. 5
+    and the retries from those blocks themselves, whatever the scenario's channel model). ``--set``
+    may change only those blocks, each setting checked as a setting of its block: the scenario's
+    model does not judge them (``advise paper --n 2.7`` on the bernoulli preset), and a setting
+    outside them is refused, as nothing the command computes would read it."""
+    scn = load_scenario(name)
+    blocks = {"channel": {"radio": to_plain(scn.channel.radio), "mac": to_plain(scn.channel.mac)}}
+    del blocks["channel"]["mac"]["packet_B"]  # derived from traffic.payload_B (Scenario.__post_init__)
+    check_overrides_read(overrides, RADIO_READS)
+    for a in overrides:
+        apply_override(blocks, a)
+    radio = build(RadioParams, blocks["channel"]["radio"], "channel.radio")
+    mac = build(MacParams, blocks["channel"]["mac"], "channel.mac")
+    return replace(scn, channel=replace(scn.channel, radio=radio, mac=mac))
+
+
+def check_overrides_read(overrides: list[str] | tuple[str, ...], reads: tuple[str, ...]) -> None:
+    """Refuse a ``--set`` of a command that reads only part of a scenario (``reads``: key paths, a
+    trailing "." for a whole block) outside that part: nothing would read it, and a setting nothing
+    reads is a wrong experiment that looks right. The MAC's packet size is refused as everywhere."""
+    for a in overrides:
+        key, _, raw = a.partition("=")
+        for path, value in _leaf_keys(key.strip(), raw):
+            if path == MAC_SIZE_KEY:
+                raise ConfigError(path, value, "not a setting: the MAC carries traffic.payload_B + the UDP/IP header")
+            if not any(path == r or (r.endswith(".") and path.startswith(r)) for r in reads):
+                shown = ", ".join(r + "*" if r.endswith(".") else r for r in reads)
+                raise ConfigError(path, value, f"not read by this command: it reads only {shown} of the scenario")
 
 
 def scenario_from_plain(data: dict[str, Any]) -> Scenario:
@@ -205,17 +242,17 @@ def scenario_from_plain(data: dict[str, Any]) -> Scenario:
 MAC_SIZE_KEY = "channel.mac.packet_B"
 
 
-def _check_radio_overrides(scn: Scenario, overrides: list[str] | tuple[str, ...]) -> None:
+def _check_radio_overrides(model: str, overrides: list[str] | tuple[str, ...]) -> None:
     """A radio setting given on the command line (``--set``, ``sweep --param``) must be read by the
     model. From a file it is the scenario's geometry on record and stays (netem.config.check_reads)."""
-    if model_reads(scn.channel.model, "radio.d_m"):
+    if model_reads(model, "radio.d_m"):
         return
     for a in overrides:
         key, _, raw = a.partition("=")
         for path, value in _leaf_keys(key.strip(), raw):
             if path.startswith("channel.radio."):
-                raise ConfigError(path, value, f"model {scn.channel.model} does not read this setting "
-                                  f"(it reads: {reads_list(scn.channel.model)}); pick a model that reads it")
+                raise ConfigError(path, value, f"model {model} does not read this setting "
+                                  f"(it reads: {reads_list(model)}); pick a model that reads it")
 
 
 def _leaf_keys(key: str, raw: str) -> list[tuple[str, Any]]:
