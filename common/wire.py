@@ -224,10 +224,10 @@ def peek_header(data: bytes, size_B: int = MESSAGE_B) -> tuple[int, int, int, fl
     netem needs (it relays the payload as bytes). ``size_B``: the run's state datagram length (a
     fate notice is 48 bytes whatever it is)."""
     n = len(data)
-    if n < _HEADER.size:
-        raise WireError("short", f"{n} bytes, header needs {_HEADER.size}")
-    if n > size_B:
-        raise WireError("oversized", f"{n} bytes, a state datagram of this run is {size_B}")
+    # The length first, whatever the bytes hold (docs/wire.md section 8): a datagram that is neither
+    # the run's state length nor a notice's 48 is short or oversized, never "magic" for being cut.
+    if n != size_B and n != MESSAGE_B:
+        raise WireError("short" if n < size_B else "oversized", f"{n} bytes, a state datagram of this run is {size_B}")
     magic, version, mtype, seq, t_ns, t_tick, t_due = _HEADER.unpack_from(data)
     if magic != MAGIC:
         raise WireError("magic", f"{magic!r} is not {MAGIC!r}")
@@ -235,12 +235,9 @@ def peek_header(data: bytes, size_B: int = MESSAGE_B) -> tuple[int, int, int, fl
         raise WireError("version", f"version {version}, this build speaks {WIRE_VERSION}")
     if mtype not in LIMITS:
         raise WireError("type", f"unknown message type {mtype}")
-    if mtype == MSG_FATE_NOTICE:
-        # Only a notice shorter than its 48 bytes is refused here: the netem refuses any notice by its
-        # type, whatever its length, and ``decode`` one longer than 48 (oversized) for the receivers.
-        if n < MESSAGE_B:
-            raise WireError("short", f"{n} bytes, a fate notice is {MESSAGE_B}")
-    elif n != size_B:
+    # A notice longer than its 48 bytes passes here: the netem refuses any notice by its type, and
+    # ``decode`` one of the state length (oversized) for the receivers.
+    if mtype != MSG_FATE_NOTICE and n != size_B:
         raise WireError("short" if n < size_B else "oversized", f"{n} bytes, a state datagram of this run is {size_B}")
     _check_times(t_tick, t_due)
     return mtype, seq, t_ns, t_tick

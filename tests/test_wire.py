@@ -155,10 +155,29 @@ def test_fate_notices_stay_48_bytes_whatever_the_runs_size():
     mtype, got, _, due = decode(n, size_B=120)  # a receiver of a 120-byte run takes the 48-byte notice
     assert mtype == MSG_FATE_NOTICE and (got.seq, due) == (41, 3.505)
     assert peek_header(n, 120)[0] == MSG_FATE_NOTICE  # the netem then refuses it by type
-    # a notice of the state length, one between the two, one cut short: refused by length
-    for data, size, kind in ((n + bytes(72), 120, "oversized"), (n + bytes(1), 120, "oversized"),
+    # a notice of the state length, one between the two, one cut short: refused by length (one of a
+    # length the run does not use at all, 49 bytes here, on its length alone: shorter than a state)
+    for data, size, kind in ((n + bytes(72), 120, "oversized"), (n + bytes(1), 120, "short"),
                              (n[:47], 120, "short"), (n + bytes(2), 50, "oversized")):
         with pytest.raises(WireError) as ei:
             decode(data, size_B=size)
         assert ei.value.kind == kind
     assert peek_header(n + bytes(72), 120)[0] == MSG_FATE_NOTICE  # the netem: refused by type, as any notice
+
+
+@pytest.mark.parametrize("size_B", [48, 50, 120])
+def test_the_length_is_checked_before_the_magic_both_ways(size_B):
+    """A datagram of a length the run does not use (neither payload_B nor a notice's 48) is refused
+    on its length whatever its bytes: a too-short one with a wrong magic was ``magic`` and a
+    too-long one ``oversized`` (issue 27). The compiled checks agree (tests/test_rt_kernels.py)."""
+    good = encode_master(MasterState(1, 0.5, 0.3, 0.0), 1, size_B)
+    for length, kind in ((40, "short"), (47, "short"), (size_B + 1, "oversized"), (size_B + 40, "oversized")):
+        data = b"XX" + (good + bytes(length))[2:length]
+        for check in (lambda d: decode(d, size_B=size_B), lambda d: peek_header(d, size_B)):
+            with pytest.raises(WireError) as ei:
+                check(data)
+            assert ei.value.kind == kind, (length, kind)
+    # the right length with a wrong magic is refused for its magic
+    with pytest.raises(WireError) as ei:
+        peek_header(b"XX" + good[2:], size_B)
+    assert ei.value.kind == "magic"

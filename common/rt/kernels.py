@@ -210,10 +210,8 @@ def _run_s(st, t_ns):
 def _header_kind(buf, n, size_B):
     """``common.wire.peek_header``: length, magic, version, type, a notice's length, a state's
     length, the two times; 0 if they pass, else the counter slot of the refusal."""
-    if n < HEADER_B:
-        return C_SHORT
-    if n > size_B:
-        return C_OVERSIZED
+    if n != size_B and n != MESSAGE_B:  # the length first, whatever the bytes hold (peek_header)
+        return C_SHORT if n < size_B else C_OVERSIZED
     if buf[0] != MAGIC_0 or buf[1] != MAGIC_1:
         return C_MAGIC
     if buf[2] != WIRE_VERSION:
@@ -221,10 +219,7 @@ def _header_kind(buf, n, size_B):
     mtype = buf[3]
     if mtype < 1 or mtype > 3:
         return C_TYPE
-    if mtype == MSG_NOTICE:
-        if n < MESSAGE_B:
-            return C_SHORT
-    elif n != size_B:
+    if mtype != MSG_NOTICE and n != size_B:
         return C_SHORT if n < size_B else C_OVERSIZED
     w = buf[:HEADER_B].view(np.float64)
     t_tick, t_due = w[2], w[3]
