@@ -106,10 +106,18 @@ class WireLimits:
         k = LIMIT_FACTOR
         return cls(k * stroke_m, k * speed_m_per_s, k * force_N)
 
+    def fields(self) -> dict[str, float]:
+        """Per payload field, by the name its column has in the records (netem_in_<dir>.csv), the
+        largest magnitude accepted: what an outside process is told in RUN (docs/wire.md). The one
+        source of the limits: ``table`` is this, per message type."""
+        return {"xm_m": self.position_m, "vm_m_per_s": self.velocity_m_per_s,
+                "xs_m": self.position_m, "fs_N": self.force_N}
+
     def table(self) -> dict[int, tuple[float, float]]:
         """In ``decode``'s form: per message type, the limits of its two payload fields."""
-        return {MSG_MASTER_STATE: (self.position_m, self.velocity_m_per_s),
-                MSG_SLAVE_STATE: (self.position_m, self.force_N), MSG_FATE_NOTICE: (1.0, 0.0)}
+        f = self.fields()
+        return {MSG_MASTER_STATE: (f["xm_m"], f["vm_m_per_s"]),
+                MSG_SLAVE_STATE: (f["xs_m"], f["fs_N"]), MSG_FATE_NOTICE: (1.0, 0.0)}
 
 
 #: How far ahead of the newest sequence number a receiver accepts one: this many seconds of the

@@ -4,6 +4,7 @@ settings and epoch (docs/wire.md, "Start"), and what the orchestrator needs to k
 from __future__ import annotations
 
 import contextlib
+import json
 import socket
 import time
 from typing import TYPE_CHECKING, Any
@@ -13,6 +14,7 @@ from common.roles import START_ORDER
 from common.traffic import DRAIN_S
 from common.wire import WIRE_VERSION
 from testbed.external import external_role
+from testbed.nodes import wire_limits
 from testbed.scenario import Scenario
 
 if TYPE_CHECKING:  # the orchestrator's own types, for the annotations only (it imports this module)
@@ -47,12 +49,18 @@ def external_run_line(scn: Scenario, role: str) -> str:
              "rate_hz": repr(float(tr.rate_hz)), "period_s": repr(tr.period_s), "t0_s": repr(tr.t0_s(label)),
              "duration_s": repr(float(scn.duration_s)), "end_s": repr(scn.duration_s + DRAIN_S + 0.05),
              "sends": int(tr.sends(label)), "seed": scn.seed,
-             "payload_B": tr.payload_B}  # the length of every state datagram, both ways (docs/wire.md)
+             "payload_B": tr.payload_B,  # the length of every state datagram, both ways (docs/wire.md)
+             # the run's own value limits, per payload field (both directions: what you send is
+             # checked against them at the netem, what you get was): one JSON word, no spaces
+             "limits": json.dumps(wire_limits(scn).fields(), separators=(",", ":"))}
     if role == "slave":  # the testbed slave's controller, for an outside slave that wants the same law
         words |= {"K_V_per_m": repr(scn.control.K_V_per_m), "u_max_V": repr(scn.control.u_max_V),
-                  "watchdog_s": repr(scn.control.slave_watchdog_s), "x0_m": repr(scn.plant.x0_m)}
+                  "watchdog_s": repr(scn.control.slave_watchdog_s)}
     else:
         words |= {"watchdog_s": repr(scn.control.master_watchdog_s)}
+    # where the slave starts (the testbed's master starts there too): an outside master that starts
+    # elsewhere commands a step at t = 0, so it is told as an outside slave is
+    words["x0_m"] = repr(scn.plant.x0_m)
     return "RUN " + " ".join(f"{k}={v}" for k, v in words.items())
 
 
@@ -107,27 +115,36 @@ class _External:
     def _greet(self, conn: socket.socket) -> bool:
         conn.settimeout(EXTERNAL_LINE_TIMEOUT_S)
         fh = conn.makefile("rw", encoding="ascii", errors="replace", newline="\n")
+        expect = ["HELLO", self.role, str(WIRE_VERSION)]
+        waiting_for = f"{' '.join(expect)} within {EXTERNAL_LINE_TIMEOUT_S:g} s of connecting"
         try:
             words = fh.readline().split()
-            expect = ["HELLO", self.role, str(WIRE_VERSION)]
             if words[:3] != expect:
-                fh.write(f"ERROR expected {' '.join(expect)}, got {' '.join(words)[:80] or 'nothing'}\n")
-                fh.flush()
-                self.log(f"external {self.role}: refused a client that said {' '.join(words)[:80]!r}")
-                conn.close()
-                return False
+                return self._refuse(conn, fh, f"expected {' '.join(expect)}, got {' '.join(words)[:80] or 'nothing'}")
             self.info["hello"] = " ".join(words)
             fh.write(external_run_line(self.scn, self.role) + "\n")
             fh.flush()
-            if fh.readline().split()[:1] != ["READY"]:
-                self.log(f"external {self.role}: no READY after RUN; waiting for another")
-                conn.close()
-                return False
+            waiting_for = f"READY within {EXTERNAL_LINE_TIMEOUT_S:g} s of RUN"
+            words = fh.readline().split()
+            if words[:1] != ["READY"]:
+                return self._refuse(conn, fh, f"expected READY, got {' '.join(words)[:80] or 'nothing'}")
+        except TimeoutError:  # a client that says nothing is told why it is dropped, as any other
+            return self._refuse(conn, fh, f"expected {waiting_for}")
         except (OSError, ValueError):
             conn.close()
             return False
         self.fh = fh
         return True
+
+    def _refuse(self, conn: socket.socket, fh, why: str) -> bool:
+        """``ERROR <why>`` to the client, then drop it; the orchestrator waits for another."""
+        with contextlib.suppress(OSError, ValueError):
+            fh.write(f"ERROR {why}\n")
+            fh.flush()
+        self.log(f"external {self.role}: refused a client: {why}; waiting for another")
+        with contextlib.suppress(OSError):
+            conn.close()
+        return False
 
     def start(self, t0_ns: int) -> None:
         self._say(f"START {t0_ns}")
