@@ -73,6 +73,7 @@ _PAYLOAD = struct.Struct("<dd")
 PAYLOAD_OFFSET = 32
 FATE_CHUNK = 20_000  # fate records kept in memory before a chunk goes to disk (~5 ms to write)
 ARRIVAL_HORIZON_S = 10.0  # an arrival stamp older than this belongs to a frame the channel dropped
+EXACT = "%.17g"  # a float64 in decimal that reads back as the very same float64
 FUTURE_TICK_S = 1.0  # a sender's intended tick this far ahead of the netem's clock is not a real sender's
 
 
@@ -133,7 +134,8 @@ class NetemNode(Node):
         rx_B = rx_buffer_B(self.traffic.payload_B)
         ext = EXTERNAL_SENDS.get(getattr(self.rt, "external", "none"))
         if ext is not None:
-            self.inputs[ext] = self.recorder(f"netem_in_{ext}{self.tag}.csv", INPUT_COLUMNS[ext])
+            # every digit: what the outside process sent, as it sent it (docs/wire.md section 9)
+            self.inputs[ext] = self.recorder(f"netem_in_{ext}{self.tag}.csv", INPUT_COLUMNS[ext], fmt=EXACT)
         inputs, expects = {}, {Direction.M2S: MSG_MASTER_STATE, Direction.S2M: MSG_SLAVE_STATE}
         for d, port in ((Direction.M2S, self.rt.netem_master_port), (Direction.S2M, self.rt.netem_slave_port)):
             fds = self.run_spec.sockets  # inherited from the orchestrator: (master side, slave side)

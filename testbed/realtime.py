@@ -210,6 +210,7 @@ def run_testbed(scn: Scenario, out_dir: Path | None = None, quiet: bool = True, 
     stop = _Stop()
     ready_s: float | None = None
     t0_ns: int | None = None
+    epoch_unix_ns: int | None = None
 
     def on_signal(signum, frame):  # forward (a plain kill: safe in a handler), the loops see the rest
         stop.signal = signal.Signals(signum).name
@@ -232,6 +233,7 @@ def run_testbed(scn: Scenario, out_dir: Path | None = None, quiet: bool = True, 
                     log(f"ready after {ready_s:.2f} s: {', '.join(f'{r} {c.ports}' for r, c in children.items())}")
                     t0_ns = quiet_tick_epoch_ns(time.monotonic_ns() + int(scn.realtime.start_delay_s * 1e9),
                                                 scn.traffic.period_s, scn.traffic.slave_phase)
+                    epoch_unix_ns = write_epoch(run_dir, t0_ns)  # before START: a watcher can place it at once
                     for c in children.values():
                         c.send(f"START {t0_ns}")
                     if external is not None:
@@ -256,7 +258,8 @@ def run_testbed(scn: Scenario, out_dir: Path | None = None, quiet: bool = True, 
             killed = _reap({**children, **{f"retired{i}": c for i, c in enumerate(retired)}})
             for sk in netem_socks:
                 sk.close()
-        summary = _write_summary(run_dir, scn, stop, ready_s=ready_s, cpus=cpus, t0_ns=t0_ns, t_launch=t_launch,
+        summary = _write_summary(run_dir, scn, stop, ready_s=ready_s, cpus=cpus, t0_ns=t0_ns,
+                                 epoch_unix_ns=epoch_unix_ns, t_launch=t_launch,
                                  killed=killed, restarts=restarts, memory=memory, rcv0=rcv0, warning=warning,
                                  started=tuple(children), external=external)
         if stop.failure is not None:
@@ -296,8 +299,26 @@ class _Spawner:
         return _Child(role, argv, self.lines, self.cpus[role] if self.cpus else None, log, fds)
 
 
+EPOCH_FILE = "epoch.json"
+
+
+def write_epoch(run_dir: Path, t0_ns: int) -> int:
+    """The run's epoch, written into the run directory when it is set (just before START), for a tool
+    that watches a run as it goes (docs/realtime.md, "The run's epoch"): ``t0_monotonic_ns`` is the
+    CLOCK_MONOTONIC instant of run time 0 (START's number), ``t0_unix_ns`` the same instant on the
+    wall clock (CLOCK_REALTIME, read once here). Returns the latter (summary.json ``epoch_unix_ns``)."""
+    unix_ns = time.time_ns() - (time.monotonic_ns() - t0_ns)
+    doc = {"t0_monotonic_ns": t0_ns, "t0_unix_ns": unix_ns, "clock": "CLOCK_MONOTONIC",
+           "run_time": "t_s = (CLOCK_MONOTONIC ns - t0_monotonic_ns) * 1e-9"}
+    tmp = run_dir / (EPOCH_FILE + ".tmp")
+    tmp.write_text(json.dumps(doc, indent=2) + "\n")
+    os.replace(tmp, run_dir / EPOCH_FILE)  # whole or absent, for a reader polling for it
+    return unix_ns
+
+
 def _write_summary(run_dir: Path, scn: Scenario, stop: _Stop, *, ready_s, cpus, t0_ns, t_launch, killed,
-                   restarts, memory, rcv0, warning, started=START_ORDER, external=None) -> dict[str, Any]:
+                   restarts, memory, rcv0, warning, started=START_ORDER, external=None,
+                   epoch_unix_ns: int | None = None) -> dict[str, Any]:
     """summary.json from whatever the run left, with how it ended (``reason``, ``exit_code``)."""
     rcv1 = rcvbuf_errors()
     settle_blocks(run_dir)  # the traces of a process that died before making them CSV
@@ -305,8 +326,9 @@ def _write_summary(run_dir: Path, scn: Scenario, stop: _Stop, *, ready_s, cpus, 
     summary = summarise_run(run_dir, scn)
     add_verdict(summary, scn, run_dir, stop.stopping)
     summary["ready_s"] = ready_s
-    if t0_ns is not None:  # the run's epoch on the wall clock (CLOCK_MONOTONIC t0 + now's offset): MCAP times
-        summary["epoch_unix_ns"] = time.time_ns() - (time.monotonic_ns() - t0_ns)
+    if t0_ns is not None:  # the run's epoch on the wall clock, as epoch.json has it since START: MCAP times
+        summary["epoch_unix_ns"] = (epoch_unix_ns if epoch_unix_ns is not None
+                                    else time.time_ns() - (time.monotonic_ns() - t0_ns))
     summary["cpus"] = {r: sorted(c) for r, c in cpus.items() if r in started} if cpus else None
     summary["host_cpus"] = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
     if external is not None:
@@ -443,6 +465,11 @@ def _role_died(c: _Child, t_run: float, children: dict[str, _Child], stop: _Stop
 
 def _plain_status(stats: dict[str, dict], duration_s: float) -> str:
     m, s, n = stats["master"], stats["slave"], stats["netem"]
+    # an external role sends no line (its stand-in holds NaN): its values as its peer received them
+    if s.get("external"):
+        s = {**s, "xs_m": m.get("xs_rx_m") if m.get("xs_rx_m") is not None else float("nan")}
+    if m.get("external"):
+        m = {**m, "t_s": s.get("t_s", 0.0), "xm_m": s.get("xm_rx_m") if s.get("xm_rx_m") is not None else float("nan")}
     t = m.get("t_s", 0.0)
     def fixed(v: float) -> float:  # what prints as 0.00 prints without a sign ("-0.00" reads as a value)
         return round(v, 2) + 0.0

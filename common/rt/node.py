@@ -100,10 +100,11 @@ class Node:
 
     # --- for subclasses -------------------------------------------------------------------------
     def recorder(self, name: str, columns: tuple[str, ...],
-                 labels: dict[str, tuple[str, ...]] | None = None) -> BlockRecorder:
+                 labels: dict[str, tuple[str, ...]] | None = None, fmt: str = "%.9g") -> BlockRecorder:
         """A numeric trace of this process, ``name`` in the run directory: binary blocks during the
-        run, the CSV once the process is done (common/records.py; ``labels``: its text columns)."""
-        r = BlockRecorder(self.run_dir / name, columns, labels=labels)
+        run, the CSV once the process is done (common/records.py; ``labels``: its text columns;
+        ``fmt``: its digits, ``"%.17g"`` for a trace that must read back as the float64 it was)."""
+        r = BlockRecorder(self.run_dir / name, columns, fmt=fmt, labels=labels)
         self._recorders.append(r)
         return r
 
