@@ -185,7 +185,9 @@ def _netem_delivered(run_dir: Path, label: str) -> int:
 
 
 def _write(path: Path, columns: tuple[str, ...], rows) -> None:
-    rec = CsvRecorder(path, columns)
+    # every digit (%.17g reads back as the same float64): an external role's records are what it
+    # sent, exactly, as the netem recorded them (docs/wire.md section 9), not rounded to 9 digits
+    rec = CsvRecorder(path, columns, fmt="%.17g")
     for r in rows:
         rec.append(tuple(r))
     rec.close()
@@ -227,8 +229,12 @@ def write_external_records(run_dir: Path, scn: Scenario) -> dict[str, Any] | Non
     err = Samples()
     err.extend(lateness)
     err.fold()
+    # sent: the ticks it covered, seq 0 to its newest, one datagram each (docs/wire.md section 5):
+    # a seq it skipped, or one the netem refused, is then lost outside the channel, and said so
+    covered = int(rec["seq"].max()) + 1 if n else 0
     stats = {"role": role, "external": True, "source": f"netem_in_{label}.csv",
-             "counters": {"sent": n, "received": _netem_delivered(run_dir, "s2m" if label == "m2s" else "m2s")},
+             "counters": {"sent": covered, "taken_by_netem": n,
+                          "received": _netem_delivered(run_dir, "s2m" if label == "m2s" else "m2s")},
              "late_ticks": int((lateness >= P).sum()), "send_error_us": err.summary_us(),
              "watchdog_trips": watchdog_trips, "socket_drops": 0, "cpu_fraction": None, "scheduling": "external",
              "waits": None, "intended_rate_hz": scn.traffic.rate_hz,

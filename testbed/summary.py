@@ -99,11 +99,21 @@ def summarise_run(run_dir: Path, scn: Scenario) -> dict[str, Any]:
     # its ticks are its core trace's rows (a run with one direction was "not complete", 3 s of 3 s)
     core_rows = {"master": len(m.get("t_s", ())), "slave": len(s.get("t_s", ()))}
     ticked = {r: n if scn.traffic.sends(SENDS[r]) else core_rows[r] for r, n in n_ticks.items()}
+    ext = None if scn.realtime.external == "none" else scn.realtime.external
+    if ext is not None and scn.traffic.sends(SENDS[ext]) and n_ticks[ext]:
+        # An outside process's ticks are the seqs it covered, 0 to its newest: one it skipped or one
+        # the netem refused is its fault, counted (``external.missing_seqs``, ``refused_at_netem``),
+        # not ticks the run fell behind on (one such datagram made a run "not complete").
+        ticked[ext] = int(ticks[ext]["seq"].max()) + 1
+    silent = _peer_silent(scn, ext, ticks, ticked, expected)
     out: dict[str, Any] = {"scenario": scn.name, "seed": scn.seed, "duration_s": scn.duration_s,
                            "channel": scn.channel.model, "rate_hz": rate, "run_dir": str(run_dir),
                            "complete": records and min(ticked.values()) >= expected,
                            "records_complete": records, "ran_s": ran_s, "wall_ran_s": wall_ran_s,
-                           "netem_segments": 1 + len(segments)}
+                           "peer_silent": silent, "netem_segments": 1 + len(segments)}
+    # The indices over ran_s, as the reference's: a side that stopped early (an outside process
+    # gone silent) must not have its last values held against the other's remaining seconds.
+    m, s = _upto(m, ran_s), _upto(s, ran_s)
     if len(m.get("t_s", ())) > 2 and len(s.get("t_s", ())) > 2:
         idx = indices_from_traces(scn, m, s)
         out["indices"] = idx.as_dict()
@@ -124,6 +134,43 @@ def summarise_run(run_dir: Path, scn: Scenario) -> dict[str, Any]:
     out["stall_windows"] = _stall_windows(ticks, releases)
     out["logs"] = {r: f"{r}.log" for r in ROLES if (run_dir / f"{r}.log").exists()}
     return out
+
+
+def _upto(trace: dict[str, np.ndarray], ran_s: float) -> dict[str, np.ndarray]:
+    """A trace's rows whose tick is before ``ran_s`` (all of them in a run that covered its duration)."""
+    t = trace.get("t_s")
+    if t is None or not len(t) or t[-1] < ran_s - 1e-12:
+        return trace
+    keep = t < ran_s - 1e-12
+    return {k: v[keep] for k, v in trace.items()}
+
+
+def _peer_silent(scn: Scenario, ext: str | None, ticks: dict[str, dict[str, np.ndarray]],
+                 ticked: dict[str, int], expected: int) -> dict[str, Any] | None:
+    """An external role that stopped sending before the end while the testbed's own role ran the
+    whole duration: which role, from when (its first tick with nothing from it), what it covered.
+    None when there is no external role, it sent to the end, or the testbed fell behind as well
+    (then the run is judged as one behind the clock). Nothing in the netem's record tells whether
+    the process stopped, hung or lost its network: only that nothing more came from it."""
+    if ext is None or not scn.traffic.sends(SENDS[ext]) or ticked[ext] >= expected:
+        return None
+    if any(ticked[r] < expected for r in PERIODIC_ROLES if r != ext):
+        return None
+    tr = scn.traffic
+    t0 = tr.t0_s(SENDS[ext])
+    seqs = ticks[ext].get("seq", np.zeros(0))
+    n = ticked[ext] if len(seqs) else 0
+    return {"role": ext, "external": True, "from_s": t0 + n * tr.period_s,
+            "last_seq": int(seqs.max()) if len(seqs) else None, "ticks_covered": n, "ticks_expected": expected}
+
+
+def silent_text(silent: dict[str, Any]) -> str:
+    """A peer that went silent, in plain words (the summary's headline and validity reason)."""
+    last = ("it sent nothing at all" if silent["last_seq"] is None
+            else f"its last datagram was seq {silent['last_seq']}")
+    return (f"the external {silent['role']} went silent at {silent['from_s']:.2f} s: {last}, and nothing more "
+            f"came from it while the testbed's own roles ran to the end; the run is judged over the "
+            f"{silent['from_s']:.2f} s both sides saw")
 
 
 def _direction_accounting(d: str, proc: dict[str, Any], ticks: dict[str, Any], segments: list[Path],
@@ -159,6 +206,10 @@ def _direction_accounting(d: str, proc: dict[str, Any], ticks: dict[str, Any], s
     netem_closed = net.get("closed_s") or net.get("hot_end_s") or scn.duration_s + DRAIN_S
     late_out = int((src["actual_s"] > netem_closed).sum()) if len(src.get("seq", [])) else 0
     unread = counters.get(f"unread_at_stop_{d}", 0)
+    # From an outside sender, the seqs up to its newest that the netem never took (skipped, refused
+    # there, lost in the host on the way): lost outside the channel, and explained as its own.
+    from_external = scn.realtime.external == ("master" if d == "m2s" else "slave")
+    missing_ext = max(0, sent[d] - at_netem) if from_external else 0
     gap = _longest_gap_s(rx[far])
     far_end = proc.get(far, {}).get("hot_end_s")
     late_in = 0 if segments or far_end is None else _released_after_stop(releases, rx[far], d, far_end)
@@ -169,6 +220,7 @@ def _direction_accounting(d: str, proc: dict[str, Any], ticks: dict[str, Any], s
         "modelled": ch.get("loss"), "measured": (sent[d] - received[d]) / sent[d] if sent[d] else None,
         "lost_in_channel": lost_channel, "lost_by_cause": ch.get("lost", {}),
         "lost_outside_channel": lost_outside, "arrived_beyond_sent": max(0, -balance),
+        "missing_from_external": missing_ext,
         # refused as corrupt, absurd, replayed or out of the seq window (docs/realtime.md)
         "refused_at_netem": refused_netem, "refused_at_receiver": refused_far,
         "socket_drops": drops["netem"] + drops[far],
@@ -179,7 +231,7 @@ def _direction_accounting(d: str, proc: dict[str, Any], ticks: dict[str, Any], s
         "sent_after_netem_stopped": late_out,
         "released_after_receiver_stopped": late_in,
         "unexplained": 0 if segments else max(0, lost_outside - drops["netem"] - drops[far] - unread - late_out
-                                              - late_in - sum(refused_far.values())),
+                                              - late_in - sum(refused_far.values()) - missing_ext),
         "channel_delay_us": ch.get("delay_us"),
     }
 
@@ -261,7 +313,10 @@ def validity(s: dict[str, Any], scn: Scenario) -> dict[str, Any]:
     stalls = s.get("stall_windows") or {}
     late_share = {r: (s["timing"][r].get("late_ticks") or 0) / max(s["timing"][r].get("sent") or 1, 1)
                   for r in PERIODIC_ROLES}
-    if not s.get("complete"):
+    silent = None if s.get("interrupted") else s.get("peer_silent")  # a run stopped by hand: said so instead
+    if silent:
+        reasons.append(silent_text(silent))
+    elif not s.get("complete"):
         if s.get("interrupted") or not s.get("records_complete", True):
             reasons.append(f"the run stopped after {s.get('ran_s', 0):.2f} s of {s['duration_s']:g} s")
         else:
@@ -292,18 +347,24 @@ def validity(s: dict[str, Any], scn: Scenario) -> dict[str, Any]:
     valid = not reasons
     if not valid:  # say why the host departed from the twin: the longest stalls
         period = 1 / scn.traffic.rate_hz
-        for w in stalls.get("longest", [])[:3]:
+        quiet_from = silent["from_s"] if silent else float("inf")
+        ext = scn.realtime.external
+
+        def who(role: str) -> str:  # an outside process's lateness is its own host's (the same one)
+            return f"external {role}" if role == ext else role
+
+        for w in [w for w in stalls.get("longest", []) if w["start_s"] < quiet_from][:3]:
             if w["duration_s"] < 5e-3:
-                continue
+                continue  # and a testbed role's wait for the silent peer is not a stall of the host
             ms, at = w["duration_s"] * 1e3, w["start_s"]
             if w["role"] == "netem":
                 reasons.append(f"the netem released frames up to {ms:.0f} ms late from {at:.2f} s")
             elif _descheduled(w, period):
-                reasons.append(f"the {w['role']} was descheduled for {ms:.0f} ms at {at:.2f} s")
+                reasons.append(f"the {who(w['role'])} was descheduled for {ms:.0f} ms at {at:.2f} s")
             else:  # the host could not carry the rate: the schedule slipped over many ticks
-                reasons.append(f"the {w['role']} fell up to {ms:.0f} ms behind its schedule over "
+                reasons.append(f"the {who(w['role'])} fell up to {ms:.0f} ms behind its schedule over "
                                f"{w['entries'] * period:.2f} s from {at:.2f} s")
-    return {"valid": valid, "reasons": reasons,
+    return {"valid": valid, "reasons": reasons, "peer_silent": bool(silent),
             "host_late_packets": {d: h["packets"] for d, h in hl.items()},
             "host_late_share": {d: h["share"] for d, h in hl.items()},
             "late_ticks_share": late_share,
@@ -320,6 +381,9 @@ def verdict(s: dict[str, Any]) -> dict[str, Any]:
     ref = s.get("reference") or {}
     if v.get("valid"):
         return {"source": "wall", "region": s.get("region"), "indices": s.get("indices")}
+    if v.get("peer_silent"):  # not the host's doing, and no verdict on seconds one side never sent
+        return {"source": "none", "host_limited": False, "peer_silent": s.get("peer_silent"), "region": None,
+                "indices": None}
     if ref.get("available"):
         return {"source": "reference", "host_limited": True, "region": ref["region"], "indices": ref["indices"]}
     return {"source": "none", "host_limited": True, "region": None, "indices": None}
@@ -328,13 +392,16 @@ def verdict(s: dict[str, Any]) -> dict[str, Any]:
 def host_limited(s: dict[str, Any]) -> bool:
     """Whether a summary is a wall-clock run's that is not valid (a twin's has no ``validity``)."""
     v = s.get("validity")
-    return v is not None and not v.get("valid")
+    return v is not None and not v.get("valid") and not v.get("peer_silent")
 
 
 def verdict_text(s: dict[str, Any], short: bool = False) -> str:
     """A run's verdict in a few words, for a figure's title (``short``: a legend's): its region where
     it is valid (or where it is the twin's own), else "host-limited" and the reference's region --
     never the wall-clock region alone as if it were the channel's."""
+    if (s.get("validity") or {}).get("peer_silent"):
+        role = (s.get("peer_silent") or {}).get("role", "peer")
+        return f"no verdict (the external {role} went silent)"
     if not host_limited(s):
         return str(s.get("region", "?")) if short else f"region {s.get('region', '?')}"
     twin = (s.get("verdict") or {}).get("region") or "not available"
@@ -442,7 +509,10 @@ def print_summary(s: dict[str, Any]) -> None:
     c = Console()
     c.print(f"[bold]{s['scenario']}[/bold] real time, {s['duration_s']:g} s at {s['rate_hz']:g} Hz, "
             f"channel {s['channel']}, seed {s['seed']} -> {s['run_dir']}")
-    if not s.get("complete", True):
+    silent = s.get("peer_silent")
+    if silent and not s.get("interrupted"):
+        c.print(f"[bold]{silent_text(silent)}[/bold] (indices below are over that time)")
+    elif not s.get("complete", True):
         what = ("stopped early" if s.get("interrupted") or not s.get("records_complete", True)
                 else f"fell behind the clock (ran {s.get('wall_ran_s', 0):.2f} s)")
         c.print(f"[bold]{what}[/bold]: covered {s.get('ran_s', 0):.2f} s of {s['duration_s']:g} s "
@@ -466,6 +536,11 @@ def print_summary(s: dict[str, Any]) -> None:
         if v["valid"]:
             c.print(f"verdict: [bold]{vd.get('region')}[/bold] (valid: the wall-clock run agrees with the twin "
                     "for these packet fates)")
+        elif v.get("peer_silent"):
+            c.print(f"verdict: [bold]none[/bold]: the external {silent['role']} went silent, so the run's duration "
+                    "was not run by both sides; not host-limited")
+            for r in v["reasons"][1:]:
+                c.print(f"  - {r}")
         else:
             twin = vd.get("region") or "not available"
             c.print(f"verdict: [bold]host-limited[/bold]: the twin's verdict for these packet fates is "

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import json
+import re
 import socket
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -28,23 +30,45 @@ def free_tcp_port() -> int:
         return s.getsockname()[1]
 
 
+def outside_run(role: str, seed: int, tmp_path: Path, port_overrides: list[str], more: tuple[str, ...] = (),
+                tool_args: tuple[str, ...] = (), watch_epoch: list | None = None):
+    """`teleop run S3 --external ROLE --duration 3` with tools/external_<role>.py (``tool_args``: its
+    faults), started as a user would start it (a plain interpreter, no project on its path); both
+    exit 0. Returns the summary, the tool's process and the run's overrides. ``watch_epoch``: gets
+    (epoch.json, monotonic ns when first seen) from a thread that polls the run directory."""
+    ext_port = free_tcp_port()
+    overrides = [*port_overrides, *more, f"realtime.external_port={ext_port}"]
+    cmd = [sys.executable, "-m", "teleop", "run", "S3", "--external", role, "--duration", "3", "--seed", str(seed),
+           "--out", str(tmp_path), "--quiet", "--json", *sum((["--set", o] for o in overrides), [])]
+    run = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    watcher = None
+    if watch_epoch is not None:
+        def watch() -> None:
+            while run.poll() is None:
+                try:
+                    watch_epoch.append((json.loads((tmp_path / "epoch.json").read_text()), time.monotonic_ns()))
+                    return
+                except (OSError, ValueError):
+                    time.sleep(0.02)
+        watcher = threading.Thread(target=watch)
+        watcher.start()
+    ext = subprocess.run([sys.executable, "-I", str(ROOT / "tools" / f"external_{role}.py"), "--port", str(ext_port),
+                          "--wait", "60", *tool_args], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    out, err = run.communicate(timeout=120)
+    if watcher is not None:
+        watcher.join(timeout=10)
+    assert run.returncode == 0, err
+    assert ext.returncode == 0, ext.stderr
+    return json.loads(out), ext, overrides
+
+
 def run_with_outside(role: str, seed: int, tmp_path: Path, port_overrides: list[str], more: tuple[str, ...] = ()):
     """`teleop run S3 --external ROLE` with tools/external_<role>.py, started as a user would start it
     (a plain interpreter, no project on its path). Checks the run completed with 3000 datagrams from
     the outside process, all of the run's payload_B and none refused at the netem, and that its
     packet fates are the twin's frame for frame (the netem decides them by seq and intended tick).
     Returns the summary, the twin's cores and its fate arrays."""
-    ext_port = free_tcp_port()
-    overrides = [*port_overrides, *more, f"realtime.external_port={ext_port}"]
-    cmd = [sys.executable, "-m", "teleop", "run", "S3", "--external", role, "--duration", "3", "--seed", str(seed),
-           "--out", str(tmp_path), "--quiet", "--json", *sum((["--set", o] for o in overrides), [])]
-    run = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
-    ext = subprocess.run([sys.executable, "-I", str(ROOT / "tools" / f"external_{role}.py"), "--port", str(ext_port),
-                          "--wait", "60"], capture_output=True, text=True, timeout=120, cwd=tmp_path)
-    out, err = run.communicate(timeout=120)
-    assert run.returncode == 0, err
-    assert ext.returncode == 0, ext.stderr
-    s = json.loads(out)
+    s, ext, overrides = outside_run(role, seed, tmp_path, port_overrides, more)
     assert s["complete"], s.get("validity")
     assert s["external"]["role"] == role and s["external"]["datagrams"] == 3000
     scn = load_scenario("S3", overrides, seed, 3.0)
@@ -168,3 +192,109 @@ def test_an_outside_master_gets_the_twins_fates_and_a_complete_summary(tmp_path,
     m = read_columns_csv(tmp_path / "master.csv")
     assert np.ptp(m["xm_m"]) > 0.03  # the outside operator's stroke, as the netem recorded it
     assert "indices" in s and s["reference"]["available"]
+
+
+def test_the_run_line_tells_both_roles_the_runs_own_limits_per_field_and_where_the_slave_starts():
+    """An outside process cannot learn the run's limits (far tighter than the generic 100 m / 1 km/s /
+    10 MN) but from RUN: one JSON word, per payload field, from WireLimits.fields (issue 27)."""
+    from testbed.nodes import wire_limits
+
+    for role in ("slave", "master"):
+        scn = load_scenario("S3", [f"realtime.external={role}"])
+        words = dict(w.split("=", 1) for w in external_run_line(scn, role).split()[1:])
+        limits = json.loads(words["limits"])
+        assert limits == wire_limits(scn).fields()
+        assert set(limits) == {"xm_m", "vm_m_per_s", "xs_m", "fs_N"} and limits["xs_m"] < 100.0
+        assert float(words["x0_m"]) == scn.plant.x0_m  # an external master is told it too
+        assert float(words["end_s"]) == scn.duration_s + 0.3
+
+
+def test_a_client_that_says_nothing_is_told_why_it_is_dropped(monkeypatch):
+    """It was disconnected at 10 s with no line; now ``ERROR`` says what was expected, before HELLO
+    and between RUN and READY alike, and the orchestrator goes on waiting for another client."""
+    import testbed.external_session as es
+    from testbed.realtime import _Stop
+
+    monkeypatch.setattr(es, "EXTERNAL_LINE_TIMEOUT_S", 0.3)
+    port = free_tcp_port()
+    scn = load_scenario("S3", ["realtime.external=slave", f"realtime.external_port={port}"])
+    ext = _External(scn, lambda msg: None)
+    waiter = threading.Thread(target=ext.wait_ready, args=({}, _Stop()))
+    waiter.start()
+    got: list[str] = []
+    with socket.create_connection(("127.0.0.1", port), timeout=10) as c:  # says nothing at all
+        got.append(c.makefile("r", newline="\n").readline().strip())
+    with socket.create_connection(("127.0.0.1", port), timeout=10) as c:  # HELLO, then no READY
+        fh = c.makefile("rw", newline="\n")
+        fh.write(f"HELLO slave {WIRE_VERSION}\n")
+        fh.flush()
+        got += [fh.readline().strip(), fh.readline().strip()]
+    right: list[str] = []
+    t = threading.Thread(target=_client, args=(port, f"HELLO slave {WIRE_VERSION}", right))
+    t.start()
+    waiter.join(timeout=20)
+    ext.start(1)
+    t.join(timeout=10)
+    ext.close(False)
+    assert got[0] == f"ERROR expected HELLO slave {WIRE_VERSION} within 0.3 s of connecting"
+    assert got[1].startswith("RUN ") and got[2] == "ERROR expected READY within 0.3 s of RUN"
+    assert right[-1] == "START 1"
+
+
+@pytest.mark.parametrize("role", ["slave", "master"])
+def test_an_outside_role_that_goes_silent_is_said_so_and_not_judged_as_host_limited(tmp_path, port_overrides, role):
+    """It stops sending at 1.5 s of 3 s, socket open, process alive (issue 27): the run said "fell
+    behind the clock (ran 3.00 s)", a testbed role "descheduled for 100 ms" (its wait for the
+    silent peer), wall indices over 3 s against the reference's 1.5 s ("+210173 %") and
+    "host-limited". Now: which role, from when; indices over what both saw; no verdict."""
+    from testbed.summary import host_limited, verdict_text
+
+    seen: list = []
+    s, _ext, _ = outside_run(role, 6, tmp_path, port_overrides, tool_args=("--stop-sending-at", "1.5"),
+                             watch_epoch=seen)
+    silent = s["peer_silent"]
+    assert silent["role"] == role and silent["external"] and abs(silent["from_s"] - 1.5) <= 1e-3, silent
+    assert silent["ticks_covered"] == 1500 and silent["ticks_expected"] == 3000
+    v = s["validity"]
+    assert not v["valid"] and v["peer_silent"]
+    assert v["reasons"][0].startswith(f"the external {role} went silent at 1.50 s"), v["reasons"]
+    assert not [r for r in v["reasons"] if "fell behind" in r], v["reasons"]
+    # a stall is named only before the silence (a real one of this busy host may be): the testbed
+    # role's wait for the silent peer after it is not the host's
+    stalls = [float(m) for r in v["reasons"] for m in re.findall(r"(?:at|from) (\d+\.\d+) s$", r)
+              if "descheduled" in r or "behind its schedule" in r]
+    assert all(t < 1.5 for t in stalls), v["reasons"]
+    assert s["verdict"]["source"] == "none" and s["verdict"]["host_limited"] is False
+    assert not host_limited(s) and "went silent" in verdict_text(s)
+    # judged over what both saw: the wall-clock indices and the reference's over the same 1.5 s
+    assert s["ran_s"] == pytest.approx(1.5, abs=1e-3) and s["reference"]["duration_s"] == s["ran_s"]
+    if max(h["packets"] for h in s["host_late"].values()) == 0:
+        assert not [r for r in v["reasons"] if r.startswith(("ise_", "iae_", "mmo_", "region"))], v["reasons"]
+    # the run's epoch was in the run directory while it ran (issue 27 item 6), as summary.json has it
+    (epoch, seen_ns), = seen
+    assert seen_ns < epoch["t0_monotonic_ns"] + 3e9  # before the run's end: a watcher can use it
+    assert epoch["t0_unix_ns"] == s["epoch_unix_ns"] and epoch["clock"] == "CLOCK_MONOTONIC"
+
+
+def test_an_outside_slaves_skipped_repeated_and_corrupt_datagrams_are_its_faults_counted_not_the_host(
+        tmp_path, port_overrides):
+    """One seq skipped, one sent twice, one with F_s = NaN (issue 27): the run was "not complete"
+    ("the processes fell behind the clock ... covered 3.00 s of 3 s") and the skipped seq was in no
+    loss. Now the run is complete, and each is counted where docs/wire.md says."""
+    s, _ext, overrides = outside_run("slave", 7, tmp_path, port_overrides,
+                                     tool_args=("--skip-seq", "500", "--repeat-seq", "1000", "--nan-seq", "1500"))
+    assert s["complete"], s["validity"]
+    assert s["peer_silent"] is None
+    assert not [r for r in s["validity"]["reasons"] if "fell behind" in r or "stopped after" in r]
+    p = s["packets"]["s2m"]
+    assert p["sent"] == 3000  # the ticks it covered, one datagram each
+    assert p["refused_at_netem"] == {"bad_replay_s2m": 1, "bad_nonfinite_s2m": 1}
+    assert p["lost_outside_channel"] == p["missing_from_external"] == 2  # the skipped and the corrupt one
+    assert p["unexplained"] == 0
+    assert s["external"]["missing_seqs"] == 2 and s["external"]["datagrams"] == 2998
+    # the outside slave's records are what it sent, exactly: its intended ticks are RUN's floats
+    scn = load_scenario("S3", overrides, 7, 3.0)
+    timing = read_columns_csv(tmp_path / "slave_timing.csv")
+    np.testing.assert_array_equal(timing["intended_s"], scn.traffic.slave_t0_s + timing["seq"] * scn.traffic.period_s)
+    sl = read_columns_csv(tmp_path / "slave.csv")
+    np.testing.assert_array_equal(sl["t_s"], timing["intended_s"])

@@ -73,16 +73,21 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--host", default="127.0.0.1", help="where teleop run listens (realtime.host)")
     ap.add_argument("--port", type=int, default=47100, help="teleop run's tcp port (realtime.external_port)")
-    ap.add_argument("--home", type=float, default=0.30, help="stroke start, m (slave frame)")
+    ap.add_argument("--home", type=float, default=None,
+                    help="stroke start, m (slave frame; default: RUN's x0_m, where the slave starts)")
     ap.add_argument("--peak", type=float, default=0.34, help="stroke turning point, m")
     ap.add_argument("--cycle", type=float, default=2.0, help="stroke period, s")
     ap.add_argument("--wait", type=float, default=60.0, help="how long to retry connecting, s")
+    # A fault, to see what the testbed makes of it (tests/test_external.py); a real master has none.
+    ap.add_argument("--stop-sending-at", type=float, default=math.inf, metavar="S",
+                    help="fault: send nothing from run time S on (still ticking, the socket open)")
     a = ap.parse_args()
 
     ctl, run = handshake(a.host, a.port, a.wait)
     period, t0 = float(run["period_s"]), float(run["t0_s"])
     duration, end = float(run["duration_s"]), float(run["end_s"])
     sends = run.get("sends", "1") == "1"
+    home = float(run.get("x0_m", "0.3")) if a.home is None else a.home
     size = int(run["payload_B"])  # every state datagram, both ways: the message and zeros up to this
     pad = bytes(size - MESSAGE.size)
     udp_host = run["host"]
@@ -136,8 +141,8 @@ def main() -> int:
         if now_s() - t > period:
             counts["late_ticks"] += 1
         drain()
-        if sends:
-            x, v = stroke(t, a.home, a.peak, a.cycle)
+        if sends and t < a.stop_sending_at:
+            x, v = stroke(t, home, a.peak, a.cycle)
             msg = MESSAGE.pack(MAGIC, VERSION, MASTER_STATE, k & 0xFFFFFFFF, time.monotonic_ns(), t, t, x, v)
             sock.sendto(msg + pad, netem)
             counts["sent"] += 1

@@ -17,6 +17,8 @@ watchdog_s, and ignores fate notices.
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import socket
 import struct
 import sys
@@ -68,6 +70,15 @@ def main() -> int:
     ap.add_argument("--kv", type=float, default=0.05, help="actuator velocity per valve volt, m/s/V")
     ap.add_argument("--load", type=float, default=500.0, help="viscous load, N s/m (F_s = load * v)")
     ap.add_argument("--wait", type=float, default=60.0, help="how long to retry connecting, s")
+    # Faults, to see what the testbed makes of them (tests/test_external.py); a real slave has none.
+    ap.add_argument("--stop-sending-at", type=float, default=math.inf, metavar="S",
+                    help="fault: send nothing from run time S on (still ticking, the socket open)")
+    ap.add_argument("--skip-seq", type=int, action="append", default=[], metavar="K",
+                    help="fault: do not send tick K's datagram (repeatable)")
+    ap.add_argument("--repeat-seq", type=int, action="append", default=[], metavar="K",
+                    help="fault: send tick K's datagram twice (repeatable)")
+    ap.add_argument("--nan-seq", type=int, action="append", default=[], metavar="K",
+                    help="fault: send F_s = NaN in tick K's datagram (repeatable)")
     a = ap.parse_args()
 
     ctl, run = handshake(a.host, a.port, a.wait)
@@ -75,6 +86,8 @@ def main() -> int:
     duration, end = float(run["duration_s"]), float(run["end_s"])
     K, u_max, watchdog = float(run["K_V_per_m"]), float(run["u_max_V"]), float(run["watchdog_s"])
     sends = run.get("sends", "1") == "1"
+    # the run's value limits per field (JSON); beyond them the testbed refuses a datagram
+    x_limit = json.loads(run.get("limits", "{}")).get("xm_m", 100.0)
     size = int(run["payload_B"])  # every state datagram, both ways: the message and zeros up to this
     pad = bytes(size - MESSAGE.size)
     udp_host = run["host"]
@@ -111,7 +124,7 @@ def main() -> int:
                 counts["refused"] += 1
                 continue
             magic, ver, mtype, seq, _, t_tick, t_due, xa, _ = MESSAGE.unpack_from(data)  # padding unread
-            if magic != MAGIC or ver != VERSION or not (t_due >= t_tick) or abs(xa) > 100.0 or xa != xa:
+            if magic != MAGIC or ver != VERSION or not (t_due >= t_tick) or not abs(xa) <= x_limit:
                 counts["refused"] += 1
             elif mtype == FATE_NOTICE and n == MESSAGE.size:  # a notice is 48 bytes
                 counts["notices"] += 1  # allowed to ignore (docs/wire.md section 6)
@@ -144,10 +157,12 @@ def main() -> int:
             newest, xm_star, t_rx = seq, xa, t_due
         u = 0.0 if t - t_rx > watchdog else max(-u_max, min(u_max, K * (xm_star - x)))
         f = a.load * v
-        if sends:
-            msg = MESSAGE.pack(MAGIC, VERSION, SLAVE_STATE, k & 0xFFFFFFFF, time.monotonic_ns(), t, t, x, f)
-            sock.sendto(msg + pad, netem)
-            counts["sent"] += 1
+        if sends and t < a.stop_sending_at and k not in a.skip_seq:
+            fk = math.nan if k in a.nan_seq else f
+            msg = MESSAGE.pack(MAGIC, VERSION, SLAVE_STATE, k & 0xFFFFFFFF, time.monotonic_ns(), t, t, x, fk)
+            for _ in range(2 if k in a.repeat_seq else 1):
+                sock.sendto(msg + pad, netem)
+                counts["sent"] += 1
         v = a.kv * u  # first-order actuator, u held over the period
         x += v * period
         k += 1
