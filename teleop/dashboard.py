@@ -126,8 +126,18 @@ class Dashboard:
         sig = Table(title="signals", expand=True, box=_BOX, show_edge=False)
         for col in ("x_m mm", "x_s mm", "F_m N", "F_s N", "F_s N at m", "u V"):
             sig.add_column(col, justify="right")
-        sig.add_row(fmt(m.get("xm_m", 0.0) * 1e3), fmt(s.get("xs_m", 0.0) * 1e3), fmt(m.get("fm_N"), 3),
-                    fmt(s.get("fs_N"), 1), fmt(m.get("fs_rx_N"), 1), fmt(s.get("u_V"), 2))
+        ext = v.external()
+        if ext is None:
+            sig.add_row(fmt(m.get("xm_m", 0.0) * 1e3), fmt(s.get("xs_m", 0.0) * 1e3), fmt(m.get("fm_N"), 3),
+                        fmt(s.get("fs_N"), 1), fmt(m.get("fs_rx_N"), 1), fmt(s.get("u_V"), 2))
+        elif ext["role"] == "slave":  # its values as the master received them; what it keeps to itself, said so
+            xs = ext["rx"]["xs_m"]
+            sig.add_row(fmt(m.get("xm_m", 0.0) * 1e3), f"{fmt(None if xs is None else xs * 1e3)} rx",
+                        fmt(m.get("fm_N"), 3), f"{fmt(ext['rx']['fs_N'], 1)} rx", fmt(m.get("fs_rx_N"), 1), "external")
+        else:  # an external master: its force is rendered from the records after the run
+            xm = ext["rx"]["xm_m"]
+            sig.add_row(f"{fmt(None if xm is None else xm * 1e3)} rx", fmt(s.get("xs_m", 0.0) * 1e3), "external",
+                        fmt(s.get("fs_N"), 1), "external", fmt(s.get("u_V"), 2))
 
         running = v.running()
         idx = Table(title="running indices (master's view; integrals per 10 s)", expand=True, box=_BOX, show_edge=False)
@@ -174,5 +184,12 @@ class Dashboard:
             tbl.add_row(role, str(h.get("ticks", 0)), str(h.get("late_ticks", 0)), fmt(h.get("send_error_p99_us"), 0),
                         f"{h.get('host_late', 0)} of {h.get('received', 0)}", str(h.get("waits", 0)))
         rel = n.get("release_error_us", {})
-        return Group(tbl, Text(f"netem release error p99 {fmt(rel.get('p99'), 0)} us, max {fmt(rel.get('max'), 0)} us",
-                               style="dim"))
+        lines = [tbl, Text(f"netem release error p99 {fmt(rel.get('p99'), 0)} us, max {fmt(rel.get('max'), 0)} us",
+                           style="dim")]
+        ext = v.external()
+        if ext is not None:  # no status line of its own: what the netem saw of it ("rx": as the peer received it)
+            lines.append(Text(f"{ext['role']}: external -- the netem took {ext['sent'] or 0} datagrams from it and "
+                              f"released {ext['received'] or 0} to it; its values marked rx are as the "
+                              f"{'master' if ext['role'] == 'slave' else 'slave'} received them; its own timing is "
+                              "not visible", style="dim"))
+        return Group(*lines)

@@ -135,7 +135,25 @@ class RunView:
 
     @property
     def t_s(self) -> float:
-        return max(0.0, self.stats.get("master", {}).get("t_s", 0.0))
+        # an external master has no clock line of its own (its stand-in says 0): the slave's then
+        clock = "slave" if self.stats.get("master", {}).get("external") else "master"
+        return max(0.0, self.stats.get(clock, {}).get("t_s", 0.0))
+
+    def external(self) -> dict[str, Any] | None:
+        """What is known, live, of an external role (realtime.external), which sends no status line:
+        the datagrams the netem took from it (``sent``), the frames it released to it
+        (``received``) and its last values as the testbed's role received them (``rx``); None
+        without one."""
+        for role in PERIODIC_ROLES:
+            if self.stats.get(role, {}).get("external"):
+                n = self.stats.get("netem", {})
+                tx, to = ("m2s", "s2m") if role == "master" else ("s2m", "m2s")
+                peer = self.stats.get("slave" if role == "master" else "master", {})
+                rx = ({"xm_m": peer.get("xm_rx_m")} if role == "master"
+                      else {"xs_m": peer.get("xs_rx_m"), "fs_N": peer.get("fs_rx_N")})
+                return {"role": role, "sent": n.get(tx, {}).get("offered"), "received": n.get(to, {}).get("delivered"),
+                        "rx": rx}
+        return None
 
     def errors(self) -> tuple[float, float] | None:
         """(e_x in m, e_F in N) in the master's view, the errors its running indices integrate."""
@@ -174,7 +192,9 @@ class RunView:
         return self.index_region(), why if behind is None else f"{why}; {behind}"
 
     def hosts(self) -> dict[str, dict[str, Any]]:
-        return {r: self.stats[r].get("host", {}) for r in PERIODIC_ROLES if r in self.stats}
+        """The testbed's own roles' timing health (an external role has none to show: ``external``)."""
+        return {r: self.stats[r].get("host", {}) for r in PERIODIC_ROLES
+                if r in self.stats and not self.stats[r].get("external")}
 
 
 # -- Foxglove ---------------------------------------------------------------------------------------

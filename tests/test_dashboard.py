@@ -193,3 +193,28 @@ def test_a_schedule_behind_the_clock_is_said_live(width):
     batch["slave"]["host"]["behind_s"] = 0.02  # a stall's worth: not said
     dash.view.update({r: dict(v) for r, v in batch.items()})
     assert "behind" not in dash.view.verdict()[1] and "behind" not in _plain_status(batch, DURATION)
+
+
+@pytest.mark.parametrize("role", ["slave", "master"])
+def test_an_external_role_shows_what_is_known_of_it_not_placeholders(role):
+    """An external role sends no status line: its stand-in (testbed/external_session.py) made the
+    dashboard show "nan" signals and a timing row of zeros, and with an external master an elapsed
+    time stuck at 0 (issue 27). Now its values as the peer received them, its datagrams both ways
+    as the netem saw them, and "external" where nothing is known."""
+    from testbed.external_session import _external_stats
+    from testbed.scenario import load_scenario
+
+    stand_in = _external_stats(load_scenario("S3", [f"realtime.external={role}"]))[role]
+    console = Console(record=True, width=120, color_system=None, file=io.StringIO())
+    dash = Dashboard(DURATION, Thresholds(), H=1e-3, console=console)
+    for batch in fake_stats(t_end=4.0):
+        dash.view.update({**batch, role: stand_in})
+    console.print(dash.render())
+    text = console.export_text()
+    assert "nan" not in text.lower(), text
+    flat = " ".join(text.split())  # the note wraps in its column
+    assert f"{role}: external -- the netem took 4000 datagrams from it and released 3400 to it" in flat, text
+    assert "elapsed   4.0 s" in text  # the clock of the testbed's own role
+    assert not [ln for ln in text.splitlines() if ln.strip().startswith(f"{role} ") and " 0 of 0" in ln]
+    rx = "x_s" if role == "slave" else "x_m"
+    assert " rx" in text, (rx, text)
