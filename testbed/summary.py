@@ -345,7 +345,9 @@ def validity(s: dict[str, Any], scn: Scenario) -> dict[str, Any]:
             reasons.append(f"{h['share'] * 100:.2g} % of the {d} packets ({h['packets']}) reached the {far} after "
                            f"the tick that should have used them (threshold {HOST_LATE_MAX_SHARE * 100:g} %)")
     valid = not reasons
-    if not valid:  # say why the host departed from the twin: the longest stalls
+    # say why the host departed from the twin, the longest stalls: not when the silence of an
+    # external peer is the only reason (the stalls would read as reasons for a verdict there is not)
+    if len(reasons) > (1 if silent else 0):
         period = 1 / scn.traffic.rate_hz
         quiet_from = silent["from_s"] if silent else float("inf")
         ext = scn.realtime.external
