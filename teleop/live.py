@@ -307,10 +307,14 @@ class FoxglovePublisher:
         verdict = summary.get("verdict") or {}
         region = verdict.get("region") or summary.get("region") or "unknown"
         ind = verdict.get("indices") or summary.get("indices") or {}
+        why = "the run's verdict (summary.json)"
+        silent = verdict.get("peer_silent")
+        if silent:  # no verdict: not the wall-clock region over part of the run as if it were one
+            region, why = "none", f"the external {silent['role']} went silent at {silent['from_s']:.2f} s"
         # stamped after every live line, so "the latest verdict" in Foxglove is this one
         t_last = max([s.get("t_s", 0.0) for s in self.view.stats.values()] + [summary.get("ran_s") or 0.0])
         self._log("/verdict", t_last, {
-            "region": region, "why": "the run's verdict (summary.json)", "final": True,
+            "region": region, "why": why, "final": True,
             "source": verdict.get("source"), "indices": {n: _num(ind.get(n)) for n in INDEX_NAMES}})
 
     def stop(self, linger_s: float = 0.3) -> None:

@@ -218,3 +218,19 @@ def test_an_external_role_shows_what_is_known_of_it_not_placeholders(role):
     assert not [ln for ln in text.splitlines() if ln.strip().startswith(f"{role} ") and " 0 of 0" in ln]
     rx = "x_s" if role == "slave" else "x_m"
     assert " rx" in text, (rx, text)
+
+
+def test_the_foxglove_final_verdict_of_a_run_whose_external_peer_went_silent_is_none():
+    """Not the wall-clock region over the part both sides ran, as if it were the run's verdict."""
+    from teleop.live import FoxglovePublisher
+
+    logged: list[dict] = []
+    pub = FoxglovePublisher.__new__(FoxglovePublisher)  # no server: the messages are caught below
+    pub.view = RunView(DURATION, 1e-3)
+    pub._epoch_ns = 0
+    pub.channels = {"/verdict": type("Ch", (), {"log": lambda self, msg, log_time: logged.append(msg)})()}
+    silent = {"role": "slave", "external": True, "from_s": 2.5, "last_seq": 2499}
+    pub.final({"region": "acceptable", "indices": {}, "ran_s": 2.5, "peer_silent": silent,
+               "verdict": {"source": "none", "host_limited": False, "peer_silent": silent, "region": None,
+                           "indices": None}})
+    assert logged[-1]["region"] == "none" and "external slave went silent at 2.50 s" in logged[-1]["why"]
