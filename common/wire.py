@@ -106,10 +106,18 @@ class WireLimits:
         k = LIMIT_FACTOR
         return cls(k * stroke_m, k * speed_m_per_s, k * force_N)
 
+    def fields(self) -> dict[str, float]:
+        """Per payload field, by the name its column has in the records (netem_in_<dir>.csv), the
+        largest magnitude accepted: what an outside process is told in RUN (docs/wire.md). The one
+        source of the limits: ``table`` is this, per message type."""
+        return {"xm_m": self.position_m, "vm_m_per_s": self.velocity_m_per_s,
+                "xs_m": self.position_m, "fs_N": self.force_N}
+
     def table(self) -> dict[int, tuple[float, float]]:
         """In ``decode``'s form: per message type, the limits of its two payload fields."""
-        return {MSG_MASTER_STATE: (self.position_m, self.velocity_m_per_s),
-                MSG_SLAVE_STATE: (self.position_m, self.force_N), MSG_FATE_NOTICE: (1.0, 0.0)}
+        f = self.fields()
+        return {MSG_MASTER_STATE: (f["xm_m"], f["vm_m_per_s"]),
+                MSG_SLAVE_STATE: (f["xs_m"], f["fs_N"]), MSG_FATE_NOTICE: (1.0, 0.0)}
 
 
 #: How far ahead of the newest sequence number a receiver accepts one: this many seconds of the
@@ -224,10 +232,10 @@ def peek_header(data: bytes, size_B: int = MESSAGE_B) -> tuple[int, int, int, fl
     netem needs (it relays the payload as bytes). ``size_B``: the run's state datagram length (a
     fate notice is 48 bytes whatever it is)."""
     n = len(data)
-    if n < _HEADER.size:
-        raise WireError("short", f"{n} bytes, header needs {_HEADER.size}")
-    if n > size_B:
-        raise WireError("oversized", f"{n} bytes, a state datagram of this run is {size_B}")
+    # The length first, whatever the bytes hold (docs/wire.md section 8): a datagram that is neither
+    # the run's state length nor a notice's 48 is short or oversized, never "magic" for being cut.
+    if n != size_B and n != MESSAGE_B:
+        raise WireError("short" if n < size_B else "oversized", f"{n} bytes, a state datagram of this run is {size_B}")
     magic, version, mtype, seq, t_ns, t_tick, t_due = _HEADER.unpack_from(data)
     if magic != MAGIC:
         raise WireError("magic", f"{magic!r} is not {MAGIC!r}")
@@ -235,12 +243,9 @@ def peek_header(data: bytes, size_B: int = MESSAGE_B) -> tuple[int, int, int, fl
         raise WireError("version", f"version {version}, this build speaks {WIRE_VERSION}")
     if mtype not in LIMITS:
         raise WireError("type", f"unknown message type {mtype}")
-    if mtype == MSG_FATE_NOTICE:
-        # Only a notice shorter than its 48 bytes is refused here: the netem refuses any notice by its
-        # type, whatever its length, and ``decode`` one longer than 48 (oversized) for the receivers.
-        if n < MESSAGE_B:
-            raise WireError("short", f"{n} bytes, a fate notice is {MESSAGE_B}")
-    elif n != size_B:
+    # A notice longer than its 48 bytes passes here: the netem refuses any notice by its type, and
+    # ``decode`` one of the state length (oversized) for the receivers.
+    if mtype != MSG_FATE_NOTICE and n != size_B:
         raise WireError("short" if n < size_B else "oversized", f"{n} bytes, a state datagram of this run is {size_B}")
     _check_times(t_tick, t_due)
     return mtype, seq, t_ns, t_tick
