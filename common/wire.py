@@ -121,8 +121,8 @@ class WireLimits:
 
     @classmethod
     def from_maxima(cls, stroke_m: float, speed_m_per_s: float, force_N: float,
-                    m2s: tuple[Field, ...] = (("x_m", "position"), ("v_m_per_s", "velocity")),
-                    s2m: tuple[Field, ...] = (("x_s", "position"), ("F_s_N", "force")),
+                    m2s: tuple[Field, ...] = (("xm_m", "position"), ("vm_m_per_s", "velocity")),
+                    s2m: tuple[Field, ...] = (("xs_m", "position"), ("fs_N", "force")),
                     wave_b_Ns_per_m: float = 1.0, duration_s: float = 0.0) -> WireLimits:
         k = LIMIT_FACTOR
         by_kind = {"position": stroke_m, "velocity": speed_m_per_s, "force": force_N,
@@ -130,14 +130,16 @@ class WireLimits:
                    "energy": force_N * speed_m_per_s * (duration_s + 1.0)}
         return cls(tuple((n, k * by_kind[kind]) for n, kind in m2s), tuple((n, k * by_kind[kind]) for n, kind in s2m))
 
+    def fields(self) -> dict[str, float]:
+        """Per payload field, by its name (the scheme's: common/schemes/; pf's are the columns of
+        netem_in_<dir>.csv), the largest magnitude accepted: what an outside process is told in RUN
+        (docs/wire.md). The one source of the limits: ``table`` is this, per message type."""
+        return {**dict(self.m2s), **dict(self.s2m)}
+
     def table(self) -> dict[int, tuple[float, ...]]:
-        """In ``decode``'s form: per message type, the limit of each payload field."""
+        """In ``decode``'s form: per message type, the limit of each payload field, in order."""
         return {MSG_MASTER_STATE: tuple(v for _n, v in self.m2s), MSG_SLAVE_STATE: tuple(v for _n, v in self.s2m),
                 MSG_FATE_NOTICE: (1.0, 0.0)}
-
-    def named(self) -> dict[str, dict[str, float]]:
-        """Per direction, each field's limit by name (what RUN tells an external role)."""
-        return {"m2s": dict(self.m2s), "s2m": dict(self.s2m)}
 
 
 #: How far ahead of the newest sequence number a receiver accepts one: this many seconds of the
@@ -256,10 +258,10 @@ def peek_header(data: bytes, size_B: int = MESSAGE_B) -> tuple[int, int, int, fl
     netem needs (it relays the payload as bytes). ``size_B``: the run's state datagram length (a
     fate notice is 48 bytes whatever it is)."""
     n = len(data)
-    if n < _HEADER.size:
-        raise WireError("short", f"{n} bytes, header needs {_HEADER.size}")
-    if n > size_B:
-        raise WireError("oversized", f"{n} bytes, a state datagram of this run is {size_B}")
+    # The length first, whatever the bytes hold (docs/wire.md section 8): a datagram that is neither
+    # the run's state length nor a notice's 48 is short or oversized, never "magic" for being cut.
+    if n != size_B and n != MESSAGE_B:
+        raise WireError("short" if n < size_B else "oversized", f"{n} bytes, a state datagram of this run is {size_B}")
     magic, version, mtype, seq, t_ns, t_tick, t_due = _HEADER.unpack_from(data)
     if magic != MAGIC:
         raise WireError("magic", f"{magic!r} is not {MAGIC!r}")
@@ -267,12 +269,9 @@ def peek_header(data: bytes, size_B: int = MESSAGE_B) -> tuple[int, int, int, fl
         raise WireError("version", f"version {version}, this build speaks {WIRE_VERSION}")
     if mtype not in LIMITS:
         raise WireError("type", f"unknown message type {mtype}")
-    if mtype == MSG_FATE_NOTICE:
-        # Only a notice shorter than its 48 bytes is refused here: the netem refuses any notice by its
-        # type, whatever its length, and ``decode`` one longer than 48 (oversized) for the receivers.
-        if n < MESSAGE_B:
-            raise WireError("short", f"{n} bytes, a fate notice is {MESSAGE_B}")
-    elif n != size_B:
+    # A notice longer than its 48 bytes passes here: the netem refuses any notice by its type, and
+    # ``decode`` one of the state length (oversized) for the receivers.
+    if mtype != MSG_FATE_NOTICE and n != size_B:
         raise WireError("short" if n < size_B else "oversized", f"{n} bytes, a state datagram of this run is {size_B}")
     _check_times(t_tick, t_due)
     return mtype, seq, t_ns, t_tick

@@ -10,14 +10,15 @@ import argparse
 import math
 from pathlib import Path
 
-from teleop.cli import add_json_arg, output_dir, positive_float, print_json
+from teleop.cli import add_json_arg, add_out_dir, positive_float, print_json
 
 
 def add_radio_args(p: argparse.ArgumentParser, default: str = "table-vi") -> None:
     p.add_argument("scenario", nargs="?", default=default,
                    help=f"scenario whose radio (gains, carrier, L, d0, sigma, Pmin) the charts use (default {default})")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a setting, e.g. --set channel.radio.sigma_dB=6 (repeatable)")
+                   help="override a radio or MAC setting (channel.radio.*, channel.mac.*: all that is read), "
+                        "e.g. --set channel.radio.sigma_dB=6 (repeatable)")
 
 
 def add_f_args(p: argparse.ArgumentParser) -> None:
@@ -84,16 +85,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--loss-model", choices=("eq5", "retry", "both"), default="both",
                    help="eq5 (per frame, no retries), retry (p^R after 802.11 retries) or both (default)")
     p.add_argument("--fig2-n", type=positive_float, default=2.7, metavar="N", help="Fig. 2's path loss exponent (2.7)")
-    p.add_argument("--out", type=output_dir, default=Path("charts"), metavar="DIR", help="output directory (./charts)")
+    add_out_dir(p, "output directory, new or empty (./charts)", default=Path("charts"))
     add_json_arg(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from analysis.chart_figures import radio_line, write_charts
-    from testbed.scenario import load_scenario
+    from testbed.scenario import load_radio
 
-    scn = load_scenario(args.scenario, args.overrides)
+    scn = load_radio(args.scenario, args.overrides)
     fm, fu, label = f_from_args(args)
     rep = write_charts(scn, fm, fu, label, float_list(args.ns, "--n", hi=N_MAX),
                        float_list(args.pts, "--pt-mw", *PT_RANGE_MW),

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from common.errors import ConfigError, RunFailedError, TeleopError
-from common.records import settle_blocks
+from common.records import BLOCK_SUFFIX, settle_blocks
 from common.roles import START_ORDER
 from common.rt.loop import check_priority, open_udp, quiet_tick_epoch_ns, rcvbuf_errors
 from common.schema import to_plain
@@ -168,6 +168,13 @@ class _Stop:
     def stopping(self) -> bool:
         return self.signal is not None or self.failure is not None
 
+    def exit_code(self) -> int:
+        """What ``teleop run`` exits with: 1 for a failure, else 128 + the signal's number when one
+        stopped the run (the shell's convention: 130 after SIGINT, 143 after SIGTERM), else 0."""
+        if self.failure is not None:
+            return 1
+        return 0 if self.signal is None else 128 + signal.Signals[self.signal].value
+
 
 def run_realtime(scenario: str | Scenario, overrides: list[str] | tuple[str, ...] = (), seed: int | None = None,
                  duration_s: float | None = None, out_dir: Path | None = None, quiet: bool = True,
@@ -210,6 +217,7 @@ def run_testbed(scn: Scenario, out_dir: Path | None = None, quiet: bool = True, 
     stop = _Stop()
     ready_s: float | None = None
     t0_ns: int | None = None
+    epoch_unix_ns: int | None = None
 
     def on_signal(signum, frame):  # forward (a plain kill: safe in a handler), the loops see the rest
         stop.signal = signal.Signals(signum).name
@@ -232,6 +240,7 @@ def run_testbed(scn: Scenario, out_dir: Path | None = None, quiet: bool = True, 
                     log(f"ready after {ready_s:.2f} s: {', '.join(f'{r} {c.ports}' for r, c in children.items())}")
                     t0_ns = quiet_tick_epoch_ns(time.monotonic_ns() + int(scn.realtime.start_delay_s * 1e9),
                                                 scn.traffic.period_s, scn.traffic.slave_phase)
+                    epoch_unix_ns = write_epoch(run_dir, t0_ns)  # before START: a watcher can place it at once
                     for c in children.values():
                         c.send(f"START {t0_ns}")
                     if external is not None:
@@ -256,12 +265,13 @@ def run_testbed(scn: Scenario, out_dir: Path | None = None, quiet: bool = True, 
             killed = _reap({**children, **{f"retired{i}": c for i, c in enumerate(retired)}})
             for sk in netem_socks:
                 sk.close()
-        summary = _write_summary(run_dir, scn, stop, ready_s=ready_s, cpus=cpus, t0_ns=t0_ns, t_launch=t_launch,
+        summary = _write_summary(run_dir, scn, stop, ready_s=ready_s, cpus=cpus, t0_ns=t0_ns,
+                                 epoch_unix_ns=epoch_unix_ns, t_launch=t_launch,
                                  killed=killed, restarts=restarts, memory=memory, rcv0=rcv0, warning=warning,
                                  started=tuple(children), external=external)
         if stop.failure is not None:
             more = f", {stop.failure.log}" if stop.failure.log is not None else ""
-            raise RunFailedError(f"{stop.failure.reason} (see {run_dir / 'summary.json'}{more})")
+            raise RunFailedError(f"{stop.failure.reason} (see {run_dir / 'summary.json'}{more})", summary)
         return summary
     finally:
         for s, h in old.items():
@@ -271,13 +281,44 @@ def run_testbed(scn: Scenario, out_dir: Path | None = None, quiet: bool = True, 
 def _prepare(scn: Scenario, out_dir: Path | None) -> tuple[Path, bool, str | None]:
     """The run directory with the resolved scenario every child reads, whether the netem releases
     on arrival (it decides the placement), and the warning the run starts with, if any."""
-    run_dir = out_dir or Path("runs") / f"{scn.name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    run_dir.mkdir(parents=out_dir is None, exist_ok=True)  # a given --out: its parent was checked
+    if out_dir is None:
+        run_dir = _new_run_dir(Path("runs") / f"{scn.name}-{time.strftime('%Y%m%d-%H%M%S')}")
+    else:
+        run_dir = out_dir
+        run_dir.mkdir(exist_ok=True)  # a given --out: its parent was checked, its contents too (--force)
+        _forget_previous_run(run_dir)
     (run_dir / "scenario.json").write_text(json.dumps(to_plain(scn), indent=2) + "\n")
     on_arrival = releases_on_arrival(scn.channel)  # how often the netem wakes
     warning = (saturation_warning(scn.channel, scn.traffic.rate_hz)
                or placement_warning(scn.realtime, scn.traffic.rate_hz, on_arrival))
     return run_dir, on_arrival, warning
+
+
+def _new_run_dir(base: Path) -> Path:
+    """``base``, made now, or ``base-2``, ``base-3``, ... when a run started in the same second has
+    it: a default run directory is always a new one."""
+    d, k = base, 1
+    while True:
+        try:
+            d.mkdir(parents=True)
+            return d
+        except FileExistsError:
+            k += 1
+            d = base.with_name(f"{base.name}-{k}")
+
+
+# The records a run writes, by name. A run written over another (teleop run --force) removes the
+# previous run's first: a reader would take a netem restart's segments, the traces' blocks or a
+# trace a role of this run did not get to write as this run's.
+_RUN_RECORDS = (*(f"{r}*{ext}" for r in START_ORDER for ext in (".csv", ".json", ".log", f".csv{BLOCK_SUFFIX}")),
+                "fates*.npz", "operator.csv", "summary.json")
+
+
+def _forget_previous_run(run_dir: Path) -> None:
+    for pattern in _RUN_RECORDS:
+        for p in run_dir.glob(pattern):
+            if p.is_file():
+                p.unlink()
 
 
 class _Spawner:
@@ -296,8 +337,26 @@ class _Spawner:
         return _Child(role, argv, self.lines, self.cpus[role] if self.cpus else None, log, fds)
 
 
+EPOCH_FILE = "epoch.json"
+
+
+def write_epoch(run_dir: Path, t0_ns: int) -> int:
+    """The run's epoch, written into the run directory when it is set (just before START), for a tool
+    that watches a run as it goes (docs/realtime.md, "The run's epoch"): ``t0_monotonic_ns`` is the
+    CLOCK_MONOTONIC instant of run time 0 (START's number), ``t0_unix_ns`` the same instant on the
+    wall clock (CLOCK_REALTIME, read once here). Returns the latter (summary.json ``epoch_unix_ns``)."""
+    unix_ns = time.time_ns() - (time.monotonic_ns() - t0_ns)
+    doc = {"t0_monotonic_ns": t0_ns, "t0_unix_ns": unix_ns, "clock": "CLOCK_MONOTONIC",
+           "run_time": "t_s = (CLOCK_MONOTONIC ns - t0_monotonic_ns) * 1e-9"}
+    tmp = run_dir / (EPOCH_FILE + ".tmp")
+    tmp.write_text(json.dumps(doc, indent=2) + "\n")
+    os.replace(tmp, run_dir / EPOCH_FILE)  # whole or absent, for a reader polling for it
+    return unix_ns
+
+
 def _write_summary(run_dir: Path, scn: Scenario, stop: _Stop, *, ready_s, cpus, t0_ns, t_launch, killed,
-                   restarts, memory, rcv0, warning, started=START_ORDER, external=None) -> dict[str, Any]:
+                   restarts, memory, rcv0, warning, started=START_ORDER, external=None,
+                   epoch_unix_ns: int | None = None) -> dict[str, Any]:
     """summary.json from whatever the run left, with how it ended (``reason``, ``exit_code``)."""
     rcv1 = rcvbuf_errors()
     settle_blocks(run_dir)  # the traces of a process that died before making them CSV
@@ -305,15 +364,16 @@ def _write_summary(run_dir: Path, scn: Scenario, stop: _Stop, *, ready_s, cpus, 
     summary = summarise_run(run_dir, scn)
     add_verdict(summary, scn, run_dir, stop.stopping)
     summary["ready_s"] = ready_s
-    if t0_ns is not None:  # the run's epoch on the wall clock (CLOCK_MONOTONIC t0 + now's offset): MCAP times
-        summary["epoch_unix_ns"] = time.time_ns() - (time.monotonic_ns() - t0_ns)
+    if t0_ns is not None:  # the run's epoch on the wall clock, as epoch.json has it since START: MCAP times
+        summary["epoch_unix_ns"] = (epoch_unix_ns if epoch_unix_ns is not None
+                                    else time.time_ns() - (time.monotonic_ns() - t0_ns))
     summary["cpus"] = {r: sorted(c) for r, c in cpus.items() if r in started} if cpus else None
     summary["host_cpus"] = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
     if external is not None:
         summary["external"] = {**external.info, **(external_records or {})}
     summary["interrupted"] = stop.signal is not None
     summary["reason"] = _end_reason(stop, t0_ns, t_launch)
-    summary["exit_code"] = 1 if stop.failure is not None else (130 if stop.signal is not None else 0)
+    summary["exit_code"] = stop.exit_code()
     summary["events"] = stop.events
     summary["killed_after_grace"] = killed
     summary["netem_restarts_at_s"] = restarts
@@ -443,6 +503,11 @@ def _role_died(c: _Child, t_run: float, children: dict[str, _Child], stop: _Stop
 
 def _plain_status(stats: dict[str, dict], duration_s: float) -> str:
     m, s, n = stats["master"], stats["slave"], stats["netem"]
+    # an external role sends no line (its stand-in holds NaN): its values as its peer received them
+    if s.get("external"):
+        s = {**s, "xs_m": m.get("xs_rx_m") if m.get("xs_rx_m") is not None else float("nan")}
+    if m.get("external"):
+        m = {**m, "t_s": s.get("t_s", 0.0), "xm_m": s.get("xm_rx_m") if s.get("xm_rx_m") is not None else float("nan")}
     t = m.get("t_s", 0.0)
     def fixed(v: float) -> float:  # what prints as 0.00 prints without a sign ("-0.00" reads as a value)
         return round(v, 2) + 0.0

@@ -25,8 +25,8 @@ KERNELS = Kernels(__file__, "common.schemes._pf_aot", {
 })
 njit = KERNELS.njit()
 
-M2S = (("x_m", "position"), ("v_m_per_s", "velocity"))
-S2M = (("x_s", "position"), ("F_s_N", "force"))
+M2S = (("xm_m", "position"), ("vm_m_per_s", "velocity"))
+S2M = (("xs_m", "position"), ("fs_N", "force"))
 LOSS_HANDLINGS = ("hold", "zero", "extrapolate", "kalman")
 # the master's parameters (Y_PAR + ...), then the slave's (its own context, the same offsets)
 P_H, P_G, P_FMAX = range(3)

@@ -39,8 +39,8 @@ class PpParams:
     Kd_V_s_per_m: float = field(default=0.0, metadata=spec(ge=0, doc="slave velocity-error gain (V per m/s)"))
 
 
-M2S = (("x_m", "position"), ("v_m_per_s", "velocity"))
-S2M = (("x_s", "position"), ("v_s_per_s", "velocity"))
+M2S = (("xm_m", "position"), ("vm_m_per_s", "velocity"))
+S2M = (("xs_m", "position"), ("vs_m_per_s", "velocity"))
 LOSS_HANDLINGS = ("hold", "zero", "extrapolate", "kalman")
 P_H, P_KP, P_BP, P_FMAX = range(4)
 P_K, P_KD, P_UMAX = range(3)

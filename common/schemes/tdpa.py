@@ -53,7 +53,7 @@ class TdpaParams:
 
 
 OVER_PF, OVER_PP = 0, 1
-ENERGY = ("E_in_J", "energy")
+ENERGY = {"m2s": ("em_in_J", "energy"), "s2m": ("es_in_J", "energy")}  # the sender's cumulative input
 LOSS_HANDLINGS = ("hold", "zero", "extrapolate", "kalman")
 # own parameters after the scheme below's (which keep their offsets): the period
 P_T = 8
@@ -64,7 +64,7 @@ _TINY = 1e-12
 
 def fields(over: str) -> tuple[tuple, tuple]:
     base = pf if over == "pf" else pp
-    return base.M2S + (ENERGY,), base.S2M + (ENERGY,)
+    return base.M2S + (ENERGY["m2s"],), base.S2M + (ENERGY["s2m"],)
 
 
 def _params(base: list[float], period_s: float) -> list[float]:

@@ -67,8 +67,8 @@ class WaveParams:
     drift_max_m_per_s: float = field(default=0.01, metadata=spec(ge=0, doc="bound on the drift correction's speed"))
 
 
-M2S = (("u_m", "wave"), ("x_m", "position"))
-S2M = (("w_s", "wave"), ("x_s", "position"))
+M2S = (("um_sqrtW", "wave"), ("xm_m", "position"))
+S2M = (("ws_sqrtW", "wave"), ("xs_m", "position"))
 LOSS_HANDLINGS = ("hold", "zero", "passive")
 # parameters: both sides
 P_B, P_A, P_T, P_H, P_FMAX, P_K, P_UMAX, P_DRIFT, P_DRIFT_MAX = range(9)
