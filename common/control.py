@@ -30,7 +30,8 @@ _LOSS_READS = {"extrapolate": ("extrapolate_cap_ticks",), "kalman": ("kalman_tra
 
 @dataclass(frozen=True)
 class ControlParams:
-    scheme: Literal["pf", "pp", "wave", "tdpa"] = field(default="pf", metadata=spec(doc="the bilateral scheme (docs/schemes.md)"))
+    scheme: Literal["pf", "pp", "wave", "tdpa"] = field(
+        default="pf", metadata=spec(doc="the bilateral scheme (docs/schemes.md)"))
     loss_handling: Literal["hold", "zero", "extrapolate", "kalman", "passive"] = field(
         default="hold", metadata=spec(doc="what a receiver uses for a missing packet"))
     K_V_per_m: float = field(default=1600.0, metadata=spec(ge=0, doc="slave gain, Eq. 15 (valve V per m of error)"))

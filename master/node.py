@@ -16,7 +16,7 @@ import numpy as np
 
 from common.bridge.device import BridgePort, DeviceSource
 from common.control import ControlParams
-from common.messages import MasterState, SlaveState
+from common.messages import SlaveState
 from common.rng import stream
 from common.rt import kernels as rk
 from common.rt.node import NodeRun

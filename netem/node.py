@@ -25,7 +25,6 @@ netem/relay.py) and the reader below serves only the models offered frame by fra
 from __future__ import annotations
 
 import socket
-import struct
 import time
 from collections import deque
 from collections.abc import Iterator

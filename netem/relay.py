@@ -51,7 +51,7 @@ class CompiledRelay:
         st[rk.G_SPIN_NS] = int(spin_s * 1e9)
         ft[rk.F_PERIOD], ft[rk.F_END_CAP], ft[rk.F_DRAIN], ft[rk.F_FUTURE] = period_s, end_cap_s, drain_s, future_s
         for d in Direction:
-            o, f = int(d) * rk.DIR_SLOTS, int(d) * rk.F_DIR
+            o = int(d) * rk.DIR_SLOTS
             st[o + rk.FD_IN], st[o + rk.FD_OUT], st[o + rk.EXPECT] = inputs[d].fileno(), outputs[d].fileno(), expect[d]
             st[o + rk.W_NEWEST], st[o + rk.W_CAND], st[o + rk.W_WINDOW] = -1, -1, window
             st[o + rk.T_PLANNED], st[o + rk.T_LAST] = int(d in table.dirs), -1

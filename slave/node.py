@@ -6,7 +6,7 @@ import math
 from typing import Any
 
 from common.control import ControlParams
-from common.messages import MasterState, SlaveState
+from common.messages import MasterState
 from common.rt.node import NodeRun
 from common.rt.periodic import PeriodicNode
 from common.wire import MSG_MASTER_STATE

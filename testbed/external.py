@@ -101,7 +101,8 @@ class ReplaySlave:
         if got is not None:
             self._last = got
             if self.trace is not None:
-                self.trace.append((now_s, got[0], _NAN, got[1], _NAN, _NAN, _NAN, _NAN, _NAN, _NAN))
+                # what an outside slave does not send (its velocity, its valve, its port) is unknown
+                self.trace.append((now_s, got[0], _NAN, got[1], _NAN, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN))
         self._k = k + 1
         self._next_s = self.t0_s + self._k * self.period_s
         return SlaveState(k, now_s, *self._last)
@@ -156,7 +157,7 @@ class ReplayMaster:
         self.fm_N = f
         if got is not None and self.trace is not None:
             self.trace.append((now_s, xm, vm, f, _NAN if xs is None else xs, self.fs_rx_N, new,
-                               1.0 if starved else 0.0))
+                               1.0 if starved else 0.0, f / c.H, vm, _NAN))  # pf's master port (the audit)
         self._k = k + 1
         self._next_s = self._k * self.period_s
         return MasterState(k, now_s, xm, vm)
@@ -208,7 +209,7 @@ def write_external_records(run_dir: Path, scn: Scenario) -> dict[str, Any] | Non
     P = scn.traffic.period_s
     if role == "slave":
         nan = np.full(n, _NAN)
-        rows = zip(rec["tick_s"], rec["xs_m"], nan, rec["fs_N"], nan, nan, nan, nan, nan, nan, strict=True)
+        rows = zip(rec["tick_s"], rec["xs_m"], nan, rec["fs_N"], *([nan] * (len(SLAVE_TRACE_COLUMNS) - 4)), strict=True)
         _write(run_dir / "slave.csv", SLAVE_TRACE_COLUMNS, rows)
         watchdog_trips = None
     else:

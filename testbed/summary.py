@@ -541,7 +541,7 @@ def print_summary(s: dict[str, Any], c: Any = None) -> None:
         if v["valid"]:
             c.print(f"verdict: [bold]{vd.get('region')}[/bold] (valid: the wall-clock run agrees with the twin "
                     "for these packet fates)")
-        elif v.get("peer_silent"):
+        elif v.get("peer_silent") and silent is not None:
             c.print(f"verdict: [bold]none[/bold]: the external {silent['role']} went silent, so the run's duration "
                     "was not run by both sides; not host-limited")
             for r in v["reasons"][1:]:

@@ -14,6 +14,7 @@ import pytest
 from conftest import when_under_way
 
 from common.records import block_path, read_columns_csv
+from master.core import MASTER_TRACE_COLUMNS
 from netem.channel_sim import run_channel
 from netem.trace import read_trace
 from testbed.realtime import run_realtime
@@ -114,7 +115,7 @@ def test_sigint_stops_everything_within_two_seconds_with_complete_records(tmp_pa
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120  # generous: on a loaded host the start-up alone took 7 s and more
     blocks = block_path(tmp_path / "master.csv")  # the trace as the run writes it (common/records.py)
-    while not blocks.exists() or blocks.stat().st_size < 64_000:  # ~1 s of rows
+    while not blocks.exists() or blocks.stat().st_size < 8 * len(MASTER_TRACE_COLUMNS) * 1000:  # ~1 s of rows
         assert time.monotonic() < deadline and p.poll() is None, p.communicate()[1] if p.poll() is not None else ""
         time.sleep(0.1)
     t_sig = time.time()

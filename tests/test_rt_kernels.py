@@ -108,8 +108,7 @@ def test_the_length_is_checked_before_the_magic_compiled_as_in_python(size_B):
     is refused for its length, by the netem's and the receivers' compiled checks as by peek_header."""
     limits = {MSG_MASTER_STATE: (1.83, 30.0), MSG_SLAVE_STATE: (1.83, 3.5e4), MSG_FATE_NOTICE: (1.0, 0.0)}
     ft = np.zeros(rk.FT_LEN)
-    for mtype, (a, b) in limits.items():
-        ft[rk.PF_LIM + 2 * (mtype - 1)], ft[rk.PF_LIM + 2 * (mtype - 1) + 1] = a, b
+    payload_table(ft, limits)
     buf = np.zeros(words8(rx_buffer_B(size_B)), np.uint8)
     good = encode_master(MasterState(1, 0.5, 0.3, 0.0), 1, size_B)
     for length, kind in ((40, "bad_short"), (47, "bad_short"), (size_B, "bad_magic"), (size_B + 1, "bad_oversized")):
@@ -117,8 +116,7 @@ def test_the_length_is_checked_before_the_magic_compiled_as_in_python(size_B):
         buf[:] = 0
         buf[:len(data)] = np.frombuffer(data, np.uint8)
         assert _wire_kind(data, size_B, MSG_MASTER_STATE, limits) == kind
-        lim = limits[MSG_MASTER_STATE]
-        assert rk.COUNTER_NAMES[rk.check_datagram(buf, len(data), size_B, MSG_MASTER_STATE, *lim)] == kind
+        assert rk.COUNTER_NAMES[rk.check_datagram(buf, len(data), size_B, MSG_MASTER_STATE, ft)] == kind
         assert rk.COUNTER_NAMES[rk.check_received(buf, len(data), size_B, MSG_MASTER_STATE, ft)] == kind
 
 

@@ -118,10 +118,15 @@ def test_pp_has_no_steady_state_error_in_free_motion():
     s = SlaveCore(c, Plant(PlantParams()), 1e-3)
     x0 = s.state[0]
     target = x0 + 0.02
-    for k in range(3000):  # 3 s at 1 kHz, the master still at the target
+    xs = []
+    for k in range(4000):  # 4 s at 1 kHz, the master still at the target
         s.on_master_state(MasterState(k, k * 1e-3, target, 0.0), k * 1e-3)
         s.tick(k * 1e-3)
-    assert s.state[0] == pytest.approx(target, abs=1e-5)
+        xs.append(s.state[0])
+    settled = np.array(xs[1000:]) - target
+    # The piston hunts around the target by the friction's stick-slip (Karnopp, docs/plant.md), the
+    # valve an integrator: no offset on average, and the cycle well under a millimetre.
+    assert abs(settled.mean()) < 5e-5 and np.abs(settled).max() < 1e-3
 
 
 def test_pp_felt_force_is_the_coupling_stiffness():
@@ -134,8 +139,8 @@ def test_pp_felt_force_is_the_coupling_stiffness():
 
 # --- the loss handlings, one tick at a time ---
 
-def _slave(loss: str, **kw) -> SlaveCore:
-    return SlaveCore(ControlParams(loss_handling=loss, **kw), Plant(PlantParams()), 1e-3)
+def _slave(handling: str, **kw) -> SlaveCore:
+    return SlaveCore(ControlParams(loss_handling=handling, **kw), Plant(PlantParams()), 1e-3)
 
 
 def _seen_after(s: SlaveCore, samples: list[tuple[int, float]], ticks: int) -> list[float]:

@@ -84,8 +84,8 @@ def test_limits_follow_the_plant_and_refuse_a_force_far_beyond_it():
     scn = load_scenario("S3")
     lim = wire_limits(scn)
     plant_max_N = scn.plant.ps_Pa * scn.plant.area_m2  # ~10.9 kN
-    assert 2 * plant_max_N < dict(lim.s2m)["F_s_N"] < 5 * plant_max_N
-    assert dict(lim.m2s)["x_m"] == dict(lim.s2m)["x_s"] == pytest.approx(3 * scn.plant.stroke_m)
+    assert 2 * plant_max_N < dict(lim.s2m)["fs_N"] < 5 * plant_max_N
+    assert dict(lim.m2s)["xm_m"] == dict(lim.s2m)["xs_m"] == pytest.approx(3 * scn.plant.stroke_m)
     t = lim.table()
     decode(encode_slave(SlaveState(1, 0.0, 0.4, plant_max_N), 0), t)  # the plant's maximum passes
     with pytest.raises(WireError) as e:
@@ -95,7 +95,7 @@ def test_limits_follow_the_plant_and_refuse_a_force_far_beyond_it():
         decode(encode_master(MasterState(1, 0.0, 5.0, 0.0), 0), t)  # 5 m: beyond any stroke here
     # a stiffer plant moves its limit: derived, not a constant
     stiff = load_scenario("S3", ["plant.ps_Pa=1.72e8"])
-    assert dict(wire_limits(stiff).s2m)["F_s_N"] == pytest.approx(3 * 1.72e8 * scn.plant.area_m2)
+    assert dict(wire_limits(stiff).s2m)["fs_N"] == pytest.approx(3 * 1.72e8 * scn.plant.area_m2)
 
 
 def test_the_master_node_counts_refusals_and_takes_the_real_stream(tmp_path):

@@ -23,7 +23,7 @@ import sys
 import time
 
 MESSAGE = struct.Struct("<2sBBIqdddd")  # docs/wire.md section 4: 48 bytes, little-endian, then zero padding
-MAGIC, VERSION = b"TE", 3
+MAGIC, VERSION = b"TE", 4
 MASTER_STATE, SLAVE_STATE, FATE_NOTICE = 1, 2, 3
 EPS = 1e-12
 _buf = bytearray()
@@ -84,6 +84,9 @@ def main() -> int:
     a = ap.parse_args()
 
     ctl, run = handshake(a.host, a.port, a.wait)
+    if run.get("scheme", "pf") != "pf":  # this reference master is pf's: x_m, v_m out; x_s, F_s in
+        print(f"external_master: the run's scheme is {run['scheme']}; this master speaks pf only", file=sys.stderr)
+        return 2
     period, t0 = float(run["period_s"]), float(run["t0_s"])
     duration, end = float(run["duration_s"]), float(run["end_s"])
     sends = run.get("sends", "1") == "1"

@@ -25,7 +25,7 @@ import sys
 import time
 
 MESSAGE = struct.Struct("<2sBBIqdddd")  # docs/wire.md section 4: 48 bytes, little-endian, then zero padding
-MAGIC, VERSION = b"TE", 3
+MAGIC, VERSION = b"TE", 4
 MASTER_STATE, SLAVE_STATE, FATE_NOTICE = 1, 2, 3
 EPS = 1e-12
 
@@ -82,6 +82,9 @@ def main() -> int:
     a = ap.parse_args()
 
     ctl, run = handshake(a.host, a.port, a.wait)
+    if run.get("scheme", "pf") != "pf":  # this reference slave is pf's: x_m, v_m in; x_s, F_s out
+        print(f"external_slave: the run's scheme is {run['scheme']}; this slave speaks pf only", file=sys.stderr)
+        return 2
     period, t0 = float(run["period_s"]), float(run["t0_s"])
     duration, end = float(run["duration_s"]), float(run["end_s"])
     K, u_max, watchdog = float(run["K_V_per_m"]), float(run["u_max_V"]), float(run["watchdog_s"])

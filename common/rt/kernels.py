@@ -503,7 +503,7 @@ def _receive(st, io, rx, addr, d):
 @njit(cache=True)
 def _read(st, ft, io, rx, rxi, rxf, addr, ni, nf, to, td, oc, of, hf, hs, hd, hdf, rows, d):
     """Read, check and place one datagram of direction ``d`` (one per readiness)."""
-    o, f = d * DIR_SLOTS, d * F_DIR
+    o = d * DIR_SLOTS
     n, t_ns = _receive(st, io, rx, addr, d)
     if n < 0:
         return R_UNTIL

@@ -261,8 +261,8 @@ class PeriodicNode(Node):
         self.kern.drain()
         self._collect()
         nan = math.nan
-        for t_due, seq, tick, _a, _b, received, sent in self.kern.pending().tolist():
-            self.rx.append((seq, tick, sent, t_due, received, nan, 0))  # after the last tick: never applied
+        for r in self.kern.pending().tolist():  # after the last tick: never applied
+            self.rx.append((r[1], r[2], r[rk.Q_SENT], r[0], r[rk.Q_ARRIVED], nan, 0))
         for r in (self.trace, self.timing, self.rx, self.waits):
             r.close()
         self.sock.close()

@@ -63,7 +63,8 @@ njit = KERNELS.njit()
 class WaveParams:
     b_Ns_per_m: float = field(default=2.0e4, metadata=spec(gt=0, doc="wave impedance (slave frame, N s/m)"))
     filter_Hz: float = field(default=50.0, metadata=spec(ge=0, doc="first-order filter on received waves (0: none)"))
-    drift_gain_per_s: float = field(default=0.0, metadata=spec(ge=0, doc="slave set point pulled to x_m,rx at this rate (0: off)"))
+    drift_gain_per_s: float = field(default=0.0, metadata=spec(
+        ge=0, doc="slave set point pulled to x_m,rx at this rate (0: off)"))
     drift_max_m_per_s: float = field(default=0.01, metadata=spec(ge=0, doc="bound on the drift correction's speed"))
 
 
