@@ -9,10 +9,11 @@ the slave decodes u into a velocity command and sends w_s = (b v_sd - F_s) / sqr
   the channel's port is the wave's, the clamp is the device's).
 * Slave: y = the received u, filtered the same way; v_sd = (sqrt(2b) y - F_s) / b;
   w_s = y - sqrt(2 / b) F_s; the slave tracks x_sd, the integral of v_sd, with pf's valve loop
-  u = sat(K (x_sd - x_s)) (zero while starved, and x_sd restarts at x_s). An optional bounded drift
+  u = sat(K (x_sd - x_s)) (zero while starved, and x_sd restarts at x_s). A bounded drift
   correction moves x_sd towards the received x_m by at most ``drift_max_m_per_s``
   (``drift_gain_per_s`` times the gap; 0: off): it acts on the slave's set point, outside the wave
-  two-port, so it does not enter the channel's energy.
+  two-port, so it does not enter the channel's energy. Without it every lost or zeroed wave is
+  motion the slave never makes, and the position drifts away for good.
 * master -> slave: u_m (the wave, sqrt(W)), x_m (m, for the drift correction); slave -> master:
   w_s, x_s.
 * Loss: ``zero`` (a missing wave carries no energy) and ``passive`` keep the channel passive;
@@ -61,11 +62,11 @@ njit = KERNELS.njit()
 
 @dataclass(frozen=True)
 class WaveParams:
-    b_Ns_per_m: float = field(default=2.0e4, metadata=spec(gt=0, doc="wave impedance (slave frame, N s/m)"))
-    filter_Hz: float = field(default=50.0, metadata=spec(ge=0, doc="first-order filter on received waves (0: none)"))
-    drift_gain_per_s: float = field(default=0.0, metadata=spec(
+    b_Ns_per_m: float = field(default=2.0e3, metadata=spec(gt=0, doc="wave impedance (slave frame, N s/m)"))
+    filter_Hz: float = field(default=100.0, metadata=spec(ge=0, doc="first-order filter on received waves (0: none)"))
+    drift_gain_per_s: float = field(default=50.0, metadata=spec(
         ge=0, doc="slave set point pulled to x_m,rx at this rate (0: off)"))
-    drift_max_m_per_s: float = field(default=0.01, metadata=spec(ge=0, doc="bound on the drift correction's speed"))
+    drift_max_m_per_s: float = field(default=0.2, metadata=spec(ge=0, doc="bound on the drift correction's speed"))
 
 
 M2S = (("um_sqrtW", "wave"), ("xm_m", "position"))
