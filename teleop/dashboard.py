@@ -184,8 +184,8 @@ class Dashboard:
             tbl.add_row(role, str(h.get("ticks", 0)), str(h.get("late_ticks", 0)), fmt(h.get("send_error_p99_us"), 0),
                         f"{h.get('host_late', 0)} of {h.get('received', 0)}", str(h.get("waits", 0)))
         rel = n.get("release_error_us", {})
-        lines: list[Any] = [tbl, Text(f"netem release error p99 {fmt(rel.get('p99'), 0)} us, max {fmt(rel.get('max'), 0)} us",
-                           style="dim")]
+        release = f"netem release error p99 {fmt(rel.get('p99'), 0)} us, max {fmt(rel.get('max'), 0)} us"
+        lines: list[Any] = [tbl, Text(release, style="dim")]
         ext = v.external()
         if ext is not None:  # no status line of its own: what the netem saw of it ("rx": as the peer received it)
             lines.append(Text(f"{ext['role']}: external -- the netem took {ext['sent'] or 0} datagrams from it and "
