@@ -67,11 +67,17 @@ def markdown(cells: dict[tuple[str, str], Cell]) -> str:
     return "\n".join(rows)
 
 
+#: the x-axis' short names (the legend of the figure says what they stand for: docs/schemes.md)
+SHORT = {"pf / hold": "pf", "pp / hold": "pp", "wave / zero": "wave\nzero", "wave / passive": "wave\npassive",
+         "tdpa(pf) / hold": "tdpa"}
+
+
 def draw(cells: dict[tuple[str, str], Cell], target: Path, width: str = "page") -> list[Path]:
     from testbed.indices import Thresholds
 
     th = Thresholds()
-    fig, axes = style.subplots(2, 3, width=width, aspect=0.72)
+    rows, cols = (2, 3) if width == "page" else (3, 2)
+    fig, axes = style.subplots(rows, cols, width=width, aspect=0.62 if width == "page" else 1.35)
     labels = [lab for lab, _ in COMBOS]
     chans = [c for c, _ in CHANNELS]
     x = np.arange(len(labels))
@@ -85,10 +91,9 @@ def draw(cells: dict[tuple[str, str], Cell], target: Path, width: str = "page") 
         ax.axhline(hi, color="0.1", lw=0.8, ls="-", label="upper threshold")
         ax.set_yscale("log")
         ax.set_title(f"{name} ({UNITS[name]})")
-        ax.set_xticks(x, [lab.split(" / ")[0] if width == "column" else lab for lab in labels], rotation=35,
-                      ha="right")
+        ax.set_xticks(x, [SHORT[lab] for lab in labels], fontsize="x-small")
     handles, names = style.unique_handles(axes.flat)
-    style.legend_above(axes[0, 0], ncols=len(names) if width == "page" else 3, handles=handles, labels=names)
+    fig.legend(handles, names, loc="outside upper center", ncols=len(names) if width == "page" else 3)
     return style.save(fig, target)
 
 

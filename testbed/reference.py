@@ -33,9 +33,10 @@ from netem.fates import DELIVERED, OUTCOMES
 from netem.link import Delivery, DeliveryQueues, Direction, DirectionStats, Frame
 from netem.trace import read_trace
 from slave.core import SLAVE_TRACE_COLUMNS
+from testbed.energy import audit
 from testbed.external import replay_external
 from testbed.scenario import Scenario, apply_override, scenario_from_plain
-from testbed.twin import build_cores, columns, indices_from_traces, run_cores
+from testbed.twin import aligned_indices, build_cores, columns, indices_from_traces, one_way_delays_s, run_cores
 
 NOT_OFFERED = "not_offered"  # a loss cause of the replay only: the netem never saw the frame
 _DELIVERED = OUTCOMES.index(DELIVERED)
@@ -119,7 +120,10 @@ def run_reference(scn: Scenario, run_dir: Path, duration_s: float | None = None)
         return {"available": False, "why": f"the run covered only {T:.3g} s"}
     idx = indices_from_traces(ref, m, s)
     th = ref.indices.thresholds
+    shift = one_way_delays_s(channel.stats)
     return {"available": True, "indices": idx.as_dict(), "region": idx.region(th), "binding": idx.binding(th),
+            "indices_aligned": {**aligned_indices(ref, m, s, shift["m2s"], shift["s2m"]).as_dict(), "shift_s": shift},
+            "energy": audit(m, s, ref.traffic.period_s).as_dict() if "fport_N" in m else None,
             "duration_s": T, "stimulus": "operator.csv" if ref is not scn else ref.operator.source,
             "loss": {d.label: st.loss_ratio for d, st in channel.stats.items()},
             "not_offered": {d.label: st.lost.get(NOT_OFFERED, 0) for d, st in channel.stats.items()},

@@ -23,6 +23,7 @@ from common.records import read_columns_csv
 from common.roles import PERIODIC_ROLES, ROLES
 from common.rt.periodic import SENDS
 from common.traffic import DRAIN_S
+from testbed.energy import audit
 from testbed.scenario import Scenario
 
 #: Relative tolerance of each wall-clock index against the reference (issue 16's; MMO_F also passes
@@ -117,6 +118,9 @@ def summarise_run(run_dir: Path, scn: Scenario) -> dict[str, Any]:
     if len(m.get("t_s", ())) > 2 and len(s.get("t_s", ())) > 2:
         idx = indices_from_traces(scn, m, s)
         out["indices"] = idx.as_dict()
+        if "fport_N" in m and "fport_N" in s:  # the communication two-port's energy (testbed/energy.py)
+            out["energy"] = audit(m, s, scn.traffic.period_s).as_dict()
+        out["_traces"] = (m, s)  # for the delay-aligned indices, with the reference's shifts (add_verdict)
         out["region"] = idx.region(scn.indices.thresholds)
         out["binding"] = idx.binding(scn.indices.thresholds)
     releases = _read(run_dir / "netem_releases.csv")  # read once: the largest trace, used three times
@@ -299,6 +303,12 @@ def add_verdict(out: dict[str, Any], scn: Scenario, run_dir: Path, interrupted: 
     except Exception as e:  # a reference that cannot be built must not lose the run's own summary
         ref = {"available": False, "why": f"{type(e).__name__}: {e}"}
     ref.pop("_traces", None)
+    traces = out.pop("_traces", None)
+    if traces is not None and ref.get("indices_aligned"):
+        from testbed.twin import aligned_indices
+
+        sh = ref["indices_aligned"]["shift_s"]  # the same fates, the same delays
+        out["indices_aligned"] = {**aligned_indices(scn, *traces, sh["m2s"], sh["s2m"]).as_dict(), "shift_s": sh}
     out["reference"] = ref
     out["validity"] = validity(out, scn)
     out["verdict"] = verdict(out)

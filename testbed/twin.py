@@ -76,6 +76,7 @@ class TrialResult:
             "packets": {d.label: {"offered": s.offered, "delivered": s.delivered, "lost": dict(s.lost)}
                         for d, s in self.stats.items()},
             "energy": self.energy.as_dict() if self.energy is not None else None,
+            "indices_aligned": self.extra.get("indices_aligned"),
             "warning": short_trial_warning(self.duration_s, self.scenario.indices),
             "wall_s": self.wall_s,
             "realtime_factor": self.duration_s / self.wall_s if self.wall_s > 0 else None,
@@ -326,6 +327,27 @@ def indices_from_traces(scn: Scenario, master: dict[str, np.ndarray], slave: dic
     return compute_indices(t, master["xm_m"], xs, master["fm_N"], fs, scn.control.H, scn.indices)
 
 
+def aligned_indices(scn: Scenario, master: dict[str, np.ndarray], slave: dict[str, np.ndarray],
+                    shift_m2s_s: float, shift_s2m_s: float) -> Indices:
+    """The six indices with pure transport lag taken out, beside the paper's (docs/indices.md,
+    "Indices under delay"): the slave's position against the master's one m2s delay earlier,
+    x_m(t - d_m2s) - x_s(t), and the felt force against the slave's one s2m delay earlier,
+    F_m(t) / H - F_s(t - d_s2m), on the master's ticks from the larger shift on. With no delay
+    they are the paper's indices exactly."""
+    t = master["t_s"]
+    t = t[t >= t[0] + max(shift_m2s_s, shift_s2m_s)]
+    xm = np.interp(t - shift_m2s_s, master["t_s"], master["xm_m"])
+    xs = np.interp(t, slave["t_s"], slave["xs_m"])
+    fm = np.interp(t, master["t_s"], master["fm_N"])
+    fs = np.interp(t - shift_s2m_s, slave["t_s"], slave["fs_N"])
+    return compute_indices(t, xm, xs, fm, fs, scn.control.H, scn.indices)
+
+
+def one_way_delays_s(stats: dict[Direction, DirectionStats]) -> dict[str, float]:
+    """The median one-way delay of the packets delivered each way (0: none delivered)."""
+    return {d.label: float(np.median(s.delay_s)) if s.delay_s else 0.0 for d, s in stats.items()}
+
+
 SEGMENT_S = 10.0  # a trial that keeps no traces runs in segments of this much virtual time
 
 
@@ -347,21 +369,63 @@ def run_trial(scn: Scenario, seed: int | None = None, duration_s: float | None =
         s = columns(cores.slave.trace, SLAVE_TRACE_COLUMNS)
         idx = indices_from_traces(scn, m, s)
         energy = audit(m, s, scn.traffic.period_s)
+        d = one_way_delays_s(cores.channel.stats)
+        extra = {"indices_aligned": {**aligned_indices(scn, m, s, d["m2s"], d["s2m"]).as_dict(), "shift_s": d}}
     else:
         m, s = {}, {}
-        idx, energy = _run_segmented(scn, cores, T)
+        idx, energy, al = _run_segmented(scn, cores, T)
+        extra = {"indices_aligned": al}
     wall = time.perf_counter() - w0
     region = idx.region(scn.indices.thresholds)
-    return TrialResult(scn, seed, T, m, s, cores.channel.stats, idx, region, wall, energy=energy)
+    return TrialResult(scn, seed, T, m, s, cores.channel.stats, idx, region, wall, extra=extra, energy=energy)
 
 
-def _run_segmented(scn: Scenario, cores: Cores, T: float) -> tuple[Indices, EnergyAudit]:
+class _AlignedAccumulator:
+    """`aligned_indices` folded segment by segment, with the shifts measured over the first
+    segment (the median one-way delays of its packets; over the whole trial when the traces are
+    kept: the same for a trial of one segment, and for any constant delay). The previous segment's
+    rows are kept for the shifted look-ups, so a shift up to SEGMENT_S is exact."""
+
+    def __init__(self, scn: Scenario) -> None:
+        self.scn = scn
+        self.acc = IndexAccumulator(scn.control.H, scn.indices)
+        self.shift: dict[str, float] | None = None
+        self.hm = np.zeros((0, 3))  # t, x_m, F_m
+        self.hs = np.zeros((0, 3))  # t, x_s, F_s
+        self.done_s = -math.inf
+
+    def add(self, m: dict[str, np.ndarray], s: dict[str, np.ndarray], last: bool) -> None:
+        assert self.shift is not None
+        self.hm = np.vstack((self.hm, np.column_stack((m["t_s"], m["xm_m"], m["fm_N"]))))
+        self.hs = np.vstack((self.hs, np.column_stack((s["t_s"], s["xs_m"], s["fs_N"]))))
+        if not len(self.hm) or not len(self.hs):
+            return
+        dm, ds = self.shift["m2s"], self.shift["s2m"]
+        t = self.hm[:, 0]
+        start = self.hm[0, 0] if self.done_s == -math.inf else -math.inf
+        lim = math.inf if last else self.hs[-1, 0]
+        sel = (t > self.done_s) & (t <= lim) & (t >= start + max(dm, ds))
+        if sel.any():
+            tk = t[sel]
+            self.acc.add(tk, np.interp(tk - dm, t, self.hm[:, 1]), np.interp(tk, self.hs[:, 0], self.hs[:, 1]),
+                         np.interp(tk, t, self.hm[:, 2]), np.interp(tk - ds, self.hs[:, 0], self.hs[:, 2]))
+            self.done_s = float(tk[-1])
+        keep_from = self.hm[-1, 0] - SEGMENT_S  # enough history for any shift up to a segment
+        self.hm, self.hs = self.hm[self.hm[:, 0] >= keep_from], self.hs[self.hs[:, 0] >= keep_from]
+
+    def result(self) -> dict[str, Any]:
+        return {**self.acc.result().as_dict(), "shift_s": self.shift}
+
+
+def _run_segmented(scn: Scenario, cores: Cores, T: float) -> tuple[Indices, EnergyAudit, dict[str, Any]]:
     """`run_cores` to T in SEGMENT_S pieces -- the cores and the channel carry their state, so the
     pieces are the one run -- folding each piece's traces into an IndexAccumulator. A master
     sample is folded once the slave has a sample at or after it (the interpolation needs both
-    neighbours); the last ones at the end, where np.interp holds the slave's last value."""
+    neighbours); the last ones at the end, where np.interp holds the slave's last value. The
+    energy audit and the delay-aligned indices are folded alongside."""
     acc = IndexAccumulator(scn.control.H, scn.indices)
     energy = EnergyAccumulator(scn.traffic.period_s)
+    aligned = _AlignedAccumulator(scn)
     assert cores.master.trace is not None and cores.slave.trace is not None
     pending = np.zeros((0, len(MASTER_TRACE_COLUMNS)))
     prev_slave = np.zeros((0, len(SLAVE_TRACE_COLUMNS)))
@@ -373,12 +437,16 @@ def _run_segmented(scn: Scenario, cores: Cores, T: float) -> tuple[Indices, Ener
         run_cores(cores, t_end)
         m_new = cores.master.take_rows()[:, :pending.shape[1]]  # the intention left out
         s_new = cores.slave.take_rows()
-        energy.add(columns(m_new, MASTER_TRACE_COLUMNS), columns(s_new, SLAVE_TRACE_COLUMNS))
+        mc, sc_ = columns(m_new, MASTER_TRACE_COLUMNS), columns(s_new, SLAVE_TRACE_COLUMNS)
+        energy.add(mc, sc_)
         m = np.vstack((pending, m_new))
         sl = np.vstack((prev_slave, s_new))
+        if aligned.shift is None:
+            aligned.shift = one_way_delays_s(cores.channel.stats)
         for stats in cores.channel.stats.values():
             stats.delay_s.clear()  # the summary needs no per-packet delays
         last = t_end >= T
+        aligned.add(mc, sc_, last)
         n = len(m) if last or not len(sl) else int(np.searchsorted(m[:, im["t_s"]], sl[-1, i_s["t_s"]], "right"))
         if n:
             t = m[:n, im["t_s"]]
@@ -386,7 +454,7 @@ def _run_segmented(scn: Scenario, cores: Cores, T: float) -> tuple[Indices, Ener
             fs = np.interp(t, sl[:, i_s["t_s"]], sl[:, i_s["fs_N"]])
             acc.add(t, m[:n, im["xm_m"]], xs, m[:n, im["fm_N"]], fs)
         if last:
-            return acc.result(), energy.result()
+            return acc.result(), energy.result(), aligned.result()
         pending, prev_slave = m[n:], sl[-1:]
         k += 1
 

@@ -39,6 +39,13 @@ def test_three_processes_run_a_lossy_trial_and_leave_a_complete_run_dir(tmp_path
     twin = run_trial(load_scenario("S3", overrides, seed=3, duration_s=2.0))
     assert s["reference"]["available"] and s["reference"]["indices"] == twin.indices.as_dict()
     assert s["reference"]["region"] == twin.region
+    # the energy audit and the delay-aligned indices are the twin's too (the same cores, the same fates)
+    assert s["reference"]["energy"] == twin.energy.as_dict()
+    assert s["reference"]["indices_aligned"] == twin.summary()["indices_aligned"]
+    if v_ok := s["validity"]["valid"]:  # a valid run's own numbers are the reference's, to the traces' 9 digits
+        assert s["energy"]["in_J"] == pytest.approx(s["reference"]["energy"]["in_J"], rel=1e-6, abs=1e-9)
+        assert s["indices_aligned"]["ise_x"] == pytest.approx(s["reference"]["indices_aligned"]["ise_x"], rel=1e-6)
+    assert v_ok == (not s["validity"]["reasons"])
     v = s["validity"]
     assert set(v) >= {"valid", "reasons", "host_late_packets", "late_ticks_share", "stall_windows"}
     # Accounting, not timing: whatever the host did, a run is valid exactly when nothing is listed
