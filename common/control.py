@@ -25,6 +25,20 @@ class LossParams:
                                                                        "ratio (lambda = sigma_a T^2 / sigma_v)"))
 
 
+@dataclass(frozen=True)
+class DeadbandParams:
+    """The perceptual deadband (``send: deadband``; common/schemes/codec.py): Weber's fraction for
+    forces, velocities and waves, and each kind's floor (positions move on the floor alone)."""
+
+    k: float = field(default=0.1, metadata=spec(ge=0, lt=1, doc="Weber fraction"))
+    position_m: float = field(default=3e-4, metadata=spec(ge=0, doc="a position's deadband (slave frame)"))
+    velocity_m_per_s: float = field(default=5e-3, metadata=spec(ge=0, doc="a velocity's floor"))
+    force_N: float = field(default=5.0, metadata=spec(ge=0, doc="a force's floor (slave frame)"))
+    wave_sqrtW: float = field(default=0.05, metadata=spec(ge=0, doc="a wave's floor"))
+    max_silence_s: float = field(default=0.05, metadata=spec(gt=0, doc="a state at least this often (a heartbeat "
+                                                              "within the peer's watchdog)"))
+
+
 _LOSS_READS = {"extrapolate": ("extrapolate_cap_ticks",), "kalman": ("kalman_tracking_index",)}
 
 
@@ -41,7 +55,10 @@ class ControlParams:
     f_max_N: float = field(default=3.3, metadata=spec(gt=0, doc="clamp on |F_m|: the Omni's peak force"))
     slave_watchdog_s: float = field(default=0.1, metadata=spec(gt=0, doc="no master command this long: valve to null"))
     master_watchdog_s: float = field(default=0.1, metadata=spec(gt=0, doc="no slave data this long: zero F_m"))
+    send: Literal["every_tick", "deadband"] = field(
+        default="every_tick", metadata=spec(doc="what a sender puts on the air (common/schemes/codec.py)"))
     loss: LossParams = field(default_factory=LossParams)
+    deadband: DeadbandParams = field(default_factory=DeadbandParams)
     pp: PpParams = field(default_factory=PpParams)
     wave: WaveParams = field(default_factory=WaveParams)
     tdpa: TdpaParams = field(default_factory=TdpaParams)
@@ -58,9 +75,15 @@ class ControlParams:
             reads |= {"pp"} if self.tdpa.over == "pp" else set()
         default = ControlParams()
         for f in dataclasses.fields(self):
-            if f.name in ("scheme", "loss_handling", "loss") or f.name in reads:
+            if f.name in ("scheme", "loss_handling", "loss", "send") or f.name in reads:
                 continue
             v, d = getattr(self, f.name), getattr(default, f.name)
+            if f.name == "deadband":
+                if v != d and self.send != "deadband":
+                    key = f"{path}.deadband" if path else "deadband"
+                    raise ConfigError(key, v, f"send {self.send} does not read this setting; set {path}.send=deadband "
+                                      "or leave it at its defaults")
+                continue
             if v != d:
                 self._unread(path, f.name, v, d)
         for name in ("extrapolate_cap_ticks", "kalman_tracking_index"):

@@ -43,7 +43,7 @@ KERNELS = Kernels(__file__, "master._core_aot", {
     "step": f"i8({_CI}, {_CF}, f8[:, ::1], f8, f8, f8)",
     "hand_step": "UniTuple(f8, 2)(f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8)",
 }, depends=("common.rt.kernels", "common.schemes.fill", "common.schemes.pf", "common.schemes.pp",
-            "common.schemes.wave", "common.schemes.tdpa"))
+            "common.schemes.wave", "common.schemes.tdpa", "common.schemes.codec"))
 njit = KERNELS.njit()
 rk = KERNELS.dependency("common.rt.kernels")
 fill = KERNELS.dependency("common.schemes.fill")
@@ -51,6 +51,7 @@ pf = KERNELS.dependency("common.schemes.pf")
 pp = KERNELS.dependency("common.schemes.pp")
 wave = KERNELS.dependency("common.schemes.wave")
 tdpa = KERNELS.dependency("common.schemes.tdpa")
+codec = KERNELS.dependency("common.schemes.codec")
 eq16 = _pf.eq16
 
 # The core's own context after the peer's slots (common.rt.kernels.core_state), before the
@@ -106,7 +107,8 @@ def step(ci, cf, rows, now_s, x_int, v_int):
     moved to ``now_s`` under the force rendered since the last tick (rigid: it is the intention),
     what the law sees of the slave (the loss handling: common/schemes/fill.py), F_m from the
     scheme's law (0 before any slave data, or when starved), the trace row (into ``rows`` when
-    recording: the caller leaves room). The seq of the state it sends (its fields in Y_TX)."""
+    recording: the caller leaves room). The seq of the state it sends (its fields in Y_TX), -1 when
+    the send policy keeps it home (common/schemes/codec.py)."""
     if ci[MI_IMPEDANCE]:
         scale, offset = cf[MF_SCALE], cf[MF_OFFSET]
         x, v = hand_step(cf[MF_DEV_X], cf[MF_DEV_V], now_s - cf[MF_T_LAST], (x_int - offset) / scale,
@@ -128,11 +130,13 @@ def step(ci, cf, rows, now_s, x_int, v_int):
         r[8], r[9], r[10] = cf[sc.Y_PORT_F], cf[sc.Y_PORT_V], cf[sc.Y_OBS]
         r[R_XINT], r[R_VINT] = x_int, v_int
         ci[MI_ROWS] += 1
-    seq = ci[MI_SEQ]
+    seq = ci[MI_SEQ]  # the tick's index: a state the codec keeps home leaves a gap in the seqs sent
     ci[MI_SEQ] = seq + 1
     k = ci[MI_K] + 1
     ci[MI_K] = k
     cf[MF_NEXT] = cf[MF_T0] + k * cf[F_PERIOD]
+    if ci[sc.X_SEND] == sc.D_DEADBAND and not codec.deadband(ci, cf):
+        return -1
     return seq
 
 
@@ -172,12 +176,13 @@ class MasterCore(PeriodicCore):
         sequence window (common/wire.py: a bogus seq must not lock the real stream out)."""
         return take(self.ci, self.cf, msg.seq, np.asarray(msg.pay, dtype=np.float64), now_s) == SEQ_NEW
 
-    def tick(self, now_s: float) -> MasterState:
+    def tick(self, now_s: float) -> MasterState | None:
+        """The tick at ``now_s``; the state it sends (None: the send policy keeps it home)."""
         x_int, v_int = self.source.intention(now_s)
         self._room()
         cf = self.cf
         seq = step(self.ci, cf, self.rows, now_s, x_int, v_int)
-        return MasterState(seq, now_s, *cf[sc.Y_TX:sc.Y_TX + self._ntx].tolist())
+        return None if seq < 0 else MasterState(seq, now_s, *cf[sc.Y_TX:sc.Y_TX + self._ntx].tolist())
 
     @property
     def xm_m(self) -> float:

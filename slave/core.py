@@ -38,7 +38,7 @@ KERNELS = Kernels(__file__, "slave._core_aot", {
     "take": f"i8({_CI}, {_CF}, i8, f8[::1], f8)",
     "step": f"i8({_CI}, {_CF}, f8[::1], f8[::1], {_ROWS}, f8)",
 }, depends=("slave.plant", "common.rt.kernels", "common.schemes.fill", "common.schemes.pf", "common.schemes.pp",
-            "common.schemes.wave", "common.schemes.tdpa"))
+            "common.schemes.wave", "common.schemes.tdpa", "common.schemes.codec"))
 njit = KERNELS.njit()
 plant_k = KERNELS.dependency("slave.plant")
 rk = KERNELS.dependency("common.rt.kernels")
@@ -47,6 +47,7 @@ pf = KERNELS.dependency("common.schemes.pf")
 pp = KERNELS.dependency("common.schemes.pp")
 wave = KERNELS.dependency("common.schemes.wave")
 tdpa = KERNELS.dependency("common.schemes.tdpa")
+codec = KERNELS.dependency("common.schemes.codec")
 
 # The core's context (Drake's rule: the model is const, the state lives here), after the peer's
 # slots (common.rt.kernels.core_state), before the scheme's (common/schemes/context.py).
@@ -97,7 +98,8 @@ def step(ci, cf, state, p, rows, now_s):
     """The tick at ``now_s``: what the law sees of the master (the loss handling:
     common/schemes/fill.py), u from the scheme's law and the sensed x_s, F_s (Eq. 15 for pf; 0 when
     starved), the trace row (into ``rows`` when recording: the caller leaves room), then the plant
-    over one period with u held. The seq of the state it sends (its fields in Y_TX)."""
+    over one period with u held. The seq of the state it sends (its fields in Y_TX), -1 when the send
+    policy keeps it home (common/schemes/codec.py)."""
     x, v, p1, p2, f = cf[SF_X], cf[SF_V], cf[SF_P1], cf[SF_P2], cf[SF_F]
     starved, new = rk.peer_at_tick(ci, cf, now_s)
     fill.fill(ci, cf, new)
@@ -109,12 +111,14 @@ def step(ci, cf, state, p, rows, now_s):
         r[8], r[9] = new, 1.0 if starved else 0.0
         r[10], r[11], r[12] = cf[sc.Y_PORT_F], cf[sc.Y_PORT_V], cf[sc.Y_OBS]
         ci[SI_ROWS] += 1
-    seq = ci[SI_SEQ]
+    seq = ci[SI_SEQ]  # the tick's index: a state the codec keeps home leaves a gap in the seqs sent
     ci[SI_SEQ] = seq + 1
     cf[SF_X], cf[SF_V], cf[SF_P1], cf[SF_P2], cf[SF_F] = plant_k.step_sense(state, u, ci[SI_NSUB], cf[SF_H], p)
     k = ci[SI_K] + 1
     ci[SI_K] = k
     cf[SF_NEXT] = cf[SF_T0] + k * cf[F_PERIOD]
+    if ci[sc.X_SEND] == sc.D_DEADBAND and not codec.deadband(ci, cf):
+        return -1
     return seq
 
 
@@ -147,11 +151,12 @@ class SlaveCore(PeriodicCore):
         sequence window (common/wire.py: a bogus seq must not lock the real stream out)."""
         return take(self.ci, self.cf, msg.seq, np.asarray(msg.pay, dtype=np.float64), now_s) == SEQ_NEW
 
-    def tick(self, now_s: float) -> SlaveState:
+    def tick(self, now_s: float) -> SlaveState | None:
+        """The tick at ``now_s``; the state it sends (None: the send policy keeps it home)."""
         self._room()
         cf = self.cf
         seq = step(self.ci, cf, self.state, self._p, self.rows, now_s)
-        return SlaveState(seq, now_s, *cf[sc.Y_TX:sc.Y_TX + self._ntx].tolist())
+        return None if seq < 0 else SlaveState(seq, now_s, *cf[sc.Y_TX:sc.Y_TX + self._ntx].tolist())
 
     @property
     def u(self) -> float:

@@ -58,11 +58,22 @@ def check_packet_size(scn: Scenario) -> None:
         raise ConfigError("traffic.payload_B", size, f"more than one UDP datagram carries ({MAX_UDP_PAYLOAD_B} B)")
 
 
+def check_send_policy(scn: Scenario) -> None:
+    """The deadband codec runs in the twin only, for now: a receiver's conservative sync waits for
+    evidence of every tick of its peer (docs/realtime.md, "Causal time"), and a tick the codec keeps
+    home leaves none. It needs a silent-tick notice outside the emulated link, as the fate notices
+    are (docs/schemes.md, "The deadband on the testbed")."""
+    if scn.control.send != "every_tick":
+        raise ConfigError("control.send", scn.control.send, "the real-time testbed sends every tick for now; "
+                          "the deadband codec runs in the twin (teleop sim, sweep, thresholds)")
+
+
 def node_run(scn: Scenario, run_dir: Path, orchestrated: bool = False, segment: int = 0,
              sockets: tuple[int, ...] = ()) -> NodeRun:
     from netem.channel_sim import causal
 
     check_packet_size(scn)  # every process of the testbed, orchestrated or started on its own
+    check_send_policy(scn)
     wait = scn.realtime.wait_budget_ms * 1e-3 if causal(scn.channel) else 0.0
     return NodeRun(scn.name, scn.seed, scn.duration_s, scn.traffic, scn.realtime, run_dir, orchestrated, segment,
                    wait, wire_limits(scn), sockets)

@@ -37,7 +37,7 @@ from slave.core import substeps
 from testbed.external import write_external_records
 from testbed.external_session import _external_stats, _open_external, _started_roles
 from testbed.indices import check_trial_length
-from testbed.nodes import check_packet_size
+from testbed.nodes import check_packet_size, check_send_policy
 from testbed.placement import placement_cpus, placement_warning
 from testbed.running import RunningIndices
 from testbed.scenario import Scenario, check_drive, load_scenario
@@ -193,6 +193,7 @@ def run_testbed(scn: Scenario, out_dir: Path | None = None, quiet: bool = True, 
     directory's scenario.json: it is loaded once, here, and never re-parsed from options."""
     check_drive(scn)
     check_packet_size(scn)  # before any child starts: one line, not three children failing alike
+    check_send_policy(scn)
     check_priority(scn.realtime.priority)
     scn.realtime.check_testbed_ports()
     check_trial_length(scn.traffic, scn.duration_s)  # as teleop sim: a run too short to judge is a mistake

@@ -73,6 +73,7 @@ class TrialResult:
             "region": self.region,
             "binding": self.indices.binding(th),
             "loss": self.loss(),
+            "send": self.extra.get("send"),
             "packets": {d.label: {"offered": s.offered, "delivered": s.delivered, "lost": dict(s.lost)}
                         for d, s in self.stats.items()},
             "energy": self.energy.as_dict() if self.energy is not None else None,
@@ -105,7 +106,9 @@ def run_cores(cores: Cores, t_end_s: float, planned: bool = True) -> None:
     is driven through offer / advance (`_run_offered`). Both give the same trial to the last bit
     (tests/test_twin_speed.py); ``planned=False`` forces the second.
     """
-    plan = getattr(cores.channel, "plan", None) if planned else None
+    # the deadband codec decides at each tick whether it sends: nothing to plan ahead
+    codec = getattr(getattr(cores.master, "c", None), "send", "every_tick") == "deadband"
+    plan = getattr(cores.channel, "plan", None) if planned and not codec else None
     if plan is None:
         _run_offered(cores, t_end_s)
     else:
@@ -154,12 +157,12 @@ def _run_offered(cores: Cores, t_end_s: float) -> None:
         # before a tick opens the pass, and the real-time shells tick on the deadline itself.
         if tm <= te:
             msg = master_tick(tm)
-            if send_m:
+            if send_m and msg is not None:  # None: the send policy kept it home
                 offer(Frame(m2s, msg.seq, tm, payload_B, msg), tm)  # at the tick's own instant
                 pump(t)  # a zero-delay frame reaches the slave before its tick at this instant
         if ts <= te:
             smsg = slave_tick(ts)
-            if send_s:
+            if send_s and smsg is not None:
                 offer(Frame(s2m, smsg.seq, ts, payload_B, smsg), ts)
             # a zero-delay reply is delivered at the top of the next pass, still at instant t
 
@@ -348,6 +351,18 @@ def one_way_delays_s(stats: dict[Direction, DirectionStats]) -> dict[str, float]
     return {d.label: float(np.median(s.delay_s)) if s.delay_s else 0.0 for d, s in stats.items()}
 
 
+def send_summary(scn: Scenario, cores: Cores) -> dict[str, Any]:
+    """What each direction put on the air against its ticks: the packets the send policy saved."""
+    out: dict[str, Any] = {"policy": scn.control.send}
+    for label, core in (("m2s", cores.master), ("s2m", cores.slave)):
+        if not scn.traffic.sends(label):
+            continue
+        ticks = core.ticks
+        sent = cores.channel.stats[Direction.M2S if label == "m2s" else Direction.S2M].offered
+        out[label] = {"ticks": ticks, "sent": sent, "saved": 1.0 - sent / ticks if ticks else 0.0}
+    return out
+
+
 SEGMENT_S = 10.0  # a trial that keeps no traces runs in segments of this much virtual time
 
 
@@ -377,6 +392,7 @@ def run_trial(scn: Scenario, seed: int | None = None, duration_s: float | None =
         extra = {"indices_aligned": al}
     wall = time.perf_counter() - w0
     region = idx.region(scn.indices.thresholds)
+    extra["send"] = send_summary(scn, cores)
     return TrialResult(scn, seed, T, m, s, cores.channel.stats, idx, region, wall, extra=extra, energy=energy)
 
 

@@ -214,3 +214,37 @@ class _Hold:
 
     def intention(self, t_s: float) -> tuple[float, float]:
         return self.x, self.v
+
+
+# --- the deadband codec ---
+
+def test_deadband_saves_four_in_five_datagrams_on_the_fig7_task_at_a_stated_cost():
+    """k = 0.1, the default floors: at least 80 % fewer datagrams each way; the cost is MMO_F just
+    past its lower threshold (docs/schemes.md), every other index below its lower threshold."""
+    for seed in (1, 2, 3):
+        res = trial(["channel.model=ideal", "control.send=deadband"], seed=seed, T=20)
+        send = res.summary()["send"]
+        assert send["m2s"]["saved"] >= 0.8 and send["s2m"]["saved"] >= 0.8
+        assert res.stats[_m2s()].offered == send["m2s"]["sent"]  # the channel saw only what was sent
+        th = res.scenario.indices.thresholds
+        idx = res.indices.as_dict()
+        assert all(idx[n] < th.for_index(n)[0] for n in idx if n != "mmo_F")
+        assert idx["mmo_F"] < 15.0
+
+
+def test_deadband_sends_a_heartbeat_within_the_watchdog():
+    s = SlaveCore(ControlParams(send="deadband"), Plant(PlantParams()), 1e-3)
+    sent = [k for k in range(300) if s.tick(k * 1e-3) is not None]  # at rest: nothing moves
+    assert sent[0] == 0 and max(b - a for a, b in zip(sent, sent[1:], strict=False)) == 50  # 50 ms
+
+
+def test_a_deadband_setting_without_the_deadband_is_one_line():
+    with pytest.raises(ConfigError) as e:
+        load_scenario("S3", ["control.deadband.k=0.2"])
+    assert str(e.value).startswith("control.deadband")
+
+
+def _m2s():
+    from netem.link import Direction
+
+    return Direction.M2S

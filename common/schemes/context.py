@@ -9,7 +9,8 @@ laws (common/schemes/pf.py and the others) and one fill (common/schemes/fill.py)
   extrapolation), with their sequence numbers; what the law sees this tick after the loss handling
   (``Y_SEEN``); the constant-velocity Kalman predictor's state (``Y_KF``, one covariance ``Y_KP``
   shared by every field: with the noise ratio fixed, its gain depends on the arrival pattern only);
-* the payload to send (``Y_TX``) and the deadband codec's last sent values (``Y_DB``);
+* the payload to send (``Y_TX``) and the deadband codec's last sent values (``Y_DB``), its Weber
+  fraction and each field's floor (common/schemes/codec.py);
 * the port's force and velocity this tick (``Y_PORT_F``, ``Y_PORT_V``: the energy audit's samples,
   in the slave frame) and the scheme's passivity observer (``Y_OBS``, NaN where it has none);
 * the scheme's parameters (``Y_PAR``, written once by its ``configure``) and its own state (``Y_LAW``).
@@ -47,10 +48,13 @@ X_SEND = _i.field()
 X_NF_RX = _i.field()  # fields received
 X_NF_TX = _i.field()  # fields sent
 X_KIND = _i.field(NPAY)  # each received field's kind
+X_KIND_TX = _i.field(NPAY)  # each sent field's kind (the deadband's floors follow it)
 X_TAKEN = _i.field()  # packets taken so far (0: the core still holds its initial values)
 X_MISSING = _i.field()  # ticks since the last one with a new packet (0: fresh this tick)
 X_SENT = _i.field()  # datagrams sent (the deadband codec sends fewer than the ticks)
 X_SUPPRESSED = _i.field()  # ticks the codec kept silent
+X_QUIET = _i.field()  # ticks since the codec last sent
+X_QUIET_MAX = _i.field()  # the most it may stay silent (a heartbeat: the receiver's watchdog must not trip)
 X_OPT = _i.field()  # a scheme's integer option (tdpa: the scheme under it)
 X_PC = _i.field()  # a scheme's switch (tdpa: the passivity controller on)
 X_END = _i.end(rk.CI_LEN, "a core's ci")

@@ -29,6 +29,14 @@ def configure(ci: np.ndarray, cf: np.ndarray, control: Any, role: Role, period_s
     ci[sc.X_LOSS] = sc.LOSS_HANDLINGS.index(control.loss_handling)
     ci[sc.X_NF_RX], ci[sc.X_NF_TX] = len(rx), len(tx)
     ci[sc.X_KIND:sc.X_KIND + len(rx)] = kinds(rx)
+    ci[sc.X_KIND_TX:sc.X_KIND_TX + len(tx)] = kinds(tx)
+    ci[sc.X_SEND] = sc.SEND_POLICIES.index(control.send)
+    db = control.deadband
+    floors = {sc.K_POS: db.position_m, sc.K_VEL: db.velocity_m_per_s, sc.K_FORCE: db.force_N,
+              sc.K_WAVE: db.wave_sqrtW, sc.K_ENERGY: 0.0}
+    cf[sc.Y_DB_K] = db.k
+    ci[sc.X_QUIET_MAX] = max(0, round(db.max_silence_s / period_s) - 1)  # ticks of silence between two sends
+    cf[sc.Y_DB_FLOOR:sc.Y_DB_FLOOR + len(tx)] = [floors[k] for k in kinds(tx)]
     if s.name == "tdpa":
         ci[sc.X_OPT] = 0 if control.tdpa.over == "pf" else 1
         ci[sc.X_PC] = int(control.tdpa.controller)
