@@ -13,6 +13,7 @@ from typing import Literal
 from common.errors import ConfigError
 from common.schema import spec
 from common.schemes import REGISTRY
+from common.schemes.fourch import FourChParams
 from common.schemes.pp import PpParams
 from common.schemes.tdpa import TdpaParams
 from common.schemes.wave import WaveParams
@@ -44,7 +45,7 @@ _LOSS_READS = {"extrapolate": ("extrapolate_cap_ticks",), "kalman": ("kalman_tra
 
 @dataclass(frozen=True)
 class ControlParams:
-    scheme: Literal["pf", "pp", "wave", "tdpa"] = field(
+    scheme: Literal["pf", "pp", "wave", "tdpa", "4ch"] = field(
         default="pf", metadata=spec(doc="the bilateral scheme (docs/schemes.md)"))
     loss_handling: Literal["hold", "zero", "extrapolate", "kalman", "passive"] = field(
         default="hold", metadata=spec(doc="what a receiver uses for a missing packet"))
@@ -62,6 +63,7 @@ class ControlParams:
     pp: PpParams = field(default_factory=PpParams)
     wave: WaveParams = field(default_factory=WaveParams)
     tdpa: TdpaParams = field(default_factory=TdpaParams)
+    fourch: FourChParams = field(default_factory=FourChParams)
 
     def check(self, path: str) -> None:
         s = REGISTRY[self.scheme]

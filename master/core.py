@@ -43,7 +43,8 @@ KERNELS = Kernels(__file__, "master._core_aot", {
     "step": f"i8({_CI}, {_CF}, f8[:, ::1], f8, f8, f8)",
     "hand_step": "UniTuple(f8, 2)(f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8)",
 }, depends=("common.rt.kernels", "common.schemes.fill", "common.schemes.pf", "common.schemes.pp",
-            "common.schemes.wave", "common.schemes.tdpa", "common.schemes.codec"))
+            "common.schemes.wave", "common.schemes.tdpa", "common.schemes.fourch",
+            "common.schemes.codec"))
 njit = KERNELS.njit()
 rk = KERNELS.dependency("common.rt.kernels")
 fill = KERNELS.dependency("common.schemes.fill")
@@ -52,6 +53,7 @@ pp = KERNELS.dependency("common.schemes.pp")
 wave = KERNELS.dependency("common.schemes.wave")
 tdpa = KERNELS.dependency("common.schemes.tdpa")
 codec = KERNELS.dependency("common.schemes.codec")
+fourch = KERNELS.dependency("common.schemes.fourch")
 eq16 = _pf.eq16
 
 # The core's own context after the peer's slots (common.rt.kernels.core_state), before the
@@ -98,7 +100,9 @@ def law(ci, cf, starved, xm_m, vm_m_per_s, fh_N):
         return pp.master_law(ci, cf, starved, xm_m, vm_m_per_s, fh_N)
     if s == sc.S_WAVE:
         return wave.master_law(ci, cf, starved, xm_m, vm_m_per_s, fh_N)
-    return tdpa.master_law(ci, cf, starved, xm_m, vm_m_per_s, fh_N)
+    if s == sc.S_TDPA:
+        return tdpa.master_law(ci, cf, starved, xm_m, vm_m_per_s, fh_N)
+    return fourch.master_law(ci, cf, starved, xm_m, vm_m_per_s, fh_N)
 
 
 @njit(cache=True)
@@ -115,8 +119,11 @@ def step(ci, cf, rows, now_s, x_int, v_int):
                          v_int / scale, cf[MF_FM], cf[MF_DM], cf[MF_DC], cf[MF_DKH], cf[MF_FB], cf[MF_FBV])
         cf[MF_DEV_X], cf[MF_DEV_V] = x, v
         xm_m, vm_m_per_s = offset + scale * x, v * scale
+        # the hand's force on the device (Eq. 2's spring and damper): what a four-channel master sends
+        cf[MF_FH] = cf[MF_DKH] * ((x_int - offset) / scale - x) + cf[MF_DC] * (v_int / scale - v)
     else:
         xm_m, vm_m_per_s = x_int, v_int
+        cf[MF_FH] = cf[MF_FM]  # a rigid hand holds against whatever the device rendered
     cf[MF_XM], cf[MF_VM], cf[MF_T_LAST] = xm_m, vm_m_per_s, now_s
     starved, new = rk.peer_at_tick(ci, cf, now_s)
     fill.fill(ci, cf, new)

@@ -38,7 +38,8 @@ KERNELS = Kernels(__file__, "slave._core_aot", {
     "take": f"i8({_CI}, {_CF}, i8, f8[::1], f8)",
     "step": f"i8({_CI}, {_CF}, f8[::1], f8[::1], {_ROWS}, f8)",
 }, depends=("slave.plant", "common.rt.kernels", "common.schemes.fill", "common.schemes.pf", "common.schemes.pp",
-            "common.schemes.wave", "common.schemes.tdpa", "common.schemes.codec"))
+            "common.schemes.wave", "common.schemes.tdpa", "common.schemes.fourch",
+            "common.schemes.codec"))
 njit = KERNELS.njit()
 plant_k = KERNELS.dependency("slave.plant")
 rk = KERNELS.dependency("common.rt.kernels")
@@ -48,6 +49,7 @@ pp = KERNELS.dependency("common.schemes.pp")
 wave = KERNELS.dependency("common.schemes.wave")
 tdpa = KERNELS.dependency("common.schemes.tdpa")
 codec = KERNELS.dependency("common.schemes.codec")
+fourch = KERNELS.dependency("common.schemes.fourch")
 
 # The core's context (Drake's rule: the model is const, the state lives here), after the peer's
 # slots (common.rt.kernels.core_state), before the scheme's (common/schemes/context.py).
@@ -90,7 +92,9 @@ def law(ci, cf, starved, xs_m, vs_m_per_s, fs_N):
         return pp.slave_law(ci, cf, starved, xs_m, vs_m_per_s, fs_N)
     if s == sc.S_WAVE:
         return wave.slave_law(ci, cf, starved, xs_m, vs_m_per_s, fs_N)
-    return tdpa.slave_law(ci, cf, starved, xs_m, vs_m_per_s, fs_N)
+    if s == sc.S_TDPA:
+        return tdpa.slave_law(ci, cf, starved, xs_m, vs_m_per_s, fs_N)
+    return fourch.slave_law(ci, cf, starved, xs_m, vs_m_per_s, fs_N)
 
 
 @njit(cache=True)

@@ -248,3 +248,26 @@ def _m2s():
     from netem.link import Direction
 
     return Direction.M2S
+
+
+# --- Lawrence's four channels ---
+
+def test_4ch_transparent_set_tracks_the_environments_force_within_its_discretisation():
+    """No delay, no loss, C2 = C3 = 1, C5 = C6 = 0. At each master tick the felt force is the
+    environment force of the slave's tick half a period before plus the position coupling, to the
+    last bit (unclamped); so against F_e at the master's own instant it is off by at most the
+    coupling's share, Kc max|x_m - x_s,rx|, plus what F_e moves in half a period."""
+    res = trial(["control.scheme=4ch", "channel.model=ideal", "traffic.payload_B=56"], T=10)
+    m, s, c = res.master, res.slave, res.scenario.control
+    P = res.scenario.traffic.period_s
+    t = m["t_s"][1:]
+    fs_rx = np.interp(t - P / 2, s["t_s"], s["fs_N"])  # exact: the slave ticks at t - P/2
+    e = m["xm_m"][1:] - m["xs_rx_m"][1:]
+    felt = m["fm_N"][1:] / c.H
+    free = np.abs(m["fm_N"][1:]) < c.f_max_N
+    assert np.allclose(felt[free], (fs_rx + c.fourch.Kc_N_per_m * e)[free], rtol=1e-12, atol=1e-9)
+    fs_now = np.interp(t, s["t_s"], s["fs_N"])
+    bound = c.fourch.Kc_N_per_m * np.abs(e).max() + np.abs(np.diff(s["fs_N"])).max() / 2
+    assert np.abs(felt - fs_now)[free].max() <= bound + 1e-9
+    assert res.indices.mmo_x < res.scenario.indices.thresholds.mmo_x_mm[0]  # the slave follows within 1 mm
+    assert res.region == "acceptable"

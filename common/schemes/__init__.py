@@ -13,6 +13,7 @@ has the equations side by side.
 | ``pp`` | pp.py | x_m, v_m | x_s, v_s |
 | ``wave`` | wave.py | u_m, x_m | w_s, x_s |
 | ``tdpa`` | tdpa.py | (pf / pp's), E_in | (pf / pp's), E_in |
+| ``4ch`` | fourch.py | x_m, v_m, F_h | x_s, v_s, F_e |
 """
 
 from __future__ import annotations
@@ -21,8 +22,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from common.schemes import pf, pp, tdpa, wave
-from common.schemes.context import KINDS, LOSS_HANDLINGS, NPAY, S_PF, S_PP, S_TDPA, S_WAVE, SEND_POLICIES
+from common.schemes import fourch, pf, pp, tdpa, wave
+from common.schemes.context import KINDS, LOSS_HANDLINGS, NPAY, S_4CH, S_PF, S_PP, S_TDPA, S_WAVE, SEND_POLICIES
 
 Field = tuple[str, str]  # (name with unit, kind)
 
@@ -65,6 +66,9 @@ REGISTRY: dict[str, Scheme] = {s.name: s for s in (
            tdpa.LOSS_HANDLINGS, _BASE + ("G_N_per_m", "pp", "tdpa"),
            lambda c: tdpa.fields(c.tdpa.over)[0], lambda c: tdpa.fields(c.tdpa.over)[1],
            tdpa.master_params, tdpa.slave_params, lambda _c, x0: [0.0, 0.0, x0]),
+    Scheme("4ch", S_4CH, "Lawrence's four-channel architecture", fourch.LOSS_HANDLINGS, _BASE + ("fourch",),
+           _fixed(fourch.M2S), _fixed(fourch.S2M), lambda c, _p: fourch.master_params(c),
+           lambda c, _p: fourch.slave_params(c), _no_state),
 )}
 assert [s.id for s in REGISTRY.values()] == list(range(len(REGISTRY)))
 

@@ -34,7 +34,7 @@ K_POS, K_VEL, K_FORCE, K_WAVE, K_ENERGY = range(5)
 KINDS = {"position": K_POS, "velocity": K_VEL, "force": K_FORCE, "wave": K_WAVE, "energy": K_ENERGY}
 
 # scheme ids (common/schemes/__init__.py REGISTRY, in this order)
-S_PF, S_PP, S_WAVE, S_TDPA = range(4)
+S_PF, S_PP, S_WAVE, S_TDPA, S_4CH = range(5)
 # loss handlings (LOSS_HANDLINGS) and send policies (SEND_POLICIES)
 L_HOLD, L_ZERO, L_EXTRAPOLATE, L_KALMAN, L_PASSIVE = range(5)
 LOSS_HANDLINGS = ("hold", "zero", "extrapolate", "kalman", "passive")
