@@ -47,7 +47,8 @@ class FourChParams:
     C3: float = field(default=1.0, metadata=spec(doc="operator force fed to the slave (1 + C5: transparent)"))
     C5: float = field(default=0.0, metadata=spec(doc="the slave's local force feedback"))
     C6: float = field(default=0.0, metadata=spec(doc="the master's local force feedback"))
-    Kc_N_per_m: float = field(default=1500.0, metadata=spec(ge=0, doc="master position coupling (slave frame; pf's G / H)"))
+    Kc_N_per_m: float = field(default=1500.0, metadata=spec(
+        ge=0, doc="master position coupling (slave frame; pf's G / H)"))
     Bc_Ns_per_m: float = field(default=0.0, metadata=spec(ge=0, doc="master velocity coupling (slave frame)"))
     Kv_V_s_per_m: float = field(default=0.0, metadata=spec(ge=0, doc="slave velocity-error gain"))
     Kf_V_per_N: float = field(default=2e-4, metadata=spec(ge=0, doc="slave force-error gain (valve V per N)"))
