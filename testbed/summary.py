@@ -308,7 +308,8 @@ def add_verdict(out: dict[str, Any], scn: Scenario, run_dir: Path, interrupted: 
         from testbed.twin import aligned_indices
 
         sh = ref["indices_aligned"]["shift_s"]  # the same fates, the same delays
-        out["indices_aligned"] = {**aligned_indices(scn, *traces, sh["m2s"], sh["s2m"]).as_dict(), "shift_s": sh}
+        wm, ws = traces
+        out["indices_aligned"] = {**aligned_indices(scn, wm, ws, sh["m2s"], sh["s2m"]).as_dict(), "shift_s": sh}
     out["reference"] = ref
     out["validity"] = validity(out, scn)
     out["verdict"] = verdict(out)

@@ -277,16 +277,16 @@ def _run_alternating(cores: Cores, t_end_s: float, plan, tm: np.ndarray, ts: np.
     for t, td, t_s, tds in zip(tm.tolist(), td_m, ts.tolist(), td_s, strict=False):
         msg = master_tick(t)
         if td == td:  # delivered (NaN: lost or not sent), at its offer instant
-            on_m(msg, td)
+            on_m(msg, td)  # type: ignore[arg-type]  # planned: every tick sends (run_cores)
             n_m += 1
         smsg = slave_tick(t_s)
         if tds == tds:
-            on_s(smsg, tds)
+            on_s(smsg, tds)  # type: ignore[arg-type]
             n_s += 1
     if len(tm) > len(ts):  # the master's last tick; the slave's falls past the end
         msg = master_tick(float(tm[-1]))
         if td_m[-1] == td_m[-1]:
-            on_m(msg, td_m[-1])
+            on_m(msg, td_m[-1])  # type: ignore[arg-type]
             n_m += 1
     _settle_planned(cores, deque(), deque(), [0.0] * n_m, [0.0] * n_s)
 
