@@ -26,6 +26,8 @@ COMBOS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("wave / zero", ("control.scheme=wave", "control.loss_handling=zero")),
     ("wave / passive", ("control.scheme=wave", "control.loss_handling=passive")),
     ("tdpa(pf) / hold", ("control.scheme=tdpa", "traffic.payload_B=56")),
+    ("4ch / hold", ("control.scheme=4ch", "traffic.payload_B=56")),
+    ("pf / hold / deadband", ("control.scheme=pf", "control.send=deadband")),
 )
 CHANNELS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("ideal", ("channel.model=ideal",)),
@@ -69,7 +71,7 @@ def markdown(cells: dict[tuple[str, str], Cell]) -> str:
 
 #: the x-axis' short names (the legend of the figure says what they stand for: docs/schemes.md)
 SHORT = {"pf / hold": "pf", "pp / hold": "pp", "wave / zero": "wave\nzero", "wave / passive": "wave\npassive",
-         "tdpa(pf) / hold": "tdpa"}
+         "tdpa(pf) / hold": "tdpa", "4ch / hold": "4ch", "pf / hold / deadband": "pf\ndeadband"}
 
 
 def draw(cells: dict[tuple[str, str], Cell], target: Path, width: str = "page") -> list[Path]:
