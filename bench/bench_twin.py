@@ -124,8 +124,36 @@ def measure(repeats: int = 5, names: tuple[str, ...] = ("S3", "bernoulli20")) ->
     return out
 
 
+#: every scheme on S3's task, with what it needs of the payload (docs/schemes.md)
+SCHEMES = {"pf": (), "pp": ("control.scheme=pp",),
+           "wave": ("control.scheme=wave", "control.loss_handling=passive"),
+           "tdpa": ("control.scheme=tdpa", "traffic.payload_B=56"),
+           "4ch": ("control.scheme=4ch", "traffic.payload_B=56")}
+
+
+def measure_schemes(repeats: int = 5) -> dict[str, list[float]]:
+    """A 10 s trial of S3 per scheme, no traces kept (a study's trial), the schemes alternated so
+    that a busy neighbour slows all alike: the wall times of each."""
+    from testbed.scenario import load_scenario
+    from testbed.twin import run_trial
+
+    scns = {k: load_scenario("S3", [*v, "duration_s=10"]) for k, v in SCHEMES.items()}
+    for scn in scns.values():
+        run_trial(scn, duration_s=0.2, keep_traces=False)  # compiled / loaded outside the timing
+    times: dict[str, list[float]] = {k: [] for k in scns}
+    for _ in range(repeats):
+        for k, scn in scns.items():
+            times[k].append(run_trial(scn, keep_traces=False).wall_s)
+    return times
+
+
 def _rows(repeats: int) -> list[Row]:
     out = []
+    times = measure_schemes(repeats)
+    pf = 10.0 / min(times["pf"])
+    for k, ts in times.items():
+        out.append(Row(f"twin 10 s trial of S3, scheme {k}: x real time (best of {repeats})", 10.0 / min(ts), "x",
+                       "scheme pf, same run", pf, target=">= 500"))
     for r in measure(repeats):
         x_new, x_old = 10.0 / r["new_s"], 10.0 / r["old_s"]
         out.append(Row(f"twin 10 s trial, 1 kHz, {r['scenario']}: x real time (best of {repeats})", x_new, "x",

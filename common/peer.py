@@ -89,6 +89,14 @@ class PeriodicCore(PeerSlots):
             grown[:len(self.rows)] = self.rows
             self.rows = grown
 
+    def reserve(self, n: int) -> None:
+        """Room for ``n`` more trace rows at once (a compiled loop of many ticks: testbed/twin_loop.py)."""
+        need = int(self.ci[self.ROWS_SLOT]) + n
+        if self.ci[self.RECORD_SLOT] and need > len(self.rows):
+            grown = np.zeros((max(need, 2 * len(self.rows)), self.rows.shape[1]))
+            grown[:len(self.rows)] = self.rows
+            self.rows = grown
+
     def take_rows(self) -> np.ndarray:
         """The rows since the last call (the real-time shells write them out as they go)."""
         n = int(self.ci[self.ROWS_SLOT])

@@ -263,6 +263,11 @@ def _run_planned(cores: Cores, t_end_s: float, plan) -> None:
     _settle_planned(cores, qm, qs, delays_m, delays_s)
 
 
+#: `_run_alternating` runs compiled (testbed/twin_loop.py); False: the Python loop, which a test
+#: holds it to, bit for bit
+COMPILED_LOOP = True
+
+
 def _run_alternating(cores: Cores, t_end_s: float, plan, tm: np.ndarray, ts: np.ndarray) -> None:
     """`_run_planned` when the channel adds no delay (phy, bernoulli, ideal without delay_s or
     jitter: S1-S8) and the ticks alternate master, slave, master, ... (`_alternate`; any phase in
@@ -271,6 +276,9 @@ def _run_alternating(cores: Cores, t_end_s: float, plan, tm: np.ndarray, ts: np.
     cores' ticks, each at its own instant (both at the same one when the phase is 0)."""
     master, slave = cores.master, cores.slave
     td_m, td_s = _plan_ticks(cores, t_end_s, plan)
+    if COMPILED_LOOP and isinstance(master, MasterCore) and isinstance(slave, SlaveCore):  # not a stand-in
+        _run_alternating_compiled(cores, tm, ts, td_m, td_s)
+        return
     on_m, on_s = slave.on_master_state, master.on_slave_state
     master_tick, slave_tick = master.tick, slave.tick
     n_m = n_s = 0
@@ -288,6 +296,28 @@ def _run_alternating(cores: Cores, t_end_s: float, plan, tm: np.ndarray, ts: np.
         if td_m[-1] == td_m[-1]:
             on_m(msg, td_m[-1])  # type: ignore[arg-type]
             n_m += 1
+    _settle_planned(cores, deque(), deque(), [0.0] * n_m, [0.0] * n_s)
+
+
+def _run_alternating_compiled(cores: Cores, tm: np.ndarray, ts: np.ndarray, td_m: list[float],
+                              td_s: list[float]) -> None:
+    """`_run_alternating`'s loop in one compiled call (testbed/twin_loop.py): the same steps and
+    takes in the same order, the operator's intentions asked first, at the same instants in the
+    same order as the loop would ask them."""
+    from testbed.twin_loop import alternating
+
+    master, slave = cores.master, cores.slave
+    src = master.source
+    xi = np.empty(len(tm))
+    vi = np.empty(len(tm))
+    for k, t in enumerate(tm.tolist()):
+        xi[k], vi[k] = src.intention(t)
+    master.reserve(len(tm))
+    slave.reserve(len(ts))
+    packed = int(alternating(master.ci, master.cf, master.rows, xi, vi, slave.ci, slave.cf, slave.state, slave._p,
+                             slave.rows, np.ascontiguousarray(tm), np.asarray(td_m, dtype=np.float64),
+                             np.ascontiguousarray(ts), np.asarray(td_s, dtype=np.float64)))
+    n_m, n_s = packed >> 32, packed & 0xFFFFFFFF
     _settle_planned(cores, deque(), deque(), [0.0] * n_m, [0.0] * n_s)
 
 

@@ -74,3 +74,20 @@ def test_a_trace_with_nan_compares_equal_only_nan_for_nan():
     b[-1, MASTER_TRACE_COLUMNS.index("xs_rx_m")] = 0.3
     with pytest.raises(AssertionError):
         np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("sets", [[], ["control.scheme=wave", "control.loss_handling=passive"],
+                                  ["control.scheme=tdpa"], ["control.scheme=4ch", "master.hand=impedance"],
+                                  ["channel.model=bernoulli", "channel.loss=0.3", "control.loss_handling=kalman"]])
+def test_the_compiled_alternating_loop_is_the_python_loop_to_the_last_bit(sets, monkeypatch):
+    from testbed import twin
+
+    scn = load_scenario("S3", ["duration_s=3", *sets])
+    monkeypatch.setattr(twin, "COMPILED_LOOP", False)
+    a = twin.run_trial(scn, seed=2)
+    monkeypatch.setattr(twin, "COMPILED_LOOP", True)
+    b = twin.run_trial(scn, seed=2)
+    for side in ("master", "slave"):
+        for k, v in getattr(a, side).items():
+            assert np.array_equal(v, getattr(b, side)[k], equal_nan=True), (side, k)
+    assert a.summary()["packets"] == b.summary()["packets"]
