@@ -93,7 +93,10 @@ def draw(cells: dict[tuple[str, str], Cell], target: Path, width: str = "page") 
         ax.axhline(hi, color="0.1", lw=0.8, ls="-", label="upper threshold")
         ax.set_yscale("log")
         ax.set_title(f"{name} ({UNITS[name]})")
-        ax.set_xticks(x, [SHORT[lab] for lab in labels], fontsize="x-small")
+        if width == "page":
+            ax.set_xticks(x, [SHORT[lab] for lab in labels], fontsize="x-small")
+        else:  # a column is too narrow for two-line names side by side: one line each, upright
+            ax.set_xticks(x, [SHORT[lab].replace("\n", " ") for lab in labels], fontsize="x-small", rotation=90)
     handles, names = style.unique_handles(axes.flat)
     fig.legend(handles, names, loc="outside upper center", ncols=len(names) if width == "page" else 3)
     return style.save(fig, target)

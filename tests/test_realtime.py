@@ -137,7 +137,11 @@ def test_sigint_stops_everything_within_two_seconds_with_complete_records(tmp_pa
     m = read_columns_csv(tmp_path / "master.csv")
     assert 100 < len(m["t_s"]) < 30000 and np.all(np.isfinite(m["xm_m"]))
     # stopped early: said so, rates over the time it ran, the reference over that time too
-    assert s["ran_s"] == pytest.approx(len(m["t_s"]) / 1000, abs=0.05)  # the slave stops a little later
+    # ran_s is what both sides covered: the earlier of their last intended ticks, plus a period (on a
+    # loaded host one side can stop ~0.1 s before the other; accounting, not timing)
+    last = min(float(read_columns_csv(tmp_path / f"{r}_timing.csv")["intended_s"].max()) for r in ("master", "slave"))
+    assert s["ran_s"] == pytest.approx(last + 1e-3, abs=1e-9)
+    assert s["ran_s"] <= len(m["t_s"]) / 1000 + 1e-9
     assert s["timing"]["master"]["achieved_rate_fraction"] > 0.9
     assert not s["validity"]["valid"] and any("stopped after" in r for r in s["validity"]["reasons"])
     assert s["reference"]["available"] and s["reference"]["duration_s"] == s["ran_s"]
