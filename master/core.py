@@ -42,18 +42,13 @@ KERNELS = Kernels(__file__, "master._core_aot", {
     "take": f"i8({_CI}, {_CF}, i8, f8[::1], f8)",
     "step": f"i8({_CI}, {_CF}, f8[:, ::1], f8, f8, f8)",
     "hand_step": "UniTuple(f8, 2)(f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8)",
-}, depends=("common.rt.kernels", "common.schemes.fill", "common.schemes.pf", "common.schemes.pp",
-            "common.schemes.wave", "common.schemes.tdpa", "common.schemes.fourch",
+}, depends=("common.rt.kernels", "common.schemes.fill", "common.schemes.laws",
             "common.schemes.codec"))
 njit = KERNELS.njit()
 rk = KERNELS.dependency("common.rt.kernels")
 fill = KERNELS.dependency("common.schemes.fill")
-pf = KERNELS.dependency("common.schemes.pf")
-pp = KERNELS.dependency("common.schemes.pp")
-wave = KERNELS.dependency("common.schemes.wave")
-tdpa = KERNELS.dependency("common.schemes.tdpa")
+laws = KERNELS.dependency("common.schemes.laws")
 codec = KERNELS.dependency("common.schemes.codec")
-fourch = KERNELS.dependency("common.schemes.fourch")
 eq16 = _pf.eq16
 
 # The core's own context after the peer's slots (common.rt.kernels.core_state), before the
@@ -81,28 +76,9 @@ def hand_step(x, v, dt_s, x_int, v_int, fm_N, m_kg, c_Ns_per_m, kh_N_per_m, fb_N
 
 @njit(cache=True)
 def take(ci, cf, seq, pay, now_s):
-    """A slave packet (its seq and payload fields) delivered at ``now_s``: its verdict; SEQ_NEW
-    takes it (a stale or duplicate one, or one beyond the sequence window, has no effect:
-    common/wire.py)."""
-    v = rk.peer_take(ci, cf, seq, now_s)
-    if v == SEQ_NEW:
-        fill.take(ci, cf, seq, pay)
-    return v
-
-
-@njit(cache=True)
-def law(ci, cf, starved, xm_m, vm_m_per_s, fh_N):
-    """The scheme's master law (common/schemes/): F_m, and the payload to send in Y_TX."""
-    s = ci[sc.X_SCHEME]
-    if s == sc.S_PF:
-        return pf.master_law(ci, cf, starved, xm_m, vm_m_per_s, fh_N)
-    if s == sc.S_PP:
-        return pp.master_law(ci, cf, starved, xm_m, vm_m_per_s, fh_N)
-    if s == sc.S_WAVE:
-        return wave.master_law(ci, cf, starved, xm_m, vm_m_per_s, fh_N)
-    if s == sc.S_TDPA:
-        return tdpa.master_law(ci, cf, starved, xm_m, vm_m_per_s, fh_N)
-    return fourch.master_law(ci, cf, starved, xm_m, vm_m_per_s, fh_N)
+    """A packet of the peer's (its seq and payload fields) delivered at ``now_s``: its verdict
+    (common/schemes/laws.py; SEQ_NEW: taken)."""
+    return laws.take(ci, cf, seq, pay, now_s)
 
 
 @njit(cache=True)
@@ -127,7 +103,7 @@ def step(ci, cf, rows, now_s, x_int, v_int):
     cf[MF_XM], cf[MF_VM], cf[MF_T_LAST] = xm_m, vm_m_per_s, now_s
     starved, new = rk.peer_at_tick(ci, cf, now_s)
     fill.fill(ci, cf, new)
-    f = law(ci, cf, starved, xm_m, vm_m_per_s, cf[MF_FH])
+    f = laws.master(ci, cf, starved, xm_m, vm_m_per_s, cf[MF_FH])
     cf[MF_FM] = f
     if ci[MI_RECORD]:
         r = rows[ci[MI_ROWS]]

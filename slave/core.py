@@ -37,19 +37,14 @@ _CI, _CF, _ROWS = "i8[::1]", "f8[::1]", "f8[:, ::1]"
 KERNELS = Kernels(__file__, "slave._core_aot", {
     "take": f"i8({_CI}, {_CF}, i8, f8[::1], f8)",
     "step": f"i8({_CI}, {_CF}, f8[::1], f8[::1], {_ROWS}, f8)",
-}, depends=("slave.plant", "common.rt.kernels", "common.schemes.fill", "common.schemes.pf", "common.schemes.pp",
-            "common.schemes.wave", "common.schemes.tdpa", "common.schemes.fourch",
+}, depends=("slave.plant", "common.rt.kernels", "common.schemes.fill", "common.schemes.laws",
             "common.schemes.codec"))
 njit = KERNELS.njit()
 plant_k = KERNELS.dependency("slave.plant")
 rk = KERNELS.dependency("common.rt.kernels")
 fill = KERNELS.dependency("common.schemes.fill")
-pf = KERNELS.dependency("common.schemes.pf")
-pp = KERNELS.dependency("common.schemes.pp")
-wave = KERNELS.dependency("common.schemes.wave")
-tdpa = KERNELS.dependency("common.schemes.tdpa")
+laws = KERNELS.dependency("common.schemes.laws")
 codec = KERNELS.dependency("common.schemes.codec")
-fourch = KERNELS.dependency("common.schemes.fourch")
 
 # The core's context (Drake's rule: the model is const, the state lives here), after the peer's
 # slots (common.rt.kernels.core_state), before the scheme's (common/schemes/context.py).
@@ -73,28 +68,9 @@ def substeps(period_s: float, substep_s: float) -> int:
 
 @njit(cache=True)
 def take(ci, cf, seq, pay, now_s):
-    """A master packet (its seq and payload fields) delivered at ``now_s``: its verdict; SEQ_NEW
-    takes it (a stale or duplicate one, or one beyond the sequence window, has no effect:
-    common/wire.py)."""
-    v = rk.peer_take(ci, cf, seq, now_s)
-    if v == SEQ_NEW:
-        fill.take(ci, cf, seq, pay)
-    return v
-
-
-@njit(cache=True)
-def law(ci, cf, starved, xs_m, vs_m_per_s, fs_N):
-    """The scheme's slave law (common/schemes/): the valve input u, and the payload to send in Y_TX."""
-    s = ci[sc.X_SCHEME]
-    if s == sc.S_PF:
-        return pf.slave_law(ci, cf, starved, xs_m, vs_m_per_s, fs_N)
-    if s == sc.S_PP:
-        return pp.slave_law(ci, cf, starved, xs_m, vs_m_per_s, fs_N)
-    if s == sc.S_WAVE:
-        return wave.slave_law(ci, cf, starved, xs_m, vs_m_per_s, fs_N)
-    if s == sc.S_TDPA:
-        return tdpa.slave_law(ci, cf, starved, xs_m, vs_m_per_s, fs_N)
-    return fourch.slave_law(ci, cf, starved, xs_m, vs_m_per_s, fs_N)
+    """A packet of the peer's (its seq and payload fields) delivered at ``now_s``: its verdict
+    (common/schemes/laws.py; SEQ_NEW: taken)."""
+    return laws.take(ci, cf, seq, pay, now_s)
 
 
 @njit(cache=True)
@@ -107,7 +83,7 @@ def step(ci, cf, state, p, rows, now_s):
     x, v, p1, p2, f = cf[SF_X], cf[SF_V], cf[SF_P1], cf[SF_P2], cf[SF_F]
     starved, new = rk.peer_at_tick(ci, cf, now_s)
     fill.fill(ci, cf, new)
-    u = law(ci, cf, starved, x, v, f)
+    u = laws.slave(ci, cf, starved, x, v, f)
     cf[SF_U] = u
     if ci[SI_RECORD]:
         r = rows[ci[SI_ROWS]]

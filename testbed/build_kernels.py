@@ -25,8 +25,8 @@ from common.aot import build, missing_tool  # noqa: E402
 # each defines KERNELS; a module after the ones it calls (common/aot.py ``depends``)
 KERNEL_MODULES = ("netem.models.dcf_core", "common.rt.kernels", "slave.plant", "common.schemes.fill",
                   "common.schemes.pf", "common.schemes.pp", "common.schemes.wave", "common.schemes.tdpa",
-                  "common.schemes.fourch", "common.schemes.codec", "slave.core", "slave.serve", "master.core",
-                  "master.serve", "testbed.twin_loop")
+                  "common.schemes.fourch", "common.schemes.codec", "common.schemes.laws", "slave.core",
+                  "slave.serve", "master.core", "master.serve", "testbed.twin_loop")
 
 
 def main() -> int:
