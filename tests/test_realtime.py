@@ -78,6 +78,25 @@ def test_three_processes_run_a_lossy_trial_and_leave_a_complete_run_dir(tmp_path
     assert len(m["t_s"]) == 2000 and m["t_s"][-1] == pytest.approx(1.999)
 
 
+@pytest.mark.parametrize("sets", [["control.scheme=wave", "control.loss_handling=passive"],
+                                  ["control.scheme=tdpa", "traffic.payload_B=56"],
+                                  ["control.scheme=4ch", "traffic.payload_B=56"]], ids=["wave", "tdpa", "4ch"])
+def test_every_scheme_gets_the_twins_verdict_on_the_testbed(tmp_path, port_overrides, sets):
+    """The schemes live in the cores the twin and the testbed share: the reference (the twin on the
+    run's fates) is `teleop sim` of the same seed, and a valid run's numbers are the reference's."""
+    from testbed.twin import run_trial
+
+    overrides = [*port_overrides, "channel.model=bernoulli", "channel.loss=0.2", *sets]
+    s = run_realtime("S3", overrides, seed=5, duration_s=1.5, out_dir=tmp_path)
+    twin = run_trial(load_scenario("S3", overrides, seed=5, duration_s=1.5))
+    assert s["reference"]["indices"] == twin.indices.as_dict() and s["reference"]["energy"] == twin.energy.as_dict()
+    assert s["packets"]["m2s"]["unexplained"] == 0 and s["packets"]["s2m"]["unexplained"] == 0
+    assert s["validity"]["valid"] == (not s["validity"]["reasons"])
+    if s["validity"]["valid"]:
+        assert s["region"] == twin.region
+    assert s["verdict"]["region"] == (s["region"] if s["validity"]["valid"] else twin.region)
+
+
 def test_wall_clock_run_draws_the_twins_packet_fates(tmp_path, port_overrides):
     overrides = [*port_overrides, "duration_s=1.5"]  # S3: the phy model, ~16 % loss
     run_realtime("S3", overrides, seed=11, out_dir=tmp_path)
