@@ -92,7 +92,6 @@ def print_human(res, out: Path | None) -> None:
     from testbed.indices import INDEX_NAMES
 
     th = res.scenario.indices.thresholds
-    binding = res.indices.binding(th)
     from teleop.cli import console
 
     c = console()
@@ -109,12 +108,17 @@ def print_human(res, out: Path | None) -> None:
         v = vals[name]
         mark = "over upper" if v > hi else ("over lower" if v > lo else "ok")
         tab.add_row(f"{name} ({units[name]})", f"{v:.4g}", f"{lo:g}", f"{hi:g}", mark)
+    summary = res.summary()
+    if th.produced_J is not None and res.energy is not None:  # judged beside Table III's (docs/schemes.md)
+        lo, hi = th.produced_J
+        b = summary["binding"]
+        mark = "over upper" if "produced_J" in b["upper"] else ("over lower" if "produced_J" in b["lower"] else "ok")
+        tab.add_row("produced (J, whole trial)", f"{res.energy.produced_J:.4g}", f"{lo:g}", f"{hi:g}", mark)
     c.print(tab)
     loss = res.loss()
     c.print(f"region: [bold]{res.region}[/bold]   loss m2s {loss['m2s'] * 100:.2f} %   "
             f"s2m {loss['s2m'] * 100:.2f} %   ({res.duration_s / res.wall_s:.0f}x real time)")
-    del binding
-    warning = res.summary()["warning"]
+    warning = summary["warning"]
     if warning:
         c.print(f"[yellow]warning: {warning}[/yellow]")
     if out is not None:

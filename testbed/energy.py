@@ -73,6 +73,24 @@ def audit(master: dict[str, np.ndarray], slave: dict[str, np.ndarray], period_s:
     return EnergyAudit(e_in, e_out, e_in - e_out, lo, max(0.0, -lo), obs or None)
 
 
+def judged(region: str, binding: dict[str, list[str]], energy: EnergyAudit | None, thresholds,
+           params, duration_s: float) -> tuple[str, dict[str, list[str]]]:
+    """The region and the binding indices with the produced energy judged too, where the
+    thresholds have it (``indices.thresholds.produced_J``: per window, as the integrals are
+    normalised to ``indices.normalise_to_s``); unchanged otherwise."""
+    lim = thresholds.produced_J
+    if lim is None or energy is None:
+        return region, binding
+    window = params.normalise_to_s
+    value = energy.produced_J * (window / (duration_s - params.start_s) if window else 1.0)
+    out = {k: [*v] for k, v in binding.items()}
+    for level, bound in zip(("lower", "upper"), lim, strict=True):
+        if value > bound:
+            out[level].append("produced_J")
+    region = "unacceptable" if out["upper"] else ("marginal" if out["lower"] else "acceptable")
+    return region, out
+
+
 class EnergyAccumulator:
     """The audit folded segment by segment (the twin without traces): each segment holds both
     ports' ticks up to the same instant, so the running sums carry over exactly."""

@@ -73,9 +73,16 @@ class Thresholds:
     mmo_F_N: tuple[float, float] = field(
         default=(10.0, 100.0), metadata=spec(ge=0, doc="MMO_F thresholds, N")
     )
+    # Beside Table III: the energy the communication two-port produced (testbed/energy.py), per
+    # window as the integrals are; null (the default) leaves the regions the paper's six indices'.
+    produced_J: tuple[float, float] | None = field(
+        default=None, metadata=spec(ge=0, doc="energy the channel produced per window, J; null: not judged")
+    )
 
     def check(self, path: str) -> None:
         for f in fields(self):
+            if getattr(self, f.name) is None:
+                continue
             lower, upper = getattr(self, f.name)
             if lower > upper:
                 key = f"{path}.{f.name}" if path else f.name

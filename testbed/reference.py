@@ -33,7 +33,7 @@ from netem.fates import DELIVERED, OUTCOMES
 from netem.link import Delivery, DeliveryQueues, Direction, DirectionStats, Frame
 from netem.trace import read_trace
 from slave.core import SLAVE_TRACE_COLUMNS
-from testbed.energy import audit
+from testbed.energy import audit, judged
 from testbed.external import replay_external
 from testbed.scenario import Scenario, apply_override, scenario_from_plain
 from testbed.twin import aligned_indices, build_cores, columns, indices_from_traces, one_way_delays_s, run_cores
@@ -121,9 +121,11 @@ def run_reference(scn: Scenario, run_dir: Path, duration_s: float | None = None)
     idx = indices_from_traces(ref, m, s)
     th = ref.indices.thresholds
     shift = one_way_delays_s(channel.stats)
-    return {"available": True, "indices": idx.as_dict(), "region": idx.region(th), "binding": idx.binding(th),
+    en = audit(m, s, ref.traffic.period_s) if "fport_N" in m else None
+    region, binding = judged(idx.region(th), idx.binding(th), en, th, ref.indices, T)
+    return {"available": True, "indices": idx.as_dict(), "region": region, "binding": binding,
             "indices_aligned": {**aligned_indices(ref, m, s, shift["m2s"], shift["s2m"]).as_dict(), "shift_s": shift},
-            "energy": audit(m, s, ref.traffic.period_s).as_dict() if "fport_N" in m else None,
+            "energy": en.as_dict() if en is not None else None,
             "duration_s": T, "stimulus": "operator.csv" if ref is not scn else ref.operator.source,
             "loss": {d.label: st.loss_ratio for d, st in channel.stats.items()},
             "not_offered": {d.label: st.lost.get(NOT_OFFERED, 0) for d, st in channel.stats.items()},

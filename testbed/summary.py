@@ -23,7 +23,7 @@ from common.records import read_columns_csv
 from common.roles import PERIODIC_ROLES, ROLES
 from common.rt.periodic import SENDS
 from common.traffic import DRAIN_S
-from testbed.energy import audit
+from testbed.energy import audit, judged
 from testbed.scenario import Scenario
 
 #: Relative tolerance of each wall-clock index against the reference (issue 16's; MMO_F also passes
@@ -118,11 +118,12 @@ def summarise_run(run_dir: Path, scn: Scenario) -> dict[str, Any]:
     if len(m.get("t_s", ())) > 2 and len(s.get("t_s", ())) > 2:
         idx = indices_from_traces(scn, m, s)
         out["indices"] = idx.as_dict()
-        if "fport_N" in m and "fport_N" in s:  # the communication two-port's energy (testbed/energy.py)
-            out["energy"] = audit(m, s, scn.traffic.period_s).as_dict()
+        th = scn.indices.thresholds
+        en = audit(m, s, scn.traffic.period_s) if "fport_N" in m and "fport_N" in s else None  # testbed/energy.py
+        out["region"], out["binding"] = judged(idx.region(th), idx.binding(th), en, th, scn.indices, ran_s)
+        if en is not None:
+            out["energy"] = en.as_dict()
         out["_traces"] = (m, s)  # for the delay-aligned indices, with the reference's shifts (add_verdict)
-        out["region"] = idx.region(scn.indices.thresholds)
-        out["binding"] = idx.binding(scn.indices.thresholds)
     releases = _read(run_dir / "netem_releases.csv")  # read once: the largest trace, used three times
     rx = {r: _read(run_dir / f"{r}_rx.csv") for r in PERIODIC_ROLES}  # and each receive trace, four times
     loss = {d: _direction_accounting(d, proc, ticks, segments, scn, rx, releases) for d in ("m2s", "s2m")}

@@ -31,7 +31,7 @@ from netem.fates import FateLog, NullFateLog
 from netem.link import ChannelModel, Delivery, Direction, DirectionStats, Frame
 from slave.core import SLAVE_TRACE_COLUMNS, SlaveCore
 from slave.plant import Plant, warm_up
-from testbed.energy import EnergyAccumulator, EnergyAudit, audit
+from testbed.energy import EnergyAccumulator, EnergyAudit, audit, judged
 from testbed.indices import IndexAccumulator, Indices, check_trial_length, compute_indices, short_trial_warning
 from testbed.scenario import Scenario
 
@@ -71,7 +71,7 @@ class TrialResult:
             "scheme": {"name": self.scenario.control.scheme, "loss_handling": self.scenario.control.loss_handling},
             "indices": self.indices.as_dict(),
             "region": self.region,
-            "binding": self.indices.binding(th),
+            "binding": self.extra.get("binding") or self.indices.binding(th),
             "loss": self.loss(),
             "send": self.extra.get("send"),
             "packets": {d.label: {"offered": s.offered, "delivered": s.delivered, "lost": dict(s.lost)}
@@ -415,13 +415,15 @@ def run_trial(scn: Scenario, seed: int | None = None, duration_s: float | None =
         idx = indices_from_traces(scn, m, s)
         energy = audit(m, s, scn.traffic.period_s)
         d = one_way_delays_s(cores.channel.stats)
-        extra = {"indices_aligned": {**aligned_indices(scn, m, s, d["m2s"], d["s2m"]).as_dict(), "shift_s": d}}
+        al = {**aligned_indices(scn, m, s, d["m2s"], d["s2m"]).as_dict(), "shift_s": d}
     else:
         m, s = {}, {}
         idx, energy, al = _run_segmented(scn, cores, T)
-        extra = {"indices_aligned": al}
+    extra: dict[str, Any] = {"indices_aligned": al}
     wall = time.perf_counter() - w0
-    region = idx.region(scn.indices.thresholds)
+    th = scn.indices.thresholds
+    region, binding = judged(idx.region(th), idx.binding(th), energy, th, scn.indices, T)
+    extra["binding"] = binding
     extra["send"] = send_summary(scn, cores)
     return TrialResult(scn, seed, T, m, s, cores.channel.stats, idx, region, wall, extra=extra, energy=energy)
 

@@ -271,3 +271,16 @@ def test_4ch_transparent_set_tracks_the_environments_force_within_its_discretisa
     assert np.abs(felt - fs_now)[free].max() <= bound + 1e-9
     assert res.indices.mmo_x < res.scenario.indices.thresholds.mmo_x_mm[0]  # the slave follows within 1 mm
     assert res.region == "acceptable"
+
+
+def test_the_produced_energy_is_judged_where_its_thresholds_are_set():
+    """pf's channel produces energy even at zero loss (docs/schemes.md): with a threshold below
+    what it produces the trial is marginal for that alone, binding on produced_J; without one (the
+    default) the region is the six indices' (the pins)."""
+    plain = trial(["channel.model=ideal"], T=10)
+    assert plain.region == "acceptable" and plain.energy.produced_J > 1.0
+    per_window = plain.energy.produced_J  # 10 s: one window
+    judged_ = trial(["channel.model=ideal", f"indices.thresholds.produced_J=[{per_window / 2},{per_window * 2}]"], T=10)
+    assert judged_.region == "marginal"
+    assert judged_.summary()["binding"] == {"lower": ["produced_J"], "upper": []}
+    assert judged_.indices == plain.indices
