@@ -183,10 +183,10 @@ def _bridge_counts(log: str) -> dict[str, int]:
 
 
 def soak(bridge: str, duration_s: float, out: Path, port_base: int | None = None, priority: int = 2,
-         sample_s: float = SAMPLE_S, ports: list[int] | None = None) -> dict[str, Any]:
+         sample_s: float = SAMPLE_S, ports: list[int] | None = None, servo: str = "auto") -> dict[str, Any]:
     """One bridge against ``teleop run omni`` for ``duration_s``; writes and returns bridge_soak.json.
     ``ports``: master, netem (master side), netem (slave side), slave, bridge; default ``port_base`` +
-    1, 2, 3, 4, 10."""
+    1, 2, 3, 4, 10. ``servo``: the Python bridge's ``--servo`` (auto, c, python)."""
     if bridge not in ("c", "py"):
         raise ValueError(f"bridge {bridge!r}: c or py")
     base = PORT_BASE[bridge] if port_base is None else port_base
@@ -215,9 +215,10 @@ def soak(bridge: str, duration_s: float, out: Path, port_base: int | None = None
             br_cmd = [str(built["exe"]), "127.0.0.1", str(bridge_port)]
         else:
             br_cmd = [sys.executable, str(ROOT / "tools" / "omni_bridge.py"), "--master", f"127.0.0.1:{bridge_port}",
-                      "--bind", "127.0.0.1", "--duration", f"{duration_s + 120:g}"]
+                      "--bind", "127.0.0.1", "--duration", f"{duration_s + 120:g}", "--servo", servo]
             env["PYTHONPATH"] = os.pathsep.join([str(built["pythonpath"]), str(ROOT)])
         result: dict[str, Any] = {"bridge": bridge, "duration_s": duration_s, "ports": ports,
+                                  "servo_tick": servo if bridge == "py" else "c",
                                   "hd_library": "stub (bench/hd_stub.py), not a device",
                                   "uptime_start": uptime(), "started_unix_s": time.time()}
         samples: list[dict[str, Any]] = []
@@ -361,6 +362,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=None, help="directory (default /tmp/bridge_soak_<bridge>)")
     ap.add_argument("--port-base", type=int, default=None,
                     help="testbed ports BASE+1..4, bridge port BASE+10 (default 47500 for c, 47520 for py)")
+    ap.add_argument("--servo", choices=("auto", "c", "python"), default="auto",
+                    help="py: the bridge's servo tick (tools/omni_bridge.py --servo; default auto, the C one)")
     ap.add_argument("--priority", type=int, default=2,
                     help="SCHED_FIFO priority of the stub's servo thread, 0 for SCHED_OTHER (default 2)")
     args = ap.parse_args(argv)
@@ -374,8 +377,8 @@ def main(argv: list[str] | None = None) -> int:
         r = baseline(args.duration, out, args.priority)
         print(json.dumps({k: v for k, v in r.items() if k != "servo"}, indent=1))
         return 0 if r.get("servo") is not None else 1
-    r = soak(args.bridge, args.duration, out, args.port_base, args.priority)
-    short = {k: r.get(k) for k in ("bridge", "duration_s", "servo_interval_us", "servo_over_2ms",
+    r = soak(args.bridge, args.duration, out, args.port_base, args.priority, servo=args.servo)
+    short = {k: r.get(k) for k in ("bridge", "servo_tick", "duration_s", "servo_interval_us", "servo_over_2ms",
                                    "servo_callbacks_per_s", "rss_kB", "bridge_counts", "run_exit_code",
                                    "bridge_exit_code", "uptime_start", "uptime_end", "host_cpu_busy_pct",
                                    "host_cpu_steal_pct")}

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import collections
 import importlib.util
+import shutil
 import sys
 import threading
 import time
@@ -18,9 +19,11 @@ import pytest
 from bench.hd_stub import HD_H
 from common.bridge.protocol import (
     OMNI_CONTINUOUS_N,
+    DeviceState,
     ForceCommand,
     decode_state,
     encode_force,
+    encode_state,
     percentiles_us,
 )
 
@@ -116,57 +119,223 @@ class FakeMaster:
         self.sent = 0
         self.seq = 0
 
+    mute = False  # True: states are not answered (the master stopped)
+    states: list | None = None
+
     def recvfrom(self, n):
         if not self.inbox:
             raise BlockingIOError
-        return self.inbox.pop(0), MASTER
+        item = self.inbox.pop(0)
+        return item if isinstance(item, tuple) else (item, MASTER)
 
     def sendto(self, data, addr):
         self.last = s = decode_state(data)
         self.sent += 1
-        self.inbox.append(encode_force(ForceCommand(self.seq, s.seq, 20_000, s.t_dev_ns, 0, self.force, 0, 100)))
-        self.seq += 1
+        if self.states is not None:
+            self.states.append(s)
+        if not self.mute:
+            self.inbox.append(encode_force(ForceCommand(self.seq, s.seq, 20_000, s.t_dev_ns, 0, self.force, 0, 100)))
+            self.seq += 1
+
+    def inject(self, data: bytes, foreign: bool = False) -> None:
+        self.inbox.append((data, ("10.0.0.9", 5)) if foreign else data)
 
 
-def _bridge(ob, fake_hd, force=(-3.3, 0.0, 0.0)):
+class UdpMaster:
+    """FakeMaster over a real UDP socket, for the C tick (it reads a file descriptor). FakeMaster
+    answers a state as it is sent; this one when it is next looked at (``pump``, before each tick
+    and before any of its attributes is read or set), which is the same for the bridge."""
+
+    def __init__(self, force=(-3.3, 0.0, 0.0)) -> None:
+        import socket
+
+        self.force = force
+        self.rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.rx.bind(("127.0.0.1", 0))
+        self.rx.setblocking(False)
+        self.addr = self.rx.getsockname()
+        self._sent = 0
+        self._seq = 0
+        self._last = None
+        self._mute = False
+        self.states: list | None = None
+        self.peer = None
+        self.other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # a foreign sender
+        self.other.bind(("127.0.0.1", 0))
+
+    @property
+    def sent(self) -> int:
+        self.pump()
+        return self._sent
+
+    @property
+    def last(self):
+        self.pump()
+        return self._last
+
+    @property
+    def seq(self) -> int:
+        self.pump()
+        return self._seq
+
+    @seq.setter
+    def seq(self, v: int) -> None:
+        self.pump()
+        self._seq = v
+
+    @property
+    def mute(self) -> bool:
+        return self._mute
+
+    @mute.setter
+    def mute(self, v: bool) -> None:
+        self.pump()
+        self._mute = v
+
+    def pump(self) -> None:
+        while True:
+            try:
+                data, addr = self.rx.recvfrom(2048)
+            except BlockingIOError:
+                return
+            self._last = s = decode_state(data)
+            self._sent += 1
+            self.peer = addr
+            if self.states is not None:
+                self.states.append(s)
+            if not self._mute:
+                self.rx.sendto(encode_force(ForceCommand(self._seq, s.seq, 20_000, s.t_dev_ns, 0, self.force, 0,
+                                                         100)), addr)
+                self._seq += 1
+
+    def inject(self, data: bytes, foreign: bool = False) -> None:
+        self.pump()
+        (self.other if foreign else self.rx).sendto(data, self.peer)
+
+
+def c_api(ob, io, clock):
+    """ob_api_t from Python stand-ins: the C tick calls back into ``io`` (an OpenHapticsIO over
+    FakeHD) for each HD call, on the test's virtual clock. The callbacks live as long as ``keep``."""
+    import ctypes
+
+    F = ctypes.CFUNCTYPE
+    dp, ip = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int)
+    frame: dict = {}
+    errs: list[int] = []
+
+    def get_doublev(code, v):
+        if code == 0x2050:
+            frame["read"] = io.read()
+        x = frame["read"][0 if code == 0x2050 else 1]
+        v[0], v[1], v[2] = x
+
+    def get_integerv(code, v):
+        v[0] = frame["read"][2]
+
+    def get_error():
+        if not errs:
+            errs.extend(io.errors())
+            errs.append(0)
+        # HDErrorInfo by value: 12 bytes, returned in two registers (x86-64 SysV, AArch64), the
+        # code in the low half of the first; ctypes callbacks cannot return structures.
+        return errs.pop(0)
+
+    fns = {
+        "get_current_device": F(ctypes.c_uint)(lambda: 1),
+        "begin_frame": F(None, ctypes.c_uint)(lambda h: io.begin()),
+        "end_frame": F(None, ctypes.c_uint)(lambda h: io.end()),
+        "get_doublev": F(None, ctypes.c_uint, dp)(get_doublev),
+        "get_integerv": F(None, ctypes.c_uint, ip)(get_integerv),
+        "set_doublev": F(None, ctypes.c_uint, dp)(lambda code, f: io.set_force((f[0], f[1], f[2]))),
+        "get_error": F(ctypes.c_uint64)(get_error),
+        "check_calibration": F(ctypes.c_uint)(io.calibration),
+        "update_calibration": F(None, ctypes.c_uint)(lambda style: io.update_calibration()),
+        "enable": F(None, ctypes.c_uint)(lambda cap: io.enable_force()),
+        "disable": F(None, ctypes.c_uint)(lambda cap: io.disable_force()),
+        "clock": F(ctypes.c_int64)(lambda: clock[0]),
+    }
+    return {k: ctypes.cast(f, ctypes.c_void_p).value for k, f in fns.items()}, fns
+
+
+SERVOS = ["python", "c"]
+_OPEN: list = []  # the C tick's sockets, closed after each test
+
+
+@pytest.fixture(autouse=True)
+def _close_sockets():
+    yield
+    while _OPEN:
+        _OPEN.pop().close()
+
+
+def _bridge(ob, fake_hd, force=(-3.3, 0.0, 0.0), servo="python"):
     from common.bridge.protocol import BridgeDevice, ForceLimiter
 
     io = ob.OpenHapticsIO()
     io.open("Default Device")
     clock = [0]
     dev = BridgeDevice(3.3, 0.05, peer=MASTER, limiter=ForceLimiter(3.3, OMNI_CONTINUOUS_N, 100.0))
-    servo = ob.Servo(FakeMaster(force), MASTER, dev, io, error_hold_s=0.5, clock=lambda: clock[0])
-    io.start(ob.servo_callback(servo))
+    if servo == "c":
+        import socket
+
+        if shutil.which("cc") is None and shutil.which("gcc") is None:
+            pytest.skip("no C compiler")
+        master = UdpMaster(force)
+        dev.peer = master.addr
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.bind(("127.0.0.1", 0))
+        sock.setblocking(False)
+        api, keep = c_api(ob, io, clock)
+        s = ob.CompiledServo(ob.load_servo_lib(), sock, master.addr, dev, api, error_hold_s=0.5, calib_style=io.style)
+        s._keep = (keep, master, sock)
+        _OPEN.extend((sock, master.rx, master.other))
+        io.start(*s.callback())
+
+        def run(n: int) -> list[int]:
+            out = []
+            for _ in range(n):
+                master.pump()
+                clock[0] += MS
+                out.append(int(s.tick()))
+            return out
+
+        run.master = master
+        return s, run
+    servo_ = ob.Servo(FakeMaster(force), MASTER, dev, io, error_hold_s=0.5, clock=lambda: clock[0])
+    io.start(ob.servo_callback(servo_))
     assert fake_hd.callback is not None
 
-    def run(n: int) -> list[int]:
+    def run_py(n: int) -> list[int]:
         out = []
         for _ in range(n):
             clock[0] += MS
             out.append(fake_hd.callback(None))
         return out
 
-    return servo, run
+    run_py.master = servo_.sock
+    return servo_, run_py
 
 
 def _fz(fake_hd) -> list[float]:
     return [f[2] for f in fake_hd.forces]  # the bridge's -x is the OpenHaptics +z
 
 
-def test_servo_tick_drains_renders_and_reports(fake_hd):
+@pytest.mark.parametrize("servo", SERVOS)
+def test_servo_tick_drains_renders_and_reports(fake_hd, servo):
     ob = _omni()
-    servo, run = _bridge(ob, fake_hd, force=(-1.0, 0.0, 0.0))
+    servo, run = _bridge(ob, fake_hd, force=(-1.0, 0.0, 0.0), servo=servo)
     assert run(50) == [1] * 50
     assert _fz(fake_hd)[-1] == pytest.approx(1.0)  # pushed back toward the user: +z_hd
-    st = servo.sock.last  # 20 mm away from the user, moving away
+    st = run.master.last  # 20 mm away from the user, moving away
     assert st.pos == pytest.approx((0.02, 0.0, 0.0)) and st.vel == pytest.approx((0.1, 0.0, 0.0)) and st.buttons == 1
     s = servo.dev.stats()
     assert s["answered"] == 49 and s["rtt_us"]["p50"] == pytest.approx(1000.0)
 
 
-def test_force_ramps_up_at_start_and_after_a_device_error(fake_hd):
+@pytest.mark.parametrize("servo", SERVOS)
+def test_force_ramps_up_at_start_and_after_a_device_error(fake_hd, servo):
     ob = _omni()
-    servo, run = _bridge(ob, fake_hd)
+    servo, run = _bridge(ob, fake_hd, servo=servo)
     run(100)
     fz = _fz(fake_hd)
     steps = [b - a for a, b in zip(fz, fz[1:], strict=False)]
@@ -186,9 +355,10 @@ def test_force_ramps_up_at_start_and_after_a_device_error(fake_hd):
     assert servo.dev.counters["hd_error_0x0202"] == 1 and servo.failed is None
 
 
-def test_warm_motors_leave_only_the_continuous_rating(fake_hd):
+@pytest.mark.parametrize("servo", SERVOS)
+def test_warm_motors_leave_only_the_continuous_rating(fake_hd, servo):
     ob = _omni()
-    servo, run = _bridge(ob, fake_hd)
+    servo, run = _bridge(ob, fake_hd, servo=servo)
     run(100)
     fake_hd.errors = [0x0200]  # HD_WARM_MOTORS: pyOpenHaptics raised KeyError for it
     assert run(1000) == [1] * 1000
@@ -197,9 +367,10 @@ def test_warm_motors_leave_only_the_continuous_rating(fake_hd):
 
 
 @pytest.mark.parametrize(("code", "name"), [(0x0302, "HD_COMM_ERROR"), (0x0999, "unknown HD error 0x0999")])
-def test_other_hd_errors_stop_the_device_safely_and_say_so(fake_hd, code, name):
+@pytest.mark.parametrize("servo", SERVOS)
+def test_other_hd_errors_stop_the_device_safely_and_say_so(fake_hd, code, name, servo):
     ob = _omni()
-    servo, run = _bridge(ob, fake_hd)
+    servo, run = _bridge(ob, fake_hd, servo=servo)
     run(50)
     fake_hd.errors = [code]
     assert run(1) == [0]  # HD_CALLBACK_DONE
@@ -217,17 +388,82 @@ def test_an_exception_in_the_servo_is_reported_and_stops_the_device(fake_hd):
     assert ("hdDisable", 0x4000) in fake_hd.calls and "KeyError" in (servo.failed or "")
 
 
-def test_calibration_is_checked_before_any_force_or_state(fake_hd):
+@pytest.mark.parametrize("servo", SERVOS)
+def test_calibration_is_checked_before_any_force_or_state(fake_hd, servo):
     ob = _omni()
     fake_hd.calib = [HD_NEEDS_INPUT] * 5 + [HD_NEEDS_UPDATE]
-    servo, run = _bridge(ob, fake_hd)
+    servo, run = _bridge(ob, fake_hd, servo=servo)
     run(6)
-    assert servo.sock.sent == 0 and set(fake_hd.forces) == {(0.0, 0.0, 0.0)} and not servo.calibrated
+    assert run.master.sent == 0 and set(fake_hd.forces) == {(0.0, 0.0, 0.0)} and not servo.calibrated
     assert ("hdUpdateCalibration", 4) in fake_hd.calls
     run(10)
-    assert servo.calibrated and servo.sock.sent == 10
+    assert servo.calibrated and run.master.sent == 10
     notes = servo.dev.notices.take()
     assert sum("inkwell" in n for n in notes) == 1 and servo.dev.counters["uncalibrated_ticks"] == 6
+
+
+def _script(ob, fake_hd, servo):
+    """One run through everything the tick does, the same for either tick: the ramp, refusals of
+    every kind, a foreign sender, a repeated and a stale command, the master going quiet (watchdog)
+    and back, a recoverable HD error, warm motors, then a fatal one. What it rendered, sent, counted
+    and said."""
+    import re
+    import struct
+
+    servo_, run = _bridge(ob, fake_hd, force=(-2.0, 0.5, 0.0), servo=servo)
+    m = run.master
+    m.states = []
+    good = encode_force(ForceCommand(10_000, 0, 20_000, 0, 0, (-1.0, 0.0, 0.0), 0, 0))
+    rets = run(60)
+    for bad in (b"TB", b"XX" + good[2:], good[:2] + b"\x02" + good[3:], good[:3] + b"\x07" + good[4:],
+                good[:-1], good + b"\0", good[:32] + struct.pack("<d", float("nan")) + good[40:],
+                encode_state(DeviceState(1, 0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))), b"TB\x01\x02" + bytes(3000)):
+        m.inject(bad)
+    rets += run(5)
+    m.inject(good, foreign=True)
+    m.inject(encode_force(ForceCommand(m.seq - 1, 0, 20_000, 0, 0, (1.0, 0.0, 0.0), 0, 0)))  # not newer
+    rets += run(5)
+    m.inject(encode_force(ForceCommand(m.seq + 5, 3, 20_000, 0, 0, (1.0, 0.0, 0.0), 0, 0)))  # stale, a gap
+    m.seq += 6
+    rets += run(5)
+    m.mute = True
+    rets += run(80)
+    m.mute = False
+    rets += run(100)
+    fake_hd.errors = [0x0202]
+    rets += run(700)
+    fake_hd.errors = [0x0200, 0x0402]
+    rets += run(800)
+    fake_hd.errors = [0x0201, 0x0302, 0x0202]
+    rets += run(1)
+    norm = lambda text: re.sub(r"\d+\.\d+\.\d+\.\d+:\d+", "ADDR", text)  # noqa: E731
+    st = servo_.dev.stats()
+    st.pop("notices")
+    return {"rets": rets, "forces": list(fake_hd.forces), "calls": list(fake_hd.calls),
+            "states": [(x.seq, x.t_dev_ns, x.pos, x.vel, x.buttons, x.status) for x in m.states],
+            "stats": st, "notices": [norm(t) for t in servo_.dev.notices.take()], "failed": servo_.failed,
+            "tripped": servo_.dev.tripped, "limit": servo_.dev.limiter.limit_N()}
+
+
+def test_the_c_tick_does_what_the_python_tick_does(fake_hd):
+    """tools/omni_servo.c against tools/omni_bridge.py's Servo: the same script, the same HD calls,
+    forces (to the bit), states, counters, round trips and notices."""
+    ob = _omni()
+    py = _script(ob, fake_hd, "python")
+    fake_hd.__init__()
+    c = _script(ob, fake_hd, "c")
+    assert c["rets"] == py["rets"] and py["rets"][-1] == 0
+    assert c["forces"] == py["forces"] and max(f[2] for f in py["forces"]) > 1.5
+    assert c["calls"] == py["calls"]
+    assert c["states"] == py["states"]
+    assert c["stats"] == py["stats"]
+    assert c["notices"] == py["notices"] and len(py["notices"]) >= 12
+    assert c["failed"] == py["failed"] and "HD_COMM_ERROR" in py["failed"]
+    assert c["tripped"] == py["tripped"] and c["limit"] == py["limit"]
+    counters = py["stats"]["counters"]
+    for k in ("bad_short", "bad_magic", "bad_version", "bad_type", "bad_oversized", "bad_nonfinite", "foreign",
+              "out_of_order", "stale", "watchdog_trips", "ramped_ticks", "derated_ticks", "hd_error_0x0202"):
+        assert counters.get(k, 0) >= 1, k
 
 
 def test_stats_cost_is_constant_and_servo_memory_flat(fake_hd):

@@ -45,8 +45,14 @@ import argparse
 import contextlib
 import ctypes
 import gc
+import hashlib
+import math
+import os
+import shutil
 import socket
+import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -61,8 +67,10 @@ from common.bridge.protocol import (  # noqa: E402
     RAMP_N_PER_S,
     STATUS_FORCE_ON,
     BridgeDevice,
+    BridgeError,
     ForceLimiter,
     Vec3,
+    decode_force,
 )
 
 MM = 1e-3  # OpenHaptics reports millimetres
@@ -261,6 +269,231 @@ def pin_thread_state() -> None:
     ctypes.pythonapi.PyGILState_Ensure()
 
 
+# --- the servo tick in C (tools/omni_servo.c): no Python, so no GIL, in OpenHaptics' thread ---------
+SERVO_C = Path(__file__).resolve().with_name("omni_servo.c")
+N_KINDS = 6
+RTT_RING, NOTE_RING, N_HD_CODES, MAX_DATAGRAM_B = 16384, 256, 32, 2048
+N_CAL_OK, N_INKWELL, N_BAD, N_FOREIGN, N_HD_RECOVERABLE, N_FATAL, N_NONFINITE_STATE = range(1, 8)
+KINDS = ("short", "oversized", "magic", "version", "type", "nonfinite")
+
+
+class _Sockaddr(ctypes.Structure):
+    _fields_ = [("family", ctypes.c_uint16), ("port", ctypes.c_uint16), ("addr", ctypes.c_uint32),
+                ("zero", ctypes.c_uint8 * 8)]
+
+
+class _Rtt(ctypes.Structure):
+    _fields_ = [("rtt_ns", ctypes.c_int64), ("hold_us", ctypes.c_int64)]
+
+
+class _Note(ctypes.Structure):
+    _fields_ = [("what", ctypes.c_uint32), ("code", ctypes.c_uint32), ("addr", ctypes.c_uint32),
+                ("port", ctypes.c_uint32)]
+
+
+# ob_api_t's members, in order; each a C function pointer (libHD's, or a test's stand-in).
+API = ("get_current_device", "begin_frame", "end_frame", "get_doublev", "get_integerv", "set_doublev",
+       "get_error", "check_calibration", "update_calibration", "enable", "disable", "clock")
+# omni_servo.c's counters, in its enum's order: BridgeDevice's names.
+COUNTERS = ("sent", "answered", "received", "stale", "out_of_order", "foreign", "downlink_lost", "watchdog_trips",
+            "clamped_ticks", "derated_ticks", "ramped_ticks", "send_errors", "uncalibrated_ticks",
+            *(f"bad_{k}" for k in KINDS), "rtt_dropped")
+
+
+class _State(ctypes.Structure):
+    """omni_servo.c's ``ob_t``, field for field (``ob_size`` checks the two agree)."""
+    _fields_ = [
+        ("hd", ctypes.c_void_p * len(API)), ("sock", ctypes.c_int), ("master", _Sockaddr),
+        ("watchdog_ns", ctypes.c_int64), ("error_hold_ns", ctypes.c_int64), ("decimate", ctypes.c_int64),
+        ("peak_N", ctypes.c_double), ("continuous_N", ctypes.c_double), ("ramp_N_per_s", ctypes.c_double),
+        ("tau_s", ctypes.c_double), ("knee", ctypes.c_double),
+        ("stopping", ctypes.c_int32), ("calib_style", ctypes.c_int32),
+        *((name, ctypes.c_int32) for name in ("calibrated", "reenable", "tripped", "clamped", "have_cmd", "have_echo",
+                                               "have_t", "inkwell_said", "foreign_said", "downlink_touched")),
+        *((name, ctypes.c_uint32) for name in ("seq", "first_echo", "last_echo", "cmd_seq", "cmd_valid_us")),
+        *((name, ctypes.c_int64) for name in ("cmd_echo_t_ns", "cmd_rx_ns", "suspended_until_ns", "k", "t_ns")),
+        ("cmd_force", ctypes.c_double * 3), ("heat", ctypes.c_double), ("last_f", ctypes.c_double * 3),
+        ("bad_pos", ctypes.c_double * 3), ("bad_vel", ctypes.c_double * 3),
+        ("failed", ctypes.c_uint32), ("failed_set", ctypes.c_int32),
+        ("counters", ctypes.c_uint64 * len(COUNTERS)),
+        ("hd_codes", ctypes.c_uint32 * N_HD_CODES), ("hd_counts", ctypes.c_uint64 * N_HD_CODES),
+        ("n_hd_codes", ctypes.c_int32), ("hd_said", ctypes.c_uint32 * N_HD_CODES), ("n_hd_said", ctypes.c_int32),
+        ("bad_said", ctypes.c_uint32), ("bad_len", ctypes.c_uint32 * N_KINDS),
+        ("bad_addr", ctypes.c_uint32 * N_KINDS), ("bad_port", ctypes.c_uint32 * N_KINDS),
+        ("bad_data", (ctypes.c_uint8 * MAX_DATAGRAM_B) * N_KINDS),
+        ("rtt_head", ctypes.c_uint64), ("rtt_tail", ctypes.c_uint64),
+        ("note_head", ctypes.c_uint64), ("note_tail", ctypes.c_uint64),
+        ("rtt", _Rtt * RTT_RING), ("notes", _Note * NOTE_RING),
+    ]
+
+
+def load_servo_lib(cache_dir: Path | None = None) -> ctypes.CDLL:
+    """tools/omni_servo.c built with the system cc at first use (cached by the source's hash, so
+    an edit rebuilds it) and loaded. OSError when there is no compiler or it does not build."""
+    src = SERVO_C.read_bytes()
+    if cache_dir is None:
+        base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+        cache_dir = Path(base) / "teleop-emulator"
+    so = cache_dir / f"omni_servo-{hashlib.sha256(src).hexdigest()[:16]}.so"
+    if not so.exists():
+        cc = shutil.which("cc") or shutil.which("gcc")
+        if cc is None:
+            raise OSError("no C compiler (cc) for the compiled servo")
+        try:
+            cache_dir.mkdir(parents=True, exist_ok=True)
+        except OSError:  # an unwritable home: a private temporary directory
+            cache_dir = Path(tempfile.mkdtemp(prefix="omni_servo_"))
+            so = cache_dir / so.name
+        tmp = so.with_name(f"{so.name}.{os.getpid()}.tmp")
+        r = subprocess.run([cc, "-O2", "-shared", "-fPIC", str(SERVO_C), "-o", str(tmp), "-lm"],
+                           capture_output=True, text=True, timeout=120)
+        if r.returncode != 0:
+            raise OSError(f"cannot build {SERVO_C.name}: {r.stderr.strip()[:500]}")
+        os.replace(tmp, so)  # atomic: two bridges starting at once never load half a file
+    lib = ctypes.CDLL(str(so))
+    lib.ob_size.restype = ctypes.c_size_t
+    if lib.ob_size() != ctypes.sizeof(_State):
+        raise OSError(f"{so}: ob_t is {lib.ob_size()} B, the Python mirror {ctypes.sizeof(_State)} B")
+    lib.ob_servo.restype = ctypes.c_uint
+    lib.ob_servo.argtypes = [ctypes.c_void_p]
+    lib.ob_take_rtt.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
+    lib.ob_take_notes.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
+    return lib
+
+
+def hd_api(lib: Any) -> dict[str, int]:
+    """libHD's functions (a ctypes CDLL, pyOpenHaptics' ``_lib_hd``) as addresses for ``ob_api_t``."""
+    names = {"get_current_device": "hdGetCurrentDevice", "begin_frame": "hdBeginFrame", "end_frame": "hdEndFrame",
+             "get_doublev": "hdGetDoublev", "get_integerv": "hdGetIntegerv", "set_doublev": "hdSetDoublev",
+             "get_error": "hdGetError", "check_calibration": "hdCheckCalibration",
+             "update_calibration": "hdUpdateCalibration", "enable": "hdEnable", "disable": "hdDisable"}
+    return {k: int(ctypes.cast(getattr(lib, v), ctypes.c_void_p).value or 0) for k, v in names.items()}
+
+
+class CompiledServo:
+    """``Servo`` with its tick in C (tools/omni_servo.c), behind the same attributes (``dev``,
+    ``failed``, ``calibrated``, ``stopping``, ``tick``). The scheduler calls ``ob_servo`` with no
+    Python on the way; the main thread's ``sync`` (every 50 ms in ``_follow``) brings the servo's
+    counters, round trips and notices into ``dev``, a ``BridgeDevice``, so ``status_line``,
+    ``dev.stats()`` and the notices read as with the Python tick. ``api``: addresses of libHD's
+    functions (``hd_api``) and optionally ``clock`` (a function returning ns; default
+    CLOCK_MONOTONIC, as ``time.monotonic_ns``)."""
+
+    def __init__(self, lib: ctypes.CDLL, sock: socket.socket, master: tuple[str, int], dev: BridgeDevice,
+                 api: dict[str, int], decimate: int = 1, error_hold_s: float = 0.5, calib_style: int = 0) -> None:
+        lim = dev.limiter
+        if lim.continuous_N is None or lim.ramp_N_per_s is None:
+            raise ValueError("the compiled servo needs a limiter with a continuous rating and a ramp")
+        self.lib, self.sock, self.master, self.dev = lib, sock, master, dev
+        self.error_hold_ns = int(error_hold_s * 1e9)
+        s = self.state = _State()
+        for i, name in enumerate(API):
+            s.hd[i] = api.get(name) or None
+        missing = [n for n in API[:-1] if not api.get(n)]
+        if missing:
+            raise ValueError(f"the compiled servo needs libHD's {', '.join(missing)}")
+        s.sock = sock.fileno()
+        s.master.family = socket.AF_INET
+        s.master.port = socket.htons(master[1])
+        s.master.addr = int.from_bytes(socket.inet_aton(master[0]), "little")  # network order in memory
+        s.watchdog_ns, s.error_hold_ns, s.decimate = dev.watchdog_ns, self.error_hold_ns, max(1, decimate)
+        s.peak_N, s.continuous_N, s.ramp_N_per_s = lim.peak_N, lim.continuous_N, lim.ramp_N_per_s
+        s.tau_s, s.knee = lim.tau_s, lim.knee
+        s.calib_style = calib_style
+        s.tripped = int(dev.tripped)
+        self.failed: str | None = None
+        self._rtt_buf = (_Rtt * 4096)()
+        self._note_buf = (_Note * NOTE_RING)()
+
+    @property
+    def calibrated(self) -> bool:
+        return bool(self.state.calibrated)
+
+    @property
+    def stopping(self) -> bool:
+        return bool(self.state.stopping)
+
+    @stopping.setter
+    def stopping(self, value: bool) -> None:
+        self.state.stopping = int(value)
+
+    def callback(self) -> tuple[ctypes.c_void_p, ctypes.c_void_p]:
+        """What hdScheduleAsynchronous takes: the C function and its user data."""
+        return ctypes.cast(self.lib.ob_servo, ctypes.c_void_p), ctypes.c_void_p(ctypes.addressof(self.state))
+
+    def tick(self) -> bool:
+        """One servo tick called from here (tests; the scheduler calls ``ob_servo`` itself)."""
+        ok = bool(self.lib.ob_servo(ctypes.addressof(self.state)))
+        self.sync()
+        return ok
+
+    def fail(self, why: str) -> None:
+        self.failed = why
+        self.dev.notices.say(why)
+
+    def sync(self) -> None:
+        """The servo's counters, round trips and notices into ``dev`` (the main thread, off the servo's path)."""
+        s, dev, lib = self.state, self.dev, self.lib
+        addr = ctypes.addressof(s)
+        while True:
+            n = lib.ob_take_rtt(addr, self._rtt_buf, len(self._rtt_buf))
+            for r in self._rtt_buf[:n]:
+                dev.rtt.add(r.rtt_ns)
+                dev.hold.add(r.hold_us * 1000)
+                dev.network.add(r.rtt_ns - r.hold_us * 1000)
+            if n < len(self._rtt_buf):
+                break
+        n = lib.ob_take_notes(addr, self._note_buf, len(self._note_buf))
+        for note in self._note_buf[:n]:
+            self._say(note)
+        counters = {name: int(v) for name, v in zip(COUNTERS, s.counters, strict=True)
+                    if v or (name == "downlink_lost" and s.downlink_touched)}
+        for i in range(s.n_hd_codes):
+            counters[f"hd_error_{s.hd_codes[i]:#06x}"] = int(s.hd_counts[i])
+        dev.counters = counters
+        dev.tripped, dev.clamped = bool(s.tripped), bool(s.clamped)
+        dev.suspended_until_ns = s.suspended_until_ns
+        dev.limiter.heat = s.heat
+        dev.limiter.last = (s.last_f[0], s.last_f[1], s.last_f[2])
+        dev._seq = s.seq
+        if s.have_echo:
+            dev._first_echo, dev._last_echo = s.first_echo, s.last_echo
+
+    def _say(self, note: Any) -> None:
+        dev = self.dev
+        ip = socket.inet_ntoa(int(note.addr).to_bytes(4, "little"))
+        port = socket.ntohs(note.port)
+        if note.what == N_CAL_OK:
+            dev.notices.say("calibration OK: force and states on")
+        elif note.what == N_INKWELL:
+            dev.notices.once("inkwell", "calibration needs manual input: put the stylus in its inkwell "
+                                        "(force off, no states sent until then)")
+        elif note.what == N_BAD:  # the first datagram of its kind, decoded again for the same words
+            k = note.code
+            data = bytes(self.state.bad_data[k][:self.state.bad_len[k]])
+            try:
+                decode_force(data)
+            except BridgeError as e:
+                dev.notices.once(e.kind, f"refused a datagram from {ip}:{port} ({e.kind}): {e.detail} "
+                                         "(logged once; counted)")
+        elif note.what == N_FOREIGN:
+            peer = f"{self.master[0]}:{self.master[1]}"
+            dev.notices.once("foreign", f"ignored a force command from {ip}:{port}: the master is "
+                                        f"{peer} (logged once; counted)")
+        elif note.what == N_HD_RECOVERABLE:
+            name = hd_error_name(note.code)
+            dev.notices.once(name, f"HD error {name} ({note.code:#06x}): force zero for "
+                                   f"{self.error_hold_ns / 1e9:g} s, then ramped back (logged once per kind; counted)")
+        elif note.what == N_FATAL:
+            self.fail(f"HD error {hd_error_name(note.code)} ({note.code:#06x}): force output disabled, servo stopped")
+        elif note.what == N_NONFINITE_STATE:
+            pos, vel = tuple(self.state.bad_pos), tuple(self.state.bad_vel)
+            what, v = ("position", pos) if not all(map(math.isfinite, pos)) else ("velocity", vel)
+            self.fail(f"the servo callback raised ValueError: {what} {v} is not finite: refusing to encode it; "
+                      "force output disabled")
+
+
+
 class OpenHapticsIO:
     """The HD calls the bridge needs, through pyOpenHaptics' library handle and types (raw HD
     units: mm, mm/s, N). Only what pyOpenHaptics wraps without side effects is called through its
@@ -287,11 +520,11 @@ class OpenHapticsIO:
             raise OSError(f"cannot initialise {name!r}: {', '.join(map(hd_error_name, codes)) or 'no handle'}")
         self.style = int(self.hd._get_integerv(HD_CALIBRATION_STYLE, ctypes.c_int).value)
 
-    def start(self, callback: Any) -> None:
+    def start(self, callback: Any, data: Any = None) -> None:
         self._callback = callback  # a ctypes callback must outlive the scheduler's use of it
         self.enable_force()
         self.lib.hdStartScheduler()
-        self._scheduled = self.lib.hdScheduleAsynchronous(callback, None, HD_MAX_SCHEDULER_PRIORITY)
+        self._scheduled = self.lib.hdScheduleAsynchronous(callback, data, HD_MAX_SCHEDULER_PRIORITY)
         codes = self.errors()
         if codes:
             raise OSError(f"cannot start the scheduler: {', '.join(map(hd_error_name, codes))}")
@@ -341,7 +574,7 @@ class OpenHapticsIO:
         self.lib.hdDisable(HD_FORCE_OUTPUT)
 
 
-def status_line(servo: Servo) -> str:
+def status_line(servo: Servo | CompiledServo) -> str:
     """The line main() prints each second: O(1) whatever the run's length."""
     dev = servo.dev
     s = dev.stats()
@@ -364,6 +597,9 @@ def _args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--decimate", type=int, default=1, help="send every N-th servo tick (1 = 1 kHz)")
     ap.add_argument("--device", default="Default Device", help="OpenHaptics device name")
     ap.add_argument("--duration", type=float, default=None, help="stop after S s (default: Ctrl-C)")
+    ap.add_argument("--servo", choices=("auto", "c", "python"), default="auto",
+                    help="the servo tick in C (tools/omni_servo.c, built at first use: no GIL in OpenHaptics' "
+                         "thread) or in Python; auto: C when it builds and --master is an IPv4 address")
     args = ap.parse_args(argv)
     if args.force_continuous is None:
         args.force_continuous = min(OMNI_CONTINUOUS_N, args.force_max)
@@ -387,7 +623,18 @@ def main(argv: list[str] | None = None) -> int:
     sock.setblocking(False)
     limiter = ForceLimiter(args.force_max, args.force_continuous, args.ramp)
     dev = BridgeDevice(args.force_max, args.watchdog, peer=master, limiter=limiter)
-    servo = Servo(sock, master, dev, io, args.decimate, args.error_hold)
+    servo: Servo | CompiledServo = Servo(sock, master, dev, io, args.decimate, args.error_hold)
+    if args.servo != "python":
+        try:
+            socket.inet_aton(master[0])  # the C tick compares the sender with this address, as bytes
+            servo = CompiledServo(load_servo_lib(), sock, master, dev, hd_api(io.lib), args.decimate,
+                                  args.error_hold, io.style)
+        except (OSError, ValueError, TypeError, AttributeError, ctypes.ArgumentError) as e:
+            if args.servo == "c":
+                print(f"omni_bridge: --servo c: {e}", file=sys.stderr)
+                io.close()
+                return 2
+            print(f"omni_bridge: the servo tick runs in Python (the compiled one: {e})", file=sys.stderr)
     # The main thread holds the GIL for at most this long at a time, so the servo callback (which
     # needs it) never waits longer behind Python code here than this: 5 ms by default.
     sys.setswitchinterval(0.0005)
@@ -396,14 +643,17 @@ def main(argv: list[str] | None = None) -> int:
     gc.collect()
     gc.freeze()
     try:
-        io.start(servo_callback(servo))
+        if isinstance(servo, CompiledServo):
+            io.start(*servo.callback())
+        else:
+            io.start(servo_callback(servo))
     except OSError as e:
         print(f"omni_bridge: {e}", file=sys.stderr)
         io.close()
         return 1
     print(f"omni_bridge: {sock.getsockname()} -> master {master[0]}:{master[1]}, clamp {args.force_max} N, "
-          f"continuous {args.force_continuous} N, ramp {args.ramp:g} N/s, watchdog {args.watchdog * 1e3:g} ms",
-          file=sys.stderr)
+          f"continuous {args.force_continuous} N, ramp {args.ramp:g} N/s, watchdog {args.watchdog * 1e3:g} ms, "
+          f"servo tick in {'C' if isinstance(servo, CompiledServo) else 'Python'}", file=sys.stderr)
     try:
         _follow(servo, args.duration)
     except KeyboardInterrupt:
@@ -412,6 +662,8 @@ def main(argv: list[str] | None = None) -> int:
         servo.stopping = True  # HD calls belong in the servo frame: let it render zero, then stop
         time.sleep(0.05)
         io.close()
+        if isinstance(servo, CompiledServo):
+            servo.sync()  # the last ticks' counters and notices
         sock.close()
     for text in dev.notices.take():
         print(f"omni_bridge: {text}", file=sys.stderr)
@@ -421,13 +673,16 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _follow(servo: Servo, duration_s: float | None) -> None:
+def _follow(servo: Servo | CompiledServo, duration_s: float | None) -> None:
     """Print the notices as they come and a status line each second until the duration ends or
     the servo stops (checked every 50 ms: a failed servo is reported at once)."""
     t_end = None if duration_s is None else time.monotonic() + duration_s
     next_line = time.monotonic() + 1.0
+    sync = servo.sync if isinstance(servo, CompiledServo) else None
     while (t_end is None or time.monotonic() < t_end) and servo.failed is None:
         time.sleep(0.05)
+        if sync is not None:
+            sync()
         for text in servo.dev.notices.take():
             print(f"omni_bridge: {text}", file=sys.stderr)
         if time.monotonic() >= next_line:
