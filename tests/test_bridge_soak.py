@@ -80,3 +80,37 @@ def test_a_bridge_serves_at_1khz_against_teleop_run_omni(tmp_path, bridge):
     assert servo["force_enables"] == 1 and servo["force_disables"] == 1
     # Memory sampled while it ran.
     assert r["rss_kB"] is not None and r["rss_kB"]["samples"] >= 3 and r["rss_kB"]["first"] > 100
+
+
+def _gil_run(tmp_path, servo: str):
+    if shutil.which("cc") is None and shutil.which("gcc") is None:
+        pytest.skip("no C compiler")
+    from bench.bench_bridge_gil import run_one
+
+    r = run_one(servo, "busy", 2.5, tmp_path)
+    cb = r["callback_us"]
+    print(f"\n{servo} tick, main thread busy in Python: callback p50/p99/p99.9/max {cb['p50']:.0f}/{cb['p99']:.0f}/"
+          f"{cb['p999']:.0f}/{cb['max']:.0f} us, intervals > 2 ms {r['over_2ms']} of {r['intervals']}, "
+          f"answered {r['bridge']['answered']}")
+    assert r["bridge"]["failed"] is None and r["bridge"]["answered"] >= 0.8 * r["intervals"] > 0
+    return r
+
+
+def test_a_main_thread_busy_in_python_does_not_delay_the_servo(tmp_path):
+    """tools/omni_bridge.py's servo under the stub's real 1 kHz scheduler thread while its main
+    thread spins in pure Python, holding the GIL but for the switch interval (0.5 ms, main()'s).
+    The C tick (the default) takes no GIL: its callbacks stay as short as the C bridge's (p99.9
+    92 us in the hour on a loaded host, 32 us here idle), far from a GIL wait; the Python tick
+    waits a switch interval at nearly every tick here (p50 ~590 us, up to 5 ms, and gaps over 2 ms:
+    the slow test below). Asserted on the stub's own stamps, with room for this host's noise."""
+    r = _gil_run(tmp_path, "c")
+    assert r["callback_us"]["p99"] < 250 and r["callback_us"]["p999"] < 1000
+    assert r["over_2ms"] <= 5  # the host's own gaps: ~0.1 a second under the soak's load
+
+
+@pytest.mark.slow
+def test_the_python_tick_does_wait_for_a_busy_main_thread(tmp_path):
+    """The control: the same with ``--servo python`` fails the bound above (so it can fail)."""
+    r = _gil_run(tmp_path, "python")
+    assert r["callback_us"]["p50"] > 400  # it waited for the GIL a switch interval (500 us) at most ticks
+    assert not (r["callback_us"]["p99"] < 250 and r["callback_us"]["p999"] < 1000)
