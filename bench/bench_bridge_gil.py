@@ -131,6 +131,8 @@ def run_one(servo: str, main: str, duration_s: float, work: Path, switch_s: floa
     return {"servo": servo, "main": main, "switch_s": switch_s, "duration_s": duration_s,
             "intervals": st["intervals"], "over_2ms": st["over_2ms"], "over_1500us": st["over_1500us"],
             "interval_us": st["interval_us"], "callback_us": st["callback_us"], "callbacks": st["callbacks"],
+            "callback_over_1ms": st["callback_over_1ms"], "callback_over_2ms": st["callback_over_2ms"],
+            "over_2ms_after_long_callback": st["over_2ms_after_long_callback"],
             "policy": st["policy"], "bridge": bridge}
 
 
@@ -152,7 +154,9 @@ def main(argv: list[str] | None = None) -> int:
                 out.append(r)
                 print(f"{s:6} main {m:4}: > 2 ms {r['over_2ms']:5} of {r['intervals']}, interval max "
                       f"{r['interval_us']['max'] / 1e3:.2f} ms, callback p50/p99/max {r['callback_us']['p50']:.0f}/"
-                      f"{r['callback_us']['p99']:.0f}/{r['callback_us']['max']:.0f} us, answered "
+                      f"{r['callback_us']['p99']:.0f}/{r['callback_us']['max']:.0f} us, callbacks > 1 ms "
+                      f"{r['callback_over_1ms']}, "
+                      f"gaps after one {r['over_2ms_after_long_callback']}, answered "
                       f"{r['bridge']['answered']}", flush=True)
     print(json.dumps(out, indent=1))
     return 0

@@ -105,6 +105,9 @@ typedef struct { int64_t t_ns, wall_ns, interval_ns, late_ns, prev_cb_ns; int cp
 
 static uint64_t h_interval[NBINS], h_cb[NBINS];
 static uint64_t n_intervals, n_over_2ms, n_over_1500us, n_ticks, n_callbacks, n_missed;
+/* Whose gap: an interval over 2 ms after a tick whose callbacks took over 1 ms was (at least
+   partly) the callback's own time; any other, the wake-up arriving late (the host). */
+static uint64_t n_over_2ms_after_long_cb, n_cb_over_1ms, n_cb_over_2ms;
 static int64_t int_max_ns, int_min_ns = INT64_MAX, cb_max_ns, late_max_ns, int_sum_ns;
 static gap_t worst[NWORST];
 static int n_worst;
@@ -231,6 +234,8 @@ static void *servo_main(void *arg) {
         ADD(n_callbacks, (uint64_t)ran);
         bin(h_cb, dur);
         if (dur > LD(cb_max_ns)) ST(cb_max_ns, dur);
+        if (dur > 1000000) ADD(n_cb_over_1ms, 1);
+        if (dur > 2000000) ADD(n_cb_over_2ms, 1);
         if (prev_start >= 0) {
             int64_t iv = start - prev_start;
             bin(h_interval, iv);
@@ -238,7 +243,7 @@ static void *servo_main(void *arg) {
             ADD(int_sum_ns, iv);
             if (iv > LD(int_max_ns)) ST(int_max_ns, iv);
             if (iv < LD(int_min_ns)) ST(int_min_ns, iv);
-            if (iv > 2000000) ADD(n_over_2ms, 1);
+            if (iv > 2000000) { ADD(n_over_2ms, 1); if (prev_cb > 1000000) ADD(n_over_2ms_after_long_cb, 1); }
             if (iv > 1500000) { ADD(n_over_1500us, 1); note_gap(start, iv, late, prev_cb, cpu, prev_cpu); }
         }
         prev_start = start;
@@ -280,6 +285,9 @@ static void write_stats(const char *why) {
             (unsigned long long)LD(n_over_2ms), (unsigned long long)LD(n_over_1500us), LD(late_max_ns) / 1e3);
     fprintf(f, " \"callback_us\": {\"p50\": %.1f, \"p99\": %.1f, \"p999\": %.1f, \"max\": %.1f},\n",
             pct(h_cb, 0.5), pct(h_cb, 0.99), pct(h_cb, 0.999), LD(cb_max_ns) / 1e3);
+    fprintf(f, " \"callback_over_1ms\": %llu, \"callback_over_2ms\": %llu, \"over_2ms_after_long_callback\": %llu,\n",
+            (unsigned long long)LD(n_cb_over_1ms), (unsigned long long)LD(n_cb_over_2ms),
+            (unsigned long long)LD(n_over_2ms_after_long_cb));
     fprintf(f, " \"frames\": %llu, \"force_sets\": %llu, \"force_nonzero\": %llu, \"force_max_N\": %.6g, "
             "\"force_last_hd_N\": [%.6g, %.6g, %.6g], \"errors_read\": %llu, \"errors_returned\": 0, "
             "\"force_enables\": %llu, \"force_disables\": %llu,\n",

@@ -29,6 +29,15 @@ exactly like ``teleop bridge-sim`` and tools/omni_bridge.c:
      ramps back (warm motors: at the continuous rating only until they cool); any other error is
      reported, force output is disabled and the servo stops; ``main`` then exits 1.
 
+Where the tick runs (``--servo``): by default in C, tools/omni_servo.c, built with the system cc at
+first use and loaded with ctypes (``CompiledServo``): OpenHaptics' thread calls it directly and
+never takes the GIL, so nothing the main thread does (or a busy host does to the main thread while
+it holds the GIL) delays the servo; it is this file's ``Servo.tick`` in C, tested to render, send,
+count and say the same (tests/test_omni_bridge.py), and the main thread brings its counters, round
+trips and notices into the same ``BridgeDevice`` every 50 ms. ``--servo python`` (or no compiler,
+or a --master that is a host name) runs ``Servo.tick`` as a ctypes callback instead: measured with
+the stub libHD, its callbacks wait for the GIL whenever the main thread holds it (docs/bridge.md).
+
 Statistics are bounded running counts (``RunningPercentiles``): the status line each second costs
 the same after an hour as after a second (sorting every round trip kept was 4.6 s after an hour,
 under the GIL, with the servo waiting behind it).
