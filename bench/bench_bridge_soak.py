@@ -7,8 +7,9 @@
 ``c``: tools/omni_bridge.c, unmodified, compiled (-O2 -Wall -Wextra -Werror) against the stand-in
 ``HD/hd.h`` and linked to the stub libHD (a shared library). ``py``: tools/omni_bridge.py with a
 stand-in ``pyOpenHaptics`` on PYTHONPATH whose ``hd._lib_hd`` is the same stub library, so its
-servo callback is a ctypes callback called from the stub's C scheduler thread, as with
-OpenHaptics. The run: ``teleop run omni`` (master, netem, slave) with its ports moved to
+servo callback is called from the stub's C scheduler thread, as with OpenHaptics: by default its
+C tick (tools/omni_servo.c), ``--servo python`` its ctypes callback (the bridge before
+2026-12-24). The run: ``teleop run omni`` (master, netem, slave) with its ports moved to
 ``--port-base`` + 1..4 and the bridge port to ``--port-base`` + 10 (all on 127.0.0.1), the bridge
 started right after it (its states before START are counted ``before_start`` by the master), and
 stopped (SIGINT) when the run has ended. Every 10 s the bridge's VmRSS and the load average are

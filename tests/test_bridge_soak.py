@@ -3,7 +3,9 @@ stub with a real 1 kHz scheduler thread (bench/bench_bridge_soak.py, bench/hd_st
 accounting, not the timing (this host's gaps are its own): the servo ran at ~1 kHz, its states
 reached the master and its forces the device, no HD error, memory sampled, the run exited 0.
 And the master's side of the bug the first hour soak found (a master behind its schedule re-read
-its whole backlog of held states at every tick and never caught up)."""
+its whole backlog of held states at every tick and never caught up). One timing test does assert:
+the Python bridge's servo against a main thread busy in Python (bench/bench_bridge_gil.py), where
+the GIL, not the host, would be the cause."""
 
 from __future__ import annotations
 
