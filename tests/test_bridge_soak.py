@@ -98,6 +98,7 @@ def _gil_run(tmp_path, servo: str):
     return r
 
 
+@pytest.mark.slow  # timing, not accounting: make test-all (make test holds the C tick to the Python one)
 def test_a_main_thread_busy_in_python_does_not_delay_the_servo(tmp_path):
     """tools/omni_bridge.py's servo under the stub's real 1 kHz scheduler thread while its main
     thread spins in pure Python, holding the GIL but for the switch interval (0.5 ms, main()'s).
