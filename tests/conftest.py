@@ -25,6 +25,17 @@ def _checkout_entries() -> set[str]:
     return top | ({f"runs/{p.name}" for p in runs.iterdir()} if runs.is_dir() else set())
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _caches_in_a_temporary_directory(tmp_path_factory):
+    """Nor into the home directory: what a tool caches there (tools/omni_bridge.py builds its C
+    servo tick into $XDG_CACHE_HOME) goes into this session's temporary directory, for the test
+    processes and every process they start."""
+    mp = pytest.MonkeyPatch()
+    mp.setenv("XDG_CACHE_HOME", str(tmp_path_factory.mktemp("xdg-cache")))
+    yield
+    mp.undo()
+
+
 @pytest.fixture(autouse=True)
 def _nothing_written_into_the_checkout():
     """Tests write only into temporary directories (issue 27 item 14: `make test` left empty
