@@ -74,7 +74,6 @@ class ControlParams:
         reads = set(s.reads)
         if self.scheme == "tdpa":  # it reads the gains of the scheme under it only
             reads -= {"pp"} if self.tdpa.over == "pf" else {"G_N_per_m"}
-            reads |= {"pp"} if self.tdpa.over == "pp" else set()
         default = ControlParams()
         for f in dataclasses.fields(self):
             if f.name in ("scheme", "loss_handling", "loss", "send") or f.name in reads:
