@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from analysis import style
-from testbed.indices import INDEX_NAMES
+from testbed.indices import INDEX_NAMES, INDEX_UNITS
 from testbed.scenario import load_scenario
 from testbed.twin import run_trial
 
@@ -34,7 +34,6 @@ CHANNELS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("20 % loss", ("channel.model=bernoulli", "channel.loss=0.2")),
     ("50 ms delay", ("channel.model=delay", "channel.delay_s=0.05")),
 )
-UNITS = {"ise_x": "mm²·s", "iae_x": "mm·s", "mmo_x": "mm", "ise_F": "N²·s", "iae_F": "N·s", "mmo_F": "N"}
 
 
 @dataclass(frozen=True)
@@ -92,7 +91,7 @@ def draw(cells: dict[tuple[str, str], Cell], target: Path, width: str = "page") 
         ax.axhline(lo, color="0.35", lw=0.8, ls="--", label="lower threshold")
         ax.axhline(hi, color="0.1", lw=0.8, ls="-", label="upper threshold")
         ax.set_yscale("log")
-        ax.set_title(f"{name} ({UNITS[name]})")
+        ax.set_title(f"{name} ({INDEX_UNITS[name]})")
         if width == "page":
             ax.set_xticks(x, [SHORT[lab] for lab in labels], fontsize="x-small")
         else:  # a column is too narrow for two-line names side by side: one line each, upright

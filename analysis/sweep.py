@@ -24,10 +24,9 @@ from typing import Any
 import numpy as np
 
 from analysis.executors import Executor, LocalExecutor
-from testbed.indices import INDEX_NAMES
+from testbed.indices import INDEX_NAMES, INDEX_UNITS
 
 REGIONS = ("acceptable", "marginal", "unacceptable")
-UNITS = {"ise_x": "mm²·s", "iae_x": "mm·s", "mmo_x": "mm", "ise_F": "N²·s", "iae_F": "N·s", "mmo_F": "N"}
 
 
 @dataclass(frozen=True)
@@ -237,7 +236,7 @@ def plot_sweep(rows: list[dict[str, Any]], keys: Sequence[str], thresholds: dict
         ax.axhline(hi_t, color=style.REGION_COLORS["unacceptable"], ls="--", lw=0.9,
                    label="upper threshold (Table III)")
         ax.set_yscale("log")
-        ax.set_title(f"{name} ({UNITS[name]})")
+        ax.set_title(f"{name} ({INDEX_UNITS[name]})")
         if not numeric:
             ax.set_xticks([pos[v] for v in xs_all], [str(v) for v in xs_all])
     for ax in axes[-1]:

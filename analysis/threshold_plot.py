@@ -20,9 +20,8 @@ from typing import Any
 import numpy as np
 
 from analysis.thresholds import binds_text
-from testbed.indices import INDEX_NAMES
+from testbed.indices import INDEX_NAMES, INDEX_UNITS
 
-UNITS = {"ise_x": "mm²·s", "iae_x": "mm·s", "mmo_x": "mm", "ise_F": "N²·s", "iae_F": "N·s", "mmo_F": "N"}
 #: a confidence band wider than this share of the loss axis says nothing and is not shaded
 BAND_MAX_SHARE = 0.5
 NB = "\u00a0"  # no-break space: a title wraps between statements, never inside "F_M = 60.6 %"
@@ -100,7 +99,7 @@ def _index_panel(ax: Any, x: np.ndarray, result: Mapping[str, Any], name: str, w
     ax.axhline(lo, color=REGION_COLORS["marginal"], ls="--", lw=1.0, label="lower threshold (1st value in each title)")
     ax.axhline(hi, color=REGION_COLORS["unacceptable"], ls="--", lw=1.0, label="upper threshold (2nd value)")
     ax.set_yscale("log")
-    ax.set_title(f"{INDEX_LABELS[name]} ({UNITS[name]})\n{'thresholds ' if wide else ''}{lo:g} / {hi:g}")
+    ax.set_title(f"{INDEX_LABELS[name]} ({INDEX_UNITS[name]})\n{'thresholds ' if wide else ''}{lo:g} / {hi:g}")
 
 
 def _f_lines(axes: Sequence[Any], result: Mapping[str, Any], x0: float, x1: float) -> list[str]:

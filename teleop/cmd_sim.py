@@ -89,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
 def print_human(res, out: Path | None) -> None:
     from rich.table import Table
 
-    from testbed.indices import INDEX_NAMES
+    from testbed.indices import INDEX_NAMES, INDEX_UNITS
 
     th = res.scenario.indices.thresholds
     from teleop.cli import console
@@ -99,15 +99,12 @@ def print_human(res, out: Path | None) -> None:
                       f"channel {res.scenario.channel.model}")
     for col in ("index", "value", "lower", "upper", ""):
         tab.add_column(col, justify="right" if col not in ("index", "") else "left")
-    units = {"ise_x": "mm²·s", "iae_x": "mm·s", "mmo_x": "mm", "ise_F": "N²·s", "iae_F": "N·s", "mmo_F": "N"}
-    th_map = {"ise_x": th.ise_x_mm2s, "iae_x": th.iae_x_mms, "mmo_x": th.mmo_x_mm,
-              "ise_F": th.ise_F_N2s, "iae_F": th.iae_F_Ns, "mmo_F": th.mmo_F_N}
     vals = res.indices.as_dict()
     for name in INDEX_NAMES:
-        lo, hi = th_map[name]
+        lo, hi = th.for_index(name)
         v = vals[name]
         mark = "over upper" if v > hi else ("over lower" if v > lo else "ok")
-        tab.add_row(f"{name} ({units[name]})", f"{v:.4g}", f"{lo:g}", f"{hi:g}", mark)
+        tab.add_row(f"{name} ({INDEX_UNITS[name]})", f"{v:.4g}", f"{lo:g}", f"{hi:g}", mark)
     summary = res.summary()
     if th.produced_J is not None and res.energy is not None:  # judged beside Table III's (docs/schemes.md)
         lo, hi = th.produced_J

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from testbed.indices import region_of
+
 
 @dataclass(frozen=True)
 class EnergyAudit:
@@ -87,8 +89,7 @@ def judged(region: str, binding: dict[str, list[str]], energy: EnergyAudit | Non
     for level, bound in zip(("lower", "upper"), lim, strict=True):
         if value > bound:
             out[level].append("produced_J")
-    region = "unacceptable" if out["upper"] else ("marginal" if out["lower"] else "acceptable")
-    return region, out
+    return region_of(out), out
 
 
 class EnergyAccumulator:

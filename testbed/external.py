@@ -31,13 +31,14 @@ from common.messages import MasterState, SlaveState
 from common.peer import PeerState
 from common.records import CsvRecorder, read_columns_csv
 from common.rt.periodic import RX_COLUMNS, TIMING_COLUMNS
+from common.schemes import pf
 from common.traffic import tick_times
 from common.wire import SEQ_NEW
 from master.core import eq16_force_N
 from testbed.scenario import Scenario
 
 SENDS = {"master": "m2s", "slave": "s2m"}  # the direction an external role sends in
-VALUES = {"m2s": ("xm_m", "vm_m_per_s"), "s2m": ("xs_m", "fs_N")}
+VALUES = {"m2s": tuple(n for n, _k in pf.M2S), "s2m": tuple(n for n, _k in pf.S2M)}  # an external role runs pf
 _NAN = float("nan")
 
 

@@ -34,6 +34,8 @@ from common.schema import spec
 from common.traffic import SIMULTANEOUS_S, TrafficParams
 
 INDEX_NAMES = ("ise_x", "iae_x", "mmo_x", "ise_F", "iae_F", "mmo_F")
+#: the units each index is reported in (Table III's, with the "*s" kept: below)
+INDEX_UNITS = {"ise_x": "mm²·s", "iae_x": "mm·s", "mmo_x": "mm", "ise_F": "N²·s", "iae_F": "N·s", "mmo_F": "N"}
 
 # Report position indices in mm: ISE scales with the square of the unit, IAE and MMO linearly.
 _REPORT_SCALE = {"ise_x": 1e6, "iae_x": 1e3, "mmo_x": 1e3, "ise_F": 1.0, "iae_F": 1.0, "mmo_F": 1.0}
@@ -139,11 +141,15 @@ class Indices:
         }
 
     def region(self, thresholds: Thresholds) -> str:
-        """acceptable (all <= lower), marginal (all <= upper), else unacceptable."""
-        bind = self.binding(thresholds)
-        if bind["upper"]:
-            return "unacceptable"
-        return "marginal" if bind["lower"] else "acceptable"
+        return region_of(self.binding(thresholds))
+
+
+def region_of(binding: dict[str, list[str]]) -> str:
+    """acceptable (nothing over its lower threshold), marginal (nothing over its upper), else
+    unacceptable."""
+    if binding["upper"]:
+        return "unacceptable"
+    return "marginal" if binding["lower"] else "acceptable"
 
 
 MIN_TICKS = 2  # of each core: the indices interpolate the slave's samples onto the master's

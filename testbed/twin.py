@@ -367,13 +367,18 @@ def aligned_indices(scn: Scenario, master: dict[str, np.ndarray], slave: dict[st
     x_m(t - d_m2s) - x_s(t), and the felt force against the slave's one s2m delay earlier,
     F_m(t) / H - F_s(t - d_s2m), on the master's ticks from the larger shift on. With no delay
     they are the paper's indices exactly."""
-    t = master["t_s"]
-    t = t[t >= t[0] + max(shift_m2s_s, shift_s2m_s)]
-    xm = np.interp(t - shift_m2s_s, master["t_s"], master["xm_m"])
-    xs = np.interp(t, slave["t_s"], slave["xs_m"])
-    fm = np.interp(t, master["t_s"], master["fm_N"])
-    fs = np.interp(t - shift_s2m_s, slave["t_s"], slave["fs_N"])
-    return compute_indices(t, xm, xs, fm, fs, scn.control.H, scn.indices)
+    tm, ts = master["t_s"], slave["t_s"]
+    t = tm[tm >= tm[0] + max(shift_m2s_s, shift_s2m_s)]
+    return compute_indices(t, *_aligned(t, tm, master["xm_m"], master["fm_N"], ts, slave["xs_m"], slave["fs_N"],
+                                        shift_m2s_s, shift_s2m_s), scn.control.H, scn.indices)
+
+
+def _aligned(t, tm, xm, fm, ts, xs, fs, shift_m2s_s: float, shift_s2m_s: float,
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """At instants ``t``: x_m one m2s delay earlier, x_s, F_m, and F_s one s2m delay earlier, from
+    the master's samples (tm, xm, fm) and the slave's (ts, xs, fs)."""
+    return (np.interp(t - shift_m2s_s, tm, xm), np.interp(t, ts, xs), np.interp(t, tm, fm),
+            np.interp(t - shift_s2m_s, ts, fs))
 
 
 def one_way_delays_s(stats: dict[Direction, DirectionStats]) -> dict[str, float]:
@@ -455,8 +460,8 @@ class _AlignedAccumulator:
         sel = (t > self.done_s) & (t <= lim) & (t >= start + max(dm, ds))
         if sel.any():
             tk = t[sel]
-            self.acc.add(tk, np.interp(tk - dm, t, self.hm[:, 1]), np.interp(tk, self.hs[:, 0], self.hs[:, 1]),
-                         np.interp(tk, t, self.hm[:, 2]), np.interp(tk - ds, self.hs[:, 0], self.hs[:, 2]))
+            hm, hs = self.hm, self.hs
+            self.acc.add(tk, *_aligned(tk, t, hm[:, 1], hm[:, 2], hs[:, 0], hs[:, 1], hs[:, 2], dm, ds))
             self.done_s = float(tk[-1])
         keep_from = self.hm[-1, 0] - SEGMENT_S  # enough history for any shift up to a segment
         self.hm, self.hs = self.hm[self.hm[:, 0] >= keep_from], self.hs[self.hs[:, 0] >= keep_from]
