@@ -1,8 +1,12 @@
 """Where independent trials run: in this process, on local worker processes, or on a Dask cluster.
 
-Every executor has one method, ``map(fn, items, progress) -> list``: results in the order of
-``items``, ``progress(done, total)`` called as results arrive. ``fn`` must be a module-level
-function and ``items`` picklable, because the work may cross a process (or machine) boundary.
+Every executor has two methods: ``map(fn, items, progress) -> list``, results in the order of
+``items``, ``progress(done, total)`` called as results arrive; and ``imap(fn, items)``, which
+yields ``(index, result)`` as each finishes (in any order), so a caller can use the first results
+while the rest run and keep them when interrupted (`teleop schemes`: closing the generator
+cancels what has not started). ``fn`` must be a module-level function and ``items`` picklable,
+because the work may cross a process (or machine) boundary. Where a result lands depends only on
+its index, never on the order they finish in: the same seeds give the same numbers on any executor.
 
 * `SerialExecutor`: one after the other, here. What a single trial, ``--jobs 1`` or the wall
   clock use (the real-time testbed owns fixed UDP ports, so its trials cannot overlap).
@@ -25,8 +29,8 @@ from __future__ import annotations
 
 import os
 import tempfile
-from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -61,17 +65,33 @@ class Executor(Protocol):
 
     def map(self, fn: Callable[[Any], Any], items: Sequence[Any], progress: Progress | None = None) -> list: ...
 
+    def imap(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[tuple[int, Any]]: ...
+
+
+def _map_by_imap(ex: Executor, fn: Callable[[Any], Any], items: Sequence[Any], progress: Progress | None) -> list:
+    out: list[Any] = [None] * len(items)
+    for done, (i, r) in enumerate(ex.imap(fn, items)):
+        out[i] = r
+        if progress:
+            progress(done + 1, len(items))
+    return out
+
 
 class SerialExecutor:
     name = "serial"
 
     def map(self, fn: Callable[[Any], Any], items: Sequence[Any], progress: Progress | None = None) -> list:
-        out = []
+        return _map_by_imap(self, fn, items, progress)
+
+    def imap(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[tuple[int, Any]]:
         for i, item in enumerate(items):
-            out.append(fn(item))
-            if progress:
-                progress(i + 1, len(items))
-        return out
+            yield i, fn(item)
+
+
+def _ignore_sigint() -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 class LocalExecutor:
@@ -84,15 +104,38 @@ class LocalExecutor:
         self.name = f"local ({self.jobs} processes)"
 
     def map(self, fn: Callable[[Any], Any], items: Sequence[Any], progress: Progress | None = None) -> list:
+        return _map_by_imap(self, fn, items, progress)
+
+    def imap(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[tuple[int, Any]]:
         if self.jobs == 1 or len(items) <= 1:
-            return SerialExecutor().map(fn, items, progress)
-        out = []
-        with ProcessPoolExecutor(max_workers=min(self.jobs, len(items))) as pool:
-            for i, r in enumerate(pool.map(_Guarded(fn), items, chunksize=1)):
-                out.append(r)
-                if progress:
-                    progress(i + 1, len(items))
-        return out
+            yield from SerialExecutor().imap(fn, items)
+            return
+        # Ctrl-C is the parent's to handle (keep what finished, cancel the rest); a worker that took
+        # it too would die mid-trial and break the pool
+        pool = ProcessPoolExecutor(max_workers=min(self.jobs, len(items)), initializer=_ignore_sigint)
+        try:
+            g = _Guarded(fn)
+            # at most two queued per worker: an interrupted run cancels the rest without having
+            # pickled them all, and the items run in their order (the caller's first ones first)
+            todo = iter(enumerate(items))
+            pending: dict[Any, int] = {}
+
+            def top_up() -> None:
+                while len(pending) < 2 * self.jobs:
+                    nxt = next(todo, None)
+                    if nxt is None:
+                        return
+                    pending[pool.submit(g, nxt[1])] = nxt[0]
+
+            top_up()
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for f in sorted(done, key=pending.__getitem__):
+                    i = pending.pop(f)
+                    yield i, f.result()
+                top_up()
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
 
 
 class DaskExecutor:
@@ -105,6 +148,9 @@ class DaskExecutor:
         self.name = f"dask ({address})"
 
     def map(self, fn: Callable[[Any], Any], items: Sequence[Any], progress: Progress | None = None) -> list:
+        return _map_by_imap(self, fn, items, progress)
+
+    def imap(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[tuple[int, Any]]:
         try:
             from dask.distributed import Client, as_completed
         except ImportError:
@@ -114,13 +160,14 @@ class DaskExecutor:
             client = Client(self.address, timeout="10s")
         except (OSError, TimeoutError) as e:
             raise TeleopError(f"--scheduler {self.address}: cannot connect ({e})") from None
+        futures: list[Any] = []
         try:
             futures = client.map(_Guarded(fn), list(items), pure=False)
-            if progress:
-                for i, _ in enumerate(as_completed(futures)):
-                    progress(i + 1, len(items))
-            return list(client.gather(futures))
+            index = {f.key: i for i, f in enumerate(futures)}
+            for f in as_completed(futures):
+                yield index[f.key], f.result()
         finally:
+            client.cancel(futures)  # an interrupted caller: nothing left running on the cluster
             client.close()
 
 

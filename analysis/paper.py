@@ -33,6 +33,8 @@ from typing import Any
 
 from analysis.chart_figures import write_charts
 from analysis.charts import PAPER_F, LossModel, channel_mean_loss, distance_for, loss_at, power_for, region_of
+from analysis.compare import Settings as CompareSettings
+from analysis.compare import all_combinations, plan_units, run_comparison
 from analysis.executors import Executor, LocalExecutor
 from analysis.loss_application import LossApplication
 from analysis.paper_study import StudySettings, run_study
@@ -155,12 +157,19 @@ class ReportSettings:
     ramp_s: float = 200.0
     system: str = "S3"
     study: StudySettings = StudySettings()  # the paper's procedure at 1 and 5 kHz, the sensitivity study
+    #: section 9, every combination on both channels (the stepped method only on Bernoulli: the
+    #: other methods' numbers are `teleop schemes`' own, and double the time)
+    schemes: CompareSettings = CompareSettings(methods=("stepped",))
+    schemes_combinations: str | None = None  # None: every one; else `--combinations` text
 
     @classmethod
     def quick(cls) -> ReportSettings:
         """For tests: a handful of short trials (the numbers are then rough)."""
         return cls(trials=2, validate_trials=1, trial_s=2.0, levels=(0.0, 0.4, 0.6, 0.8, 0.95), ramp_s=30.0,
-                   study=StudySettings.quick())
+                   study=StudySettings.quick(),
+                   schemes=CompareSettings(methods=("stepped",), trials=1, levels=(0.0, 0.5, 0.9), trial_s=1.0,
+                                           distances_m=(20.0, 160.0), dcf_trials=1),
+                   schemes_combinations="pf/hold,wave/passive")
 
     def with_trials(self, n: int) -> ReportSettings:
         """``--trials N``: N trials per thresholds method and per setting of the paper-procedure study."""
@@ -189,11 +198,36 @@ def build_report(out: Path, settings: ReportSettings | None = None, executor: Ex
     nums["regions"] = [_predicted_regions(s, preset.channel.radio.freq_Hz, retry) for s in loaded]
     nums["validation_paper_F"], nums["validation_measured_F"] = rows_paper, rows_measured
     nums["paper_procedure"] = run_study(st.study, ex, progress)
+    nums["schemes"] = _compare_schemes(st, ex, figs)
     rep = Report(st, QUOTED, base, preset, nums, var_rows, th, charts, figs.relative_to(out), ex.name,
-                 nums["paper_procedure"])
+                 nums["paper_procedure"], nums["schemes"])
     (out / "paper-report.md").write_text(markdown(rep))
     nums["files"] = [str(out / "paper-report.md"), str(figs)]
     return nums
+
+
+def _compare_schemes(st: ReportSettings, ex: Executor, figs: Path) -> dict[str, Any]:
+    """9. Every combination of scheme, loss handling and send policy on Bernoulli and dcf
+    (analysis/compare.py), its figure, and the one command that gives the same numbers."""
+    from analysis.compare import parse_combinations
+    from analysis.compare_plot import draw
+
+    c = st.schemes
+    control = load_scenario(st.system).control
+    combos = (parse_combinations(st.schemes_combinations, control) if st.schemes_combinations
+              else all_combinations(control))
+    units, scn, distances = plan_units(st.system, (), combos, c)
+    r = run_comparison(units, ex, scn.indices.thresholds)
+    r["settings"] = {**c.as_dict(), "distances_m": list(distances)}
+    r["radio"] = {"rate_hz": scn.traffic.rate_hz}
+    r["command"] = " ".join(["teleop schemes", st.system, "--method stepped", f"--trials {c.trials}",
+                             f"--levels {','.join(f'{v:g}' for v in c.levels)}", f"--trial-s {c.trial_s:g}",
+                             f"--dcf-trials {c.dcf_trials}", f"--distances {','.join(f'{d:g}' for d in distances)}",
+                             *([f"--combinations {st.schemes_combinations}"] if st.schemes_combinations else []),
+                             "--out DIR"])
+    if r["complete"]:
+        draw(r, figs / "schemes-thresholds", "page", ("png",))
+    return r
 
 
 def _channel_numbers(base: Any, preset: Any, eq5: LossModel, retry: LossModel) -> tuple[dict[str, Any], list]:

@@ -54,6 +54,7 @@ class Report:
     figs: Path  # relative to the report
     executor: str
     study: dict[str, Any]  # analysis.paper_study.run_study
+    schemes: dict[str, Any] | None = None  # analysis.compare.run_comparison (section 9), with its "command"
 
 
 def _table(charts: dict[str, Any]) -> str:
@@ -71,7 +72,7 @@ def markdown(rep: Report) -> str:
          f"Default radio (`table-vi`, the base of S1-S8): {radio_line(rep.base.channel.radio)}. "
          f"`paper` preset: {radio_line(rep.preset.channel.radio)}.\n"]
     for section in (_md_quoted, _md_link_constant, _md_thresholds, _md_procedure, _md_sensitivity, _md_table_v,
-                    _md_63mw, _md_table_vi):
+                    _md_63mw, _md_table_vi, _md_schemes):
         L += section(rep)
     return "\n".join(L) + "\n"
 
@@ -332,3 +333,52 @@ def _md_table_vi(rep: Report) -> list[str]:
                 "\"good tracking in both regions\" too.\n"]
 
 
+
+
+PAPER_SYSTEM = "pf/hold/every_tick"  # Eqs. 15-16, the last sample held, a state every tick
+
+
+def _md_schemes(rep: Report) -> list[str]:
+    """9. The paper's system among every combination of scheme, loss handling and send policy."""
+    from analysis.compare import cell, fmt_cell
+
+    r = rep.schemes
+    if r is None:
+        return []
+    st = r["settings"]
+    L = ["## 9. The paper's system among the others\n",
+         f"`{r['command']}` ({len(r['combinations'])} combinations of scheme x loss handling x send policy; "
+         f"Bernoulli loss: the stepped method, {st['trials']} trials per level of {st['trial_s']:g} s; "
+         f"dcf: {st['dcf_trials']} trials of {st['trial_s']:g} s at each of {len(st['distances_m'])} distances "
+         f"{st['distances_m'][0]:g}-{st['distances_m'][-1]:g} m, {r['radio']['rate_hz']:g} Hz each way). "
+         "docs/schemes.md says how to read it. The paper's system is pf / hold / every tick (bold).\n",
+         f"![F_M and F_U of every combination]({rep.figs.as_posix()}/schemes-thresholds.png)\n",
+         "| combination | F_M (Bernoulli) | binds | F_U (Bernoulli) | binds | d_M on dcf (loss there) | "
+         "d_U on dcf (loss there) |", "|---|---|---|---|---|---|---|"]
+    ranked = []
+    for c in r["combinations"]:
+        b = (c["channels"].get("bernoulli") or {}).get("methods", {}).get("stepped")
+        d = (c["channels"].get("dcf") or {}).get("methods", {}).get("dcf")
+        cells = [cell(b[k], b["loss"][-1]) if b else cell(None) for k in ("F_M", "F_U")]
+        dc = []
+        for k in ("F_M", "F_U"):
+            if d is None:
+                dc.append("not run")
+                continue
+            x = fmt_cell(cell(d[k], d["distance_m"][-1]), "m")
+            la = d[k]["measured_loss_at"]["mean"]
+            dc.append(x + ("" if la is None else f" ({la * 100:.1f} %)"))
+        name = f"**{c['label']}**" if c["label"] == PAPER_SYSTEM else c["label"]
+        L.append(f"| {name} | {fmt_cell(cells[0])} | {cells[0]['binding'] or ''} | {fmt_cell(cells[1])} | "
+                 f"{cells[1]['binding'] or ''} | {dc[0]} | {dc[1]} |")
+        if cells[0]["status"] != "not run":
+            v = cells[0]["up_to"] if cells[0]["status"] == "censored" else cells[0]["value"]
+            ranked.append((v if v is not None else 0.0, c["label"]))
+    ranked.sort(reverse=True)
+    labels = [lab for _, lab in ranked]
+    if PAPER_SYSTEM in labels:
+        rank = labels.index(PAPER_SYSTEM) + 1
+        L += ["", f"By F_M on Bernoulli loss the paper's system ranks {rank} of {len(labels)} (ties by the order "
+              f"above; a censored F counts as the end of the range); the best: "
+              f"{', '.join(labels[:3])}."]
+    return L + [""]

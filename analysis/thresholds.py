@@ -128,10 +128,12 @@ def identify(x: Sequence[float], curves: Mapping[str, Sequence[float]], threshol
     return out
 
 
-def summarise_trials(per_trial: list[dict[str, Any]], x_max: float, confidence: float) -> dict[str, Any]:
+def summarise_trials(per_trial: list[dict[str, Any]], x_max: float, confidence: float,
+                     x_range: tuple[float, float] = (0.0, 1.0)) -> dict[str, Any]:
     """F over trials for each bound: mean and t-interval of the per-trial F, binding counts.
 
-    A censored trial (no index crossed inside the range) enters as ``x_max``.
+    A censored trial (no index crossed inside the range) enters as ``x_max``. The interval is cut
+    to ``x_range``, where x can be (a loss: [0, 1]; a distance: [0, inf)).
     """
     out: dict[str, Any] = {}
     for bound in BOUNDS:
@@ -146,7 +148,7 @@ def summarise_trials(per_trial: list[dict[str, Any]], x_max: float, confidence: 
                             "censored": sum(v is None for v in xs)}
         stats = mean_ci(vals, confidence)
         if stats["ci"][0] is not None:  # a loss lives in [0, 1]; with few trials t can overshoot it
-            stats["ci"] = [max(0.0, stats["ci"][0]), min(1.0, stats["ci"][1])]
+            stats["ci"] = [max(x_range[0], stats["ci"][0]), min(x_range[1], stats["ci"][1])]
         out[F_NAME[bound]] = {
             **stats,
             "confidence": confidence,
@@ -173,8 +175,10 @@ def _curve_stats(per_trial: Sequence[Sequence[float]]) -> dict[str, Any]:
 
 def analyse(method: str, x: Sequence[float], per_trial_curves: Sequence[Mapping[str, Sequence[float]]],
             thresholds: Thresholds, confidence: float = 0.95,
-            measured_loss: list[list[float]] | None = None) -> dict[str, Any]:
-    """F_M and F_U from per-trial index curves on a common, increasing loss axis ``x``."""
+            measured_loss: list[list[float]] | None = None,
+            x_range: tuple[float, float] = (0.0, 1.0)) -> dict[str, Any]:
+    """F_M and F_U from per-trial index curves on a common, increasing axis ``x`` (a loss; or a
+    distance, with ``x_range`` (0, inf): `teleop schemes`' dcf sweep)."""
     per = [identify(x, c, thresholds) for c in per_trial_curves]
     xs = [float(v) for v in x]
     curves = {n: _curve_stats([c[n] for c in per_trial_curves]) for n in INDEX_NAMES}
@@ -182,7 +186,7 @@ def analyse(method: str, x: Sequence[float], per_trial_curves: Sequence[Mapping[
     out: dict[str, Any] = {"method": method, "trials": len(per_trial_curves), "loss": xs, "curves": curves}
     if measured_loss is not None:
         out["measured_loss"] = np.asarray(measured_loss, dtype=float).mean(axis=0).tolist()
-    out.update(summarise_trials(per, xs[-1], confidence))
+    out.update(summarise_trials(per, xs[-1], confidence, x_range))
     for bound in BOUNDS:
         out[F_NAME[bound]]["mean_curve"] = {"F": mean_id[bound]["F"], "binding": mean_id[bound]["binding"],
                                             "status": mean_id[bound]["status"]}
@@ -235,26 +239,36 @@ class Plan:
         return list(range(self.first_seed, self.first_seed + self.trials))
 
 
-def find_thresholds(plan: Plan, thresholds: Thresholds, executor: Executor | None = None,
-                    progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
-    """Run the plan's trials on ``executor`` and identify F_M and F_U by each method."""
+@dataclass(frozen=True)
+class MethodRun:
+    """One method of a plan as work: ``fn`` over ``specs`` (on any executor), then ``finish`` of
+    the results in spec order gives the method's result. `find_thresholds` runs one after the
+    other; `teleop schemes` (analysis/compare.py) puts many plans' runs on one executor."""
+
+    method: str
+    fn: Callable[[Any], Any]
+    specs: list[Any]
+    finish: Callable[[list[Any]], dict[str, Any]]
+
+
+def method_runs(plan: Plan, thresholds: Thresholds) -> list[MethodRun]:
+    """The plan's methods as work, in the order ramp, stepped, paper (those it has)."""
     if plan.trials < 1:
         raise ConfigError("--trials", plan.trials, "must be >= 1")
-    ex = SerialExecutor() if plan.clock == "wall" or executor is None else executor
-    out: dict[str, Any] = {"scenario": plan.scenario, "overrides": list(plan.overrides), "clock": plan.clock,
-                           "loss_model": {"name": plan.loss.model, "description": plan.loss.describe()},
-                           "thresholds": {n: list(thresholds.for_index(n)) for n in INDEX_NAMES},
-                           "seeds": plan.seeds(), "methods": {}}
+    makers = {"ramp": _ramp_method, "stepped": _stepped_method, "paper": _paper_method}
+    return [makers[m](plan, thresholds) for m in ("ramp", "stepped", "paper") if m in plan.methods]
 
-    def prog(label: str) -> Callable[[int, int], None] | None:
-        return None if progress is None else (lambda i, n: progress(label, i, n))
 
-    if "ramp" in plan.methods:
-        out["methods"]["ramp"] = _ramp_method(plan, thresholds, ex, prog("ramp"))
-    if "stepped" in plan.methods:
-        out["methods"]["stepped"] = _stepped_method(plan, thresholds, ex, prog("stepped"))
-    if "paper" in plan.methods:
-        out["methods"]["paper"] = _paper_method(plan, thresholds, ex, prog("paper"))
+def result_head(plan: Plan, thresholds: Thresholds) -> dict[str, Any]:
+    """What a result says besides its methods."""
+    return {"scenario": plan.scenario, "overrides": list(plan.overrides), "clock": plan.clock,
+            "loss_model": {"name": plan.loss.model, "description": plan.loss.describe()},
+            "thresholds": {n: list(thresholds.for_index(n)) for n in INDEX_NAMES},
+            "seeds": plan.seeds(), "methods": {}}
+
+
+def with_headline(out: dict[str, Any]) -> dict[str, Any]:
+    """The headline F_M / F_U: the stepped method's, else the ramp's, else the paper's."""
     head = out["methods"].get("stepped") or out["methods"].get("ramp") or out["methods"].get("paper")
     if head is not None:
         out["headline_method"] = head["method"]
@@ -263,27 +277,50 @@ def find_thresholds(plan: Plan, thresholds: Thresholds, executor: Executor | Non
     return out
 
 
-def _ramp_method(plan: Plan, thresholds: Thresholds, ex: Executor,
-                 progress: Callable[[int, int], None] | None) -> dict[str, Any]:
+def find_thresholds(plan: Plan, thresholds: Thresholds, executor: Executor | None = None,
+                    progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
+    """Run the plan's trials on ``executor`` and identify F_M and F_U by each method."""
+    runs = method_runs(plan, thresholds)
+    ex = SerialExecutor() if plan.clock == "wall" or executor is None else executor
+    out = result_head(plan, thresholds)
+    for run in runs:
+        prog = None if progress is None else (lambda i, n, label=run.method: progress(label, i, n))
+        out["methods"][run.method] = run.finish(ex.map(run.fn, run.specs, prog))
+    return with_headline(out)
+
+
+def _ramp_method(plan: Plan, thresholds: Thresholds) -> MethodRun:
     """One ramp trial per seed; F from the windows' index curves against their mean loss."""
     if plan.window_s > plan.ramp_s:
         raise ConfigError("--window", plan.window_s, f"longer than the ramp ({plan.ramp_s:g} s)")
     ov = (*plan.overrides, *plan.loss.ramp_overrides(plan.ramp_max, plan.ramp_s))
     specs = [RampSpec(TrialSpec(plan.scenario, ov, s), plan.window_s, plan.step_s) for s in plan.seeds()]
-    res = on_common_axis(ex.map(run_ramp_wall if plan.clock == "wall" else run_ramp, specs, progress))
-    r = analyse("ramp", res[0]["loss"], [t["indices"] for t in res], thresholds, plan.confidence,
-                [t["measured_loss"] for t in res])
-    r["t_end_s"] = res[0]["t_end_s"]
-    if plan.clock == "wall":
-        r["trial_sources"] = _sources(t["source"] for t in res)
-    r["settings"] = {"ramp_max": plan.ramp_max, "ramp_s": plan.ramp_s, "window_s": plan.window_s,
-                     "step_s": plan.step_s, "slope_per_s": plan.ramp_max / plan.ramp_s,
-                     "loss_span_per_window": plan.ramp_max / plan.ramp_s * plan.window_s}
-    return r
+
+    def finish(results: list[Any]) -> dict[str, Any]:
+        res = on_common_axis(results)
+        r = analyse("ramp", res[0]["loss"], [t["indices"] for t in res], thresholds, plan.confidence,
+                    [t["measured_loss"] for t in res])
+        r["t_end_s"] = res[0]["t_end_s"]
+        if plan.clock == "wall":
+            r["trial_sources"] = _sources(t["source"] for t in res)
+        r["settings"] = {"ramp_max": plan.ramp_max, "ramp_s": plan.ramp_s, "window_s": plan.window_s,
+                         "step_s": plan.step_s, "slope_per_s": plan.ramp_max / plan.ramp_s,
+                         "loss_span_per_window": plan.ramp_max / plan.ramp_s * plan.window_s}
+        return r
+
+    return MethodRun("ramp", run_ramp_wall if plan.clock == "wall" else run_ramp, specs, finish)
 
 
-def _stepped_method(plan: Plan, thresholds: Thresholds, ex: Executor,
-                    progress: Callable[[int, int], None] | None) -> dict[str, Any]:
+def stepped_energy(res: list[dict[str, Any]], n_levels: int, n_seeds: int) -> dict[str, Any]:
+    """The energy audit (testbed/energy.py) of a level-major list of trial summaries: per level,
+    the mean produced energy (J per trial) over the seeds and how many trials were passive."""
+    rows = [[res[i * n_seeds + k].get("energy") or {} for k in range(n_seeds)] for i in range(n_levels)]
+    return {"produced_J": [float(np.mean([e.get("produced_J", np.nan) for e in lv])) for lv in rows],
+            "produced_max_J": [float(np.max([e.get("produced_J", np.nan) for e in lv])) for lv in rows],
+            "passive": [sum(bool(e.get("passive")) for e in lv) for lv in rows], "trials": n_seeds}
+
+
+def _stepped_method(plan: Plan, thresholds: Thresholds) -> MethodRun:
     """One trial per level and seed; F from each seed's index-vs-level curves."""
     levels, seeds = list(plan.levels), plan.seeds()
     specs = [TrialSpec(plan.scenario, (*plan.overrides, *plan.loss.level_overrides(lv), f"duration_s={plan.trial_s!r}"),
@@ -291,34 +328,43 @@ def _stepped_method(plan: Plan, thresholds: Thresholds, ex: Executor,
     if plan.clock == "wall":
         from analysis.executors import run_spec_wall
 
-        res = ex.map(run_spec_wall, specs, progress)
+        fn: Callable[[Any], Any] = run_spec_wall
     else:
-        res = ex.map(run_spec, specs, progress)
-    n = len(seeds)  # res is level-major: trial k at level i is res[i * n + k]
-    curves = [{name: [res[i * n + k]["indices"][name] for i in range(len(levels))] for name in INDEX_NAMES}
-              for k in range(n)]
-    measured = [[float(np.mean(list(res[i * n + k]["loss"].values()))) for i in range(len(levels))]
-                for k in range(n)]
-    r = analyse("stepped", levels, curves, thresholds, plan.confidence, measured)
-    if plan.clock == "wall":  # the verdict's source (testbed/summary.py): "wall" or "reference"
-        r["trial_sources"] = _sources(SOURCE_WALL if t["verdict"]["source"] == "wall" else SOURCE_REFERENCE
-                                      for t in res)
-    r["settings"] = {"levels": levels, "trial_s": plan.trial_s}
-    return r
+        fn = run_spec
+
+    def finish(res: list[Any]) -> dict[str, Any]:
+        n = len(seeds)  # res is level-major: trial k at level i is res[i * n + k]
+        curves = [{name: [res[i * n + k]["indices"][name] for i in range(len(levels))] for name in INDEX_NAMES}
+                  for k in range(n)]
+        measured = [[float(np.mean(list(res[i * n + k]["loss"].values()))) for i in range(len(levels))]
+                    for k in range(n)]
+        r = analyse("stepped", levels, curves, thresholds, plan.confidence, measured)
+        if plan.clock == "wall":  # the verdict's source (testbed/summary.py): "wall" or "reference"
+            r["trial_sources"] = _sources(SOURCE_WALL if t["verdict"]["source"] == "wall" else SOURCE_REFERENCE
+                                          for t in res)
+        r["energy"] = stepped_energy(res, len(levels), n)
+        r["settings"] = {"levels": levels, "trial_s": plan.trial_s}
+        return r
+
+    return MethodRun("stepped", fn, specs, finish)
 
 
-def _paper_method(plan: Plan, thresholds: Thresholds, ex: Executor,
-                  progress: Callable[[int, int], None] | None) -> dict[str, Any]:
+def _paper_method(plan: Plan, thresholds: Thresholds) -> MethodRun:
     """Fig. 8: one trial_s ramp 0 -> paper_max per seed; F at the first crossing of the running indices."""
     ov = (*plan.overrides, *plan.loss.ramp_overrides(plan.paper_max, plan.trial_s))
     specs = [Fig8Spec(TrialSpec(plan.scenario, ov, s), thresholds) for s in plan.seeds()]
-    res = on_common_time(ex.map(run_fig8_wall if plan.clock == "wall" else run_fig8, specs, progress))
-    r = analyse_fig8(res, thresholds, plan.paper_max, plan.confidence)
-    if plan.clock == "wall":
-        r["trial_sources"] = _sources(t["source"] for t in res)
-    r["settings"] = {"ramp_max": plan.paper_max, "trial_s": plan.trial_s, "slope_per_s": plan.paper_max / plan.trial_s,
-                     "indices": "cumulative from the trial's start (testbed.indices.running_indices)"}
-    return r
+
+    def finish(results: list[Any]) -> dict[str, Any]:
+        res = on_common_time(results)
+        r = analyse_fig8(res, thresholds, plan.paper_max, plan.confidence)
+        if plan.clock == "wall":
+            r["trial_sources"] = _sources(t["source"] for t in res)
+        r["settings"] = {"ramp_max": plan.paper_max, "trial_s": plan.trial_s,
+                         "slope_per_s": plan.paper_max / plan.trial_s,
+                         "indices": "cumulative from the trial's start (testbed.indices.running_indices)"}
+        return r
+
+    return MethodRun("paper", run_fig8_wall if plan.clock == "wall" else run_fig8, specs, finish)
 
 
 def _sources(sources: Iterable[str]) -> dict[str, int]:

@@ -6,7 +6,7 @@ import importlib
 
 from bench.report import print_table
 
-BENCHES = ("bench.bench_twin", "bench.bench_channel", "bench.bench_dgram", "bench.bench_charts",
+BENCHES = ("bench.bench_twin", "bench.bench_channel", "bench.bench_dgram", "bench.bench_charts", "bench.bench_compare",
            "bench.bench_realtime", "bench.bench_soak")
 
 

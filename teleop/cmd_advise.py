@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from teleop.cli import add_json_arg, positive_float, print_json
-from teleop.cmd_charts import add_f_args, add_radio_args, f_from_args
+from teleop.cmd_charts import add_f_args, add_radio_args, f_from_args, f_sources
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -33,6 +33,9 @@ def run(args: argparse.Namespace) -> int:
         raise TeleopError("give --distance M, --pt-mw P, or both")
     scn = load_radio(args.scenario, [*args.overrides, *([f"channel.radio.n={args.n!r}"] if args.n else [])])
     radio = scn.channel.radio  # what is reported is what is computed with, --n included
+    sources = f_sources(args)
+    if sources is not None:
+        return _per_combination(args, scn, radio, sources)
     fm, fu, label = f_from_args(args)
     results = [advise(radio, radio.n, fm, fu, m, args.distance, args.pt_mw)
                for m in models_for(scn, args.loss_model)]
@@ -46,4 +49,46 @@ def run(args: argparse.Namespace) -> int:
     print(f"radio: scenario {scn.name}, n = {radio.n:g}; F_M/F_U: {label}")
     for r in results:
         print("\n".join(describe(r)))
+    return 0
+
+
+def _per_combination(args: argparse.Namespace, scn, radio, sources: list) -> int:
+    """Every combination of a `teleop schemes` result at this n, d and/or Pt: with both, which
+    are acceptable, marginal, unacceptable (per loss model); with one, each one's power or reach."""
+    from analysis.advise import advise, describe, sanity_warnings
+    from analysis.charts import models_for, radio_dict
+
+    models = models_for(scn, args.loss_model)
+    rows = []
+    for s in sources:
+        if s.why is not None:
+            rows.append({"combination": s.label, "skipped": s.why})
+            continue
+        rows.append({"combination": s.label, "source": s.source,
+                     "results": [advise(radio, radio.n, s.fm, s.fu, m, args.distance, args.pt_mw) for m in models]})
+    warnings = sanity_warnings(args.distance, args.pt_mw)
+    regions = {}
+    if args.distance is not None and args.pt_mw is not None:
+        for i, m in enumerate(models):
+            by = {k: [r["combination"] for r in rows if "results" in r and r["results"][i]["region"] == k]
+                  for k in ("acceptable", "marginal", "unacceptable")}
+            by["no F (censored)"] = [r["combination"] for r in rows if "skipped" in r]
+            regions[m.name] = by
+    if args.json:
+        print_json({"scenario": scn.name, "radio": radio_dict(radio), "warnings": warnings, "regions": regions,
+                    "combinations": rows})
+        return 0
+    for w in warnings:
+        print(f"teleop advise: warning: {w}", file=sys.stderr)
+    print(f"radio: scenario {scn.name}, n = {radio.n:g}; F_M/F_U: per combination ({args.thresholds})")
+    if regions:
+        for m in models:
+            print(f"\n{m.label}: at {args.distance:g} m with {args.pt_mw:g} mW")
+            for k, names in regions[m.name].items():
+                print(f"  {k} ({len(names)}): {', '.join(names) if names else '-'}")
+        return 0
+    for r in rows:
+        print(f"\n{r['combination']}" + (f": {r['skipped']}" if "skipped" in r else ""))
+        for a in r.get("results", []):
+            print("\n".join("  " + line for line in describe(a)))
     return 0

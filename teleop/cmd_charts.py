@@ -24,12 +24,31 @@ def add_radio_args(p: argparse.ArgumentParser, default: str = "table-vi") -> Non
 def add_f_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("F_M and F_U (default: the paper's 20 % and 40 %)")
     g.add_argument("--thresholds", type=Path, default=None, metavar="FILE",
-                   help="a `teleop thresholds --json` result (its headline method)")
-    g.add_argument("--method", choices=("ramp", "stepped"), default=None,
+                   help="a `teleop thresholds --json` result (its headline method), or a `teleop schemes --json` "
+                        "one (every combination's, or --combination's)")
+    g.add_argument("--method", choices=("ramp", "stepped", "paper"), default=None,
                    help="with --thresholds: take this method's F_M/F_U instead of the headline one")
+    g.add_argument("--combination", default=None, metavar="SCHEME/LOSS/SEND",
+                   help="with a `teleop schemes` result: only this combination (default: every one)")
     g.add_argument("--fm", type=float, default=None, metavar="LOSS", help="F_M, a fraction (e.g. 0.2)")
     g.add_argument("--fu", type=float, default=None, metavar="LOSS", help="F_U, a fraction (e.g. 0.4)")
     g.add_argument("--paper-f", action="store_true", help="the paper's F_M = 0.20, F_U = 0.40 (Sec. IV-D)")
+
+
+def f_sources(args: argparse.Namespace) -> list | None:
+    """With a `teleop schemes` result as --thresholds: one `analysis.compare.ChartSource` per
+    combination (or --combination's); None for every other source of F (`f_from_args`)."""
+    from analysis.compare import chart_sources, read_comparison
+    from common.errors import TeleopError
+
+    data = read_comparison(args.thresholds) if args.thresholds is not None else None
+    if data is None:
+        if args.combination is not None:
+            raise TeleopError("--combination needs --thresholds with a `teleop schemes --json` result")
+        return None
+    if args.fm is not None or args.fu is not None or args.paper_f:
+        raise TeleopError("give only one of --thresholds FILE, --fm/--fu and --paper-f")
+    return chart_sources(data, str(args.thresholds), args.combination, args.method)
 
 
 def f_from_args(args: argparse.Namespace) -> tuple[float, float, str]:
@@ -95,6 +114,9 @@ def run(args: argparse.Namespace) -> int:
     from testbed.scenario import load_radio
 
     scn = load_radio(args.scenario, args.overrides)
+    sources = f_sources(args)
+    if sources is not None:
+        return _run_per_combination(args, scn, sources)
     fm, fu, label = f_from_args(args)
     rep = write_charts(scn, fm, fu, label, float_list(args.ns, "--n", hi=N_MAX),
                        float_list(args.pts, "--pt-mw", *PT_RANGE_MW),
@@ -107,4 +129,32 @@ def run(args: argparse.Namespace) -> int:
     print((args.out / "table-v.md").read_text())
     for f in rep["files"]:
         print(f"wrote {f}")
+    return 0
+
+
+def _run_per_combination(args: argparse.Namespace, scn, sources: list) -> int:
+    """Table V and Fig. 11 for each combination of a `teleop schemes` result, in DIR/<combination>/."""
+    from analysis.chart_figures import write_charts
+    from analysis.compare import safe_name
+
+    reports = []
+    for s in sources:
+        if s.why is not None:
+            reports.append({"combination": s.label, "skipped": s.why})
+            continue
+        (args.out / safe_name(s.label)).mkdir(exist_ok=True)
+        rep = write_charts(scn, s.fm, s.fu, s.source, float_list(args.ns, "--n", hi=N_MAX),
+                           float_list(args.pts, "--pt-mw", *PT_RANGE_MW), args.loss_model, args.fig2_n,
+                           args.out / safe_name(s.label))
+        reports.append({"combination": s.label, **rep})
+    if args.json:
+        print_json({"scenario": scn.name, "combinations": reports})
+        return 0
+    for r in reports:
+        if "skipped" in r:
+            print(f"{r['combination']}: {r['skipped']}")
+        else:
+            f = r["F"]
+            print(f"{r['combination']}: F_M = {f['F_M'] * 100:.4g} %, F_U = {f['F_U'] * 100:.4g} % -> "
+                  f"{args.out / safe_name(r['combination'])}/ ({len(r['files'])} files)")
     return 0
