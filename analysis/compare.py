@@ -527,6 +527,24 @@ class ChartSource:
     fu: float | None
     source: str
     why: str | None = None
+    #: for regions (`teleop advise`): each F as a number even where no chart can be drawn -- 0 when
+    #: over at the first level (loss 0), the range's end when censored (then a lower bound: True)
+    f_values: tuple[float, float] | None = None
+    lower_bound: tuple[bool, bool] = (False, False)
+
+    def region(self, loss: float) -> str:
+        """acceptable / marginal / unacceptable at ``loss``, or "undetermined" where a censored F
+        (known only to be at least the range's end) leaves it open."""
+        if self.f_values is None:
+            return "undetermined"
+        (fm, fu), (lm, lu) = self.f_values, self.lower_bound
+        if loss <= fm:
+            return "acceptable"
+        if lm:
+            return "undetermined"
+        if loss <= fu:
+            return "marginal"
+        return "undetermined" if lu else "unacceptable"
 
 
 def is_comparison(data: Any) -> bool:
@@ -554,6 +572,8 @@ def chart_sources(data: dict[str, Any], path: str, label: str | None = None,
         x = mr.get("loss")
         cells = [cell(mr[k], x[-1] if x else None) for k in ("F_M", "F_U")]
         src = f"measured ({data.get('scenario')}, {c['label']}, {m} method, {mr['trials']} trials)"
+        vals = tuple(ce["up_to"] if ce["status"] == "censored" else ce["value"] for ce in cells)
+        bounds = tuple(ce["status"] == "censored" for ce in cells)
         why = None
         for k, ce in zip(("F_M", "F_U"), cells, strict=True):
             if why is None and ce["status"] == "censored":
@@ -563,7 +583,8 @@ def chart_sources(data: dict[str, Any], path: str, label: str | None = None,
         if why is None and cells[0]["value"] > cells[1]["value"]:
             why = "F_M above F_U: no chart"
         out.append(ChartSource(c["label"], None if why else cells[0]["value"], None if why else cells[1]["value"],
-                               src, why))
+                               src, why, None if None in vals else (float(vals[0]), float(vals[1])),
+                               (bounds[0], bounds[1])))
     return out
 
 

@@ -56,24 +56,26 @@ def _per_combination(args: argparse.Namespace, scn, radio, sources: list) -> int
     """Every combination of a `teleop schemes` result at this n, d and/or Pt: with both, which
     are acceptable, marginal, unacceptable (per loss model); with one, each one's power or reach."""
     from analysis.advise import advise, describe, sanity_warnings
-    from analysis.charts import models_for, radio_dict
+    from analysis.charts import loss_at, models_for, radio_dict
 
     models = models_for(scn, args.loss_model)
     rows = []
     for s in sources:
-        if s.why is not None:
-            rows.append({"combination": s.label, "skipped": s.why})
-            continue
-        rows.append({"combination": s.label, "source": s.source,
-                     "results": [advise(radio, radio.n, s.fm, s.fu, m, args.distance, args.pt_mw) for m in models]})
+        row: dict = {"combination": s.label, "source": s.source, "F": s.f_values, "F_lower_bound": s.lower_bound}
+        if s.why is None:  # a chartable F: the power / reach, as `teleop advise` gives them for one system
+            row["results"] = [advise(radio, radio.n, s.fm, s.fu, m, args.distance, args.pt_mw) for m in models]
+        else:
+            row["no_chart"] = s.why
+        rows.append(row)
     warnings = sanity_warnings(args.distance, args.pt_mw)
     regions = {}
     if args.distance is not None and args.pt_mw is not None:
-        for i, m in enumerate(models):
-            by = {k: [r["combination"] for r in rows if "results" in r and r["results"][i]["region"] == k]
-                  for k in ("acceptable", "marginal", "unacceptable")}
-            by["no F (censored)"] = [r["combination"] for r in rows if "skipped" in r]
-            regions[m.name] = by
+        for m in models:
+            loss = loss_at(radio, radio.n, args.pt_mw, args.distance, m)
+            by: dict = {k: [] for k in ("acceptable", "marginal", "unacceptable", "undetermined")}
+            for s in sources:
+                by[s.region(loss)].append(s.label)
+            regions[m.name] = {"loss": loss, **by}
     if args.json:
         print_json({"scenario": scn.name, "radio": radio_dict(radio), "warnings": warnings, "regions": regions,
                     "combinations": rows})
@@ -83,12 +85,16 @@ def _per_combination(args: argparse.Namespace, scn, radio, sources: list) -> int
     print(f"radio: scenario {scn.name}, n = {radio.n:g}; F_M/F_U: per combination ({args.thresholds})")
     if regions:
         for m in models:
-            print(f"\n{m.label}: at {args.distance:g} m with {args.pt_mw:g} mW")
-            for k, names in regions[m.name].items():
-                print(f"  {k} ({len(names)}): {', '.join(names) if names else '-'}")
+            reg = regions[m.name]
+            print(f"\n{m.label}: at {args.distance:g} m with {args.pt_mw:g} mW, loss {reg['loss'] * 100:.2f} %")
+            for k in ("acceptable", "marginal", "unacceptable", "undetermined"):
+                if k != "undetermined" or reg[k]:
+                    print(f"  {k} ({len(reg[k])}): {', '.join(reg[k]) if reg[k] else '-'}")
+        if any(regions[m.name]["undetermined"] for m in models):
+            print("\n(undetermined: a censored F is only known to be at least the end of the tested range)")
         return 0
     for r in rows:
-        print(f"\n{r['combination']}" + (f": {r['skipped']}" if "skipped" in r else ""))
+        print(f"\n{r['combination']}" + (f": {r['no_chart']}" if "no_chart" in r else ""))
         for a in r.get("results", []):
             print("\n".join("  " + line for line in describe(a)))
     return 0

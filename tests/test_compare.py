@@ -247,3 +247,57 @@ def test_ctrl_c_on_the_command_keeps_what_finished_and_says_so(tmp_path):
     with (out / "comparison.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     assert sum(row["F_M_status"] == "not run" for row in rows) == len(r["missing"])
+
+
+def _comparison_file(tmp_path):
+    """Three combinations: one with a chartable F, one censored, one over at the first level."""
+    def method(fm, fu):
+        return {"trials": 2, "loss": [0.0, 0.5, 0.9], "F_M": fm, "F_U": fu}
+
+    def combo(label, fm, fu):
+        return {"label": label, "channels": {"bernoulli": {"headline_method": "stepped",
+                                                           "methods": {"stepped": method(fm, fu)}}}}
+
+    data = {"scenario": "S3", "channels": ["bernoulli"], "combinations": [
+        combo("pf/hold/every_tick", _f([0.3, 0.3]), _f([0.6, 0.6])),
+        combo("wave/zero/every_tick", _f([None, None]), _f([None, None])),
+        combo("pp/hold/every_tick", {**_f([0.0, 0.0]), "at_start": 2}, _f([0.05, 0.05]))]}
+    path = tmp_path / "comparison.json"
+    path.write_text(json.dumps(data))
+    return path
+
+
+def test_charts_for_each_combination_or_a_chosen_one(capsys, tmp_path):
+    path = _comparison_file(tmp_path)
+    assert main(["charts", "--thresholds", str(path), "--n", "2", "--pt-mw", "10,60", "--loss-model", "eq5",
+                 "--out", str(tmp_path / "ch"), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)["combinations"]
+    assert [r["combination"] for r in rep] == ["pf/hold/every_tick", "wave/zero/every_tick", "pp/hold/every_tick"]
+    assert rep[0]["F"]["F_M"] == pytest.approx(0.3) and rep[0]["F"]["F_U"] == pytest.approx(0.6)
+    assert (tmp_path / "ch" / "pf-hold-every_tick" / "table-v.md").exists()
+    assert "censored (no crossing up to 90 %)" in rep[1]["skipped"] and "first level" in rep[2]["skipped"]
+    assert not (tmp_path / "ch" / "wave-zero-every_tick").exists()
+    assert main(["charts", "--thresholds", str(path), "--combination", "bogus/hold/every_tick",
+                 "--out", str(tmp_path / "ch2")]) == 2
+    assert "not in" in capsys.readouterr().err
+
+
+def test_advise_says_which_combinations_are_acceptable_marginal_unacceptable(capsys, tmp_path):
+    from analysis.charts import LossModel, distance_for
+
+    path = _comparison_file(tmp_path)
+    radio = load_radio_s()
+    eq5 = LossModel("eq5")
+    d = distance_for(radio, 2.3, 60.0, 0.4, eq5)  # loss 40 % there: pf marginal, pp unacceptable
+    assert main(["advise", "--thresholds", str(path), "--n", "2.3", "--distance", f"{d!r}", "--pt-mw", "60",
+                 "--loss-model", "eq5", "--json"]) == 0
+    reg = json.loads(capsys.readouterr().out)["regions"]["eq5"]
+    assert reg["loss"] == pytest.approx(0.4)
+    assert reg["marginal"] == ["pf/hold/every_tick"] and reg["unacceptable"] == ["pp/hold/every_tick"]
+    assert reg["acceptable"] == ["wave/zero/every_tick"]  # censored at 90 %: acceptable at least up to there
+
+
+def load_radio_s():
+    from testbed.scenario import load_radio
+
+    return load_radio("table-vi", []).channel.radio
