@@ -220,14 +220,20 @@ def _compare_schemes(st: ReportSettings, ex: Executor, figs: Path) -> dict[str, 
     r = run_comparison(units, ex, scn.indices.thresholds)
     r["settings"] = {**c.as_dict(), "distances_m": list(distances)}
     r["radio"] = {"rate_hz": scn.traffic.rate_hz}
-    r["command"] = " ".join(["teleop schemes", st.system, "--method stepped", f"--trials {c.trials}",
-                             f"--levels {','.join(f'{v:g}' for v in c.levels)}", f"--trial-s {c.trial_s:g}",
-                             f"--dcf-trials {c.dcf_trials}", f"--distances {','.join(f'{d:g}' for d in distances)}",
-                             *([f"--combinations {st.schemes_combinations}"] if st.schemes_combinations else []),
-                             "--out DIR"])
+    r["command"] = schemes_command(st, distances)
     if r["complete"]:
         draw(r, figs / "schemes-thresholds", "page", ("png",))
     return r
+
+
+def schemes_command(st: ReportSettings, distances: Sequence[float]) -> str:
+    """The one `teleop schemes` command that gives section 9's numbers."""
+    c = st.schemes
+    return " ".join(["teleop schemes", st.system, "--method stepped", f"--trials {c.trials}",
+                     f"--levels {','.join(f'{v:g}' for v in c.levels)}", f"--trial-s {c.trial_s:g}",
+                     f"--dcf-trials {c.dcf_trials}", f"--distances {','.join(f'{d:g}' for d in distances)}",
+                     *([f"--combinations {st.schemes_combinations}"] if st.schemes_combinations else []),
+                     "--out DIR"])
 
 
 def _channel_numbers(base: Any, preset: Any, eq5: LossModel, retry: LossModel) -> tuple[dict[str, Any], list]:

@@ -213,6 +213,10 @@ def test_quick_paper_report(tmp_path, capsys):
     assert "## 4. The paper's procedure at the paper's rate" in text
     assert "| `paper` scenario | 5 kHz (Table IV) | 0 -> 50 % |" in text
     assert "## 5. What it would take: a sensitivity study of this model" in text
+    # 9. the paper's system among the others (quick: two combinations, both channels)
+    assert "## 9. The paper's system among the others" in text and "| **pf/hold/every_tick** |" in text
+    assert nums["schemes"]["complete"] == 4 and "teleop schemes S3 --method stepped" in nums["schemes"]["command"]
+    assert (tmp_path / "paper-figures" / "schemes-thresholds.png").read_bytes()[:4] == b"\x89PNG"
     groups = {r["group"].split(" (")[0] for r in proc["rows"]}
     assert {"slave gain K", "master gain G", "operator cycles", "hand", "valve natural frequency",
             "valve damping ratio", "device, Eq. 2 hand", "packet rate"} <= groups
