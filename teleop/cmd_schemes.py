@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from teleop.cli import add_json_arg, add_out_dir, output_file, positive_float, print_json
-from teleop.cmd_thresholds import add_executor_args, add_threshold_arg, executor_from_args, threshold_overrides
+from teleop.cmd_thresholds import add_executor_args, add_system_args, executor_from_args, threshold_overrides
 
 #: the comparison's defaults: every combination on both channels in under 10 minutes on 2 cores
 TRIALS = 5
@@ -22,10 +22,7 @@ DCF_TRIALS = 3
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("schemes", help="every scheme x loss handling x send policy: F_M, F_U on Bernoulli and dcf")
-    p.add_argument("scenario", nargs="?", default="S3", help="the site and task: a scenario name or YAML file (S3)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a setting of the system (repeatable; not control.scheme/loss_handling/send)")
-    add_threshold_arg(p)
+    add_system_args(p, "the site and task", "; not control.scheme/loss_handling/send")
     p.add_argument("--combinations", default=None, metavar="S/L[/SEND],..",
                    help="the combinations, e.g. pf/hold,wave/passive/deadband (default: every one the control "
                         "block accepts)")

@@ -96,12 +96,17 @@ def progress_bar(enabled: bool):
     return bar()
 
 
+def add_system_args(p: argparse.ArgumentParser, what: str = "the system", set_note: str = "") -> None:
+    """SCENARIO (default S3), --set and --threshold: the system a study identifies F_M, F_U for."""
+    p.add_argument("scenario", nargs="?", default="S3", help=f"{what}: a scenario name or YAML file (default S3)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help=f"override a setting of the system (repeatable{set_note})")
+    add_threshold_arg(p)
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("thresholds", help="find F_M and F_U (max mean loss for acceptable / marginal tracking)")
-    p.add_argument("scenario", nargs="?", default="S3", help="the system: a scenario name or YAML file (default S3)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a setting of the system (repeatable)")
-    add_threshold_arg(p)
+    add_system_args(p)
     p.add_argument("--method", choices=tuple(METHODS), default="both",
                    help="ramp, stepped, both (default: ramp and stepped), paper (Fig. 8's procedure) or all")
     p.add_argument("--trials", type=int, default=10, metavar="N", help="trials (seeds) per method / level (10)")
