@@ -48,10 +48,16 @@ def _points(c: dict[str, Any]) -> list[tuple[str, str, dict[str, Any]]]:
 
 
 def draw(result: dict[str, Any], stem: Path, width: str = "page", formats: Sequence[str] | None = None) -> list[Path]:
+    """`comparison_figure` written to ``stem`` + .png/.pdf/.svg (or ``formats``)."""
+    return style.save(comparison_figure(result, width), stem, formats)
+
+
+def comparison_figure(result: dict[str, Any], width: str = "page") -> Any:
     combos = [c for c in result["combinations"] if c["channels"]]
     n = len(combos)
     page = width == "page"
-    h = max(2.0, 1.1 + ROW_IN * n * (1 if page else 2))
+    # the legend (4 lines at a page, 7 at a column), titles and x labels, then the rows
+    h = 1.5 + ROW_IN * n if page else 2.6 + 2 * ROW_IN * n
     fig, axes = style.subplots(1 if page else 2, 2 if page else 1, width=width, height_in=h, sharey=True,
                                squeeze=False)
     panels = dict(zip(("F_M", "F_U"), axes.flat, strict=True))
@@ -92,4 +98,4 @@ def draw(result: dict[str, Any], stem: Path, width: str = "page", formats: Seque
         ax.set_title(f"{key} (binding index at right)")
     handles, labels = style.unique_handles(axes.flat)
     fig.legend(handles, labels, loc="outside upper center", ncols=2 if page else 1)
-    return style.save(fig, stem, formats)
+    return fig

@@ -301,3 +301,27 @@ def load_radio_s():
     from testbed.scenario import load_radio
 
     return load_radio("table-vi", []).channel.radio
+
+
+@pytest.mark.parametrize("width", ["column", "page"])
+def test_the_figure_is_print_ready_and_marks_censored_and_binding(width):
+    from conftest import assert_print_ready
+
+    from analysis import style
+    from analysis.compare_plot import AT_START, CENSORED, PARTLY, SERIES, _points, comparison_figure
+
+    r = run_comparison(_units(), SerialExecutor(), TH)
+    fig = comparison_figure(r, width)
+    assert_print_ready(fig, width)
+    labels = style.legend_labels(fig)
+    # each point's status has its own mark, and the legend says what each means
+    want = {"censored": CENSORED, "at_start": AT_START, "partly_censored": PARTLY}
+    for c in r["combinations"]:
+        for series, _key, x in _points(c):
+            assert want.get(x["status"], SERIES[series][2]) in labels
+    # every row's binding index is written beside it (the stepped method's, when it has one)
+    written = {t.get_text() for ax in fig.axes for t in ax.texts}
+    for c in r["combinations"]:
+        b = c["channels"]["bernoulli"]["methods"]["stepped"]["F_M"]["binding"]
+        assert b is None or b in written
+    style.pyplot().close(fig)
