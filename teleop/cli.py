@@ -69,7 +69,7 @@ EXAMPLES = {
                 "--pcap f.pcap   # wireshark -X lua_script:tools/teleop.lua f.pcap"],
     "thresholds": ["teleop thresholds S3 --method stepped --trials 5 --out th",
                    "teleop thresholds S3 --scheduler tcp://127.0.0.1:8786 --json > th.json"],
-    "schemes": ["teleop schemes S3 --out cmp   # every combination, Bernoulli and dcf (~5 min on 2 cores)",
+    "schemes": ["teleop schemes S3 --out cmp   # every combination, Bernoulli and dcf (4-8 min on 2 cores)",
                 "teleop schemes S3 --combinations pf/hold,wave/passive --channels bernoulli --markdown"],
     "charts": ["teleop charts --out charts", "teleop charts --thresholds th.json --loss-model eq5 --out charts"],
     "advise": ["teleop advise --n 2.3 --distance 120", "teleop advise --n 3 --pt-mw 60"],
