@@ -93,6 +93,18 @@ def test_every_combination_on_bernoulli_equals_teleop_thresholds_for_it_alone(ca
         assert (b["F_M"], b["F_U"]) == (alone["F_M"], alone["F_U"])
 
 
+@pytest.mark.slow
+def test_all_38_combinations_on_bernoulli_equal_teleop_thresholds_for_each_alone(capsys):
+    out = _schemes_json(capsys, "--channels", "bernoulli", *SHORT)
+    assert len(out["combinations"]) == 38
+    for c in out["combinations"]:
+        b = c["channels"]["bernoulli"]
+        alone = _thresholds_json(capsys, b["overrides"], *SHORT)
+        for m, r in alone["methods"].items():
+            for key in ("F_M", "F_U"):
+                assert {k: b["methods"][m][key][k] for k in F_KEYS} == {k: r[key][k] for k in F_KEYS}, (c["label"], m)
+
+
 def test_dcf_is_swept_in_distance_and_the_table_has_numbers(capsys, tmp_path):
     path = tmp_path / "cmp.csv"
     out = _schemes_json(capsys, "--combinations", "pf/hold", "--channels", "dcf", "--distances", "20,160",
