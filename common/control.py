@@ -65,15 +65,20 @@ class ControlParams:
     tdpa: TdpaParams = field(default_factory=TdpaParams)
     fourch: FourChParams = field(default_factory=FourChParams)
 
+    def reads(self) -> set[str]:
+        """The settings (top-level names; a block covers the block) the scheme's laws read."""
+        reads = set(REGISTRY[self.scheme].reads)
+        if self.scheme == "tdpa":  # it reads the gains of the scheme under it only
+            reads -= {"pp"} if self.tdpa.over == "pf" else {"G_N_per_m"}
+        return reads
+
     def check(self, path: str) -> None:
         s = REGISTRY[self.scheme]
         key = f"{path}.loss_handling" if path else "loss_handling"
         if self.loss_handling not in s.loss_handlings:
             raise ConfigError(key, self.loss_handling, f"scheme {self.scheme} does not take this loss handling "
                               f"(it takes: {', '.join(s.loss_handlings)})")
-        reads = set(s.reads)
-        if self.scheme == "tdpa":  # it reads the gains of the scheme under it only
-            reads -= {"pp"} if self.tdpa.over == "pf" else {"G_N_per_m"}
+        reads = self.reads()
         default = ControlParams()
         for f in dataclasses.fields(self):
             if f.name in ("scheme", "loss_handling", "loss", "send") or f.name in reads:

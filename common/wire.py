@@ -7,12 +7,12 @@ common/schemes/, docs/wire.md section 3), then zero bytes up to the run's packet
 models charge airtime for. The padding carries nothing and receivers do not read it (not even to
 check it is zero); a state datagram of any other length is refused (``short`` / ``oversized``). A
 FATE_NOTICE is outside the emulated link (netem -> receiver, no airtime) and stays the bare 48 bytes
-whatever the run's size.
+whatever the run's size; so does a SILENT_TICK (sender -> netem: a tick the deadband codec kept home).
 
     offset size  field
     0      2     magic   b"TE"
     2      1     version (WIRE_VERSION)
-    3      1     type    (MSG_MASTER_STATE | MSG_SLAVE_STATE | MSG_FATE_NOTICE)
+    3      1     type    (MSG_MASTER_STATE | MSG_SLAVE_STATE | MSG_FATE_NOTICE | MSG_SILENT_TICK)
     4      4     seq     uint32, per sender, +1 per message
     8      8     t_send_ns  int64, sender's CLOCK_MONOTONIC at send (ns); one clock on one host
     16     8     t_tick_s   float64, the sender's *intended* tick instant (s since the run's epoch)
@@ -27,6 +27,12 @@ whatever the run's size.
 A FATE_NOTICE goes from the netem to a receiver, outside the emulated link, for a frame the
 channel dropped or holds (delay): its seq and t_tick_s are the frame's, t_due_s the emulated
 delivery (= t_tick_s when dropped). Only receivers take it; the netem refuses it as a ``type``.
+
+A SILENT_TICK goes from a sender to the netem, outside the emulated link, for a tick whose state
+the send policy kept home (``control.send: deadband``): its seq and t_tick_s are the tick's, both
+fields 0. The netem offers nothing to the channel for it and tells the receiver, by a dropped fate
+notice, that nothing of that tick is coming, so a receiver's conservative wait (docs/realtime.md)
+has evidence of every tick. Only the netem takes it; a receiver refuses it as a ``type``.
 
 Why version 4: the payload became the scheme's vector of k fields (version 3 carried two, always).
 With ``pf`` the bytes are version 3's but for the version word; a peer written for version 3 is
@@ -67,6 +73,7 @@ WIRE_VERSION = 4
 MSG_MASTER_STATE = 1
 MSG_SLAVE_STATE = 2
 MSG_FATE_NOTICE = 3
+MSG_SILENT_TICK = 4
 
 _HEADER = struct.Struct("<2sBBIqdd")  # through t_due_s: what the netem reads
 HEAD_B = _HEADER.size  # 32: the payload fields start here
@@ -114,31 +121,42 @@ class WireLimits:
     """The largest magnitudes a run's receivers (and its netem) accept: LIMIT_FACTOR times the
     physical maxima (``from_maxima``), per field of each direction (the scheme's fields, by kind).
     Positions are in the slave frame, so one limit covers x_m and x_s; the velocity limit is the
-    larger of the master's and the slave's."""
+    larger of the master's and the slave's. ``report_m2s`` / ``report_s2m``: an outside sender's
+    report fields after the scheme's (common/schemes/setup.py ``report``), which only the netem reads."""
 
     m2s: tuple[tuple[str, float], ...]
     s2m: tuple[tuple[str, float], ...]
+    report_m2s: tuple[tuple[str, float], ...] = ()
+    report_s2m: tuple[tuple[str, float], ...] = ()
 
     @classmethod
     def from_maxima(cls, stroke_m: float, speed_m_per_s: float, force_N: float,
                     m2s: tuple[Field, ...] = (("xm_m", "position"), ("vm_m_per_s", "velocity")),
                     s2m: tuple[Field, ...] = (("xs_m", "position"), ("fs_N", "force")),
-                    wave_b_Ns_per_m: float = 1.0, duration_s: float = 0.0) -> WireLimits:
+                    wave_b_Ns_per_m: float = 1.0, duration_s: float = 0.0,
+                    report_m2s: tuple[Field, ...] = (), report_s2m: tuple[Field, ...] = ()) -> WireLimits:
         k = LIMIT_FACTOR
         by_kind = {"position": stroke_m, "velocity": speed_m_per_s, "force": force_N,
                    "wave": (wave_b_Ns_per_m * speed_m_per_s + force_N) / math.sqrt(2.0 * wave_b_Ns_per_m),
                    "energy": force_N * speed_m_per_s * (duration_s + 1.0)}
-        return cls(tuple((n, k * by_kind[kind]) for n, kind in m2s), tuple((n, k * by_kind[kind]) for n, kind in s2m))
+
+        def lim(fields: tuple[Field, ...]) -> tuple[tuple[str, float], ...]:
+            return tuple((n, k * by_kind[kind]) for n, kind in fields)
+
+        return cls(lim(m2s), lim(s2m), lim(report_m2s), lim(report_s2m))
 
     def fields(self) -> dict[str, float]:
         """Per payload field, by its name (the scheme's: common/schemes/; pf's are the columns of
-        netem_in_<dir>.csv), the largest magnitude accepted: what an outside process is told in RUN
-        (docs/wire.md). The one source of the limits: ``table`` is this, per message type."""
-        return {**dict(self.m2s), **dict(self.s2m)}
+        netem_in_<dir>.csv), and per report field, the largest magnitude accepted: what an outside
+        process is told in RUN (docs/wire.md). The one source of the limits: ``table`` is this, per
+        message type."""
+        return {**dict(self.m2s), **dict(self.s2m), **dict(self.report_m2s), **dict(self.report_s2m)}
 
-    def table(self) -> dict[int, tuple[float, ...]]:
-        """In ``decode``'s form: per message type, the limit of each payload field, in order."""
-        return {MSG_MASTER_STATE: tuple(v for _n, v in self.m2s), MSG_SLAVE_STATE: tuple(v for _n, v in self.s2m),
+    def table(self, report: bool = False) -> dict[int, tuple[float, ...]]:
+        """In ``decode``'s form: per message type, the limit of each payload field, in order; with
+        ``report``, the report fields' after them (the netem's reading of an outside sender)."""
+        m2s, s2m = (self.m2s + self.report_m2s, self.s2m + self.report_s2m) if report else (self.m2s, self.s2m)
+        return {MSG_MASTER_STATE: tuple(v for _n, v in m2s), MSG_SLAVE_STATE: tuple(v for _n, v in s2m),
                 MSG_FATE_NOTICE: (1.0, 0.0)}
 
 
@@ -234,6 +252,12 @@ def encode_slave(msg: SlaveState, t_send_ns: int, size_B: int = MESSAGE_B) -> by
     return _encode(MSG_SLAVE_STATE, msg, t_send_ns, size_B)
 
 
+def encode_silent(seq: int, t_tick_s: float, t_send_ns: int) -> bytes:
+    """48 bytes, as a notice: a silent tick is not on the emulated link."""
+    return _STATE.pack(MAGIC, WIRE_VERSION, MSG_SILENT_TICK, seq & 0xFFFFFFFF, t_send_ns, t_tick_s, t_tick_s,
+                       0.0, 0.0)
+
+
 def encode_notice(seq: int, t_tick_s: float, t_due_s: float, dropped: bool, t_send_ns: int) -> bytes:
     """Always 48 bytes: a notice is not on the emulated link, whatever the run's payload_B."""
     return _STATE.pack(MAGIC, WIRE_VERSION, MSG_FATE_NOTICE, seq & 0xFFFFFFFF, t_send_ns, t_tick_s,
@@ -267,11 +291,14 @@ def peek_header(data: bytes, size_B: int = MESSAGE_B) -> tuple[int, int, int, fl
         raise WireError("magic", f"{magic!r} is not {MAGIC!r}")
     if version != WIRE_VERSION:
         raise WireError("version", f"version {version}, this build speaks {WIRE_VERSION}")
-    if mtype not in LIMITS:
+    if mtype not in LIMITS and mtype != MSG_SILENT_TICK:
         raise WireError("type", f"unknown message type {mtype}")
     # A notice longer than its 48 bytes passes here: the netem refuses any notice by its type, and
-    # ``decode`` one of the state length (oversized) for the receivers.
-    if mtype != MSG_FATE_NOTICE and n != size_B:
+    # ``decode`` one of the state length (oversized) for the receivers. A silent tick is the
+    # netem's to read (netem/node.py), 48 bytes as a notice.
+    if mtype == MSG_SILENT_TICK and n != MESSAGE_B:
+        raise WireError("oversized", f"{n} bytes, a silent tick is {MESSAGE_B}")
+    if mtype not in (MSG_FATE_NOTICE, MSG_SILENT_TICK) and n != size_B:
         raise WireError("short" if n < size_B else "oversized", f"{n} bytes, a state datagram of this run is {size_B}")
     _check_times(t_tick, t_due)
     return mtype, seq, t_ns, t_tick
@@ -285,6 +312,8 @@ def decode(data: bytes, limits: Mapping[int, tuple[float, ...]] = LIMITS, size_B
     (``traffic.payload_B``); the padding is not read."""
     peek_header(data, size_B)  # raises, unless the length, magic, version, type and times are right
     magic, version, mtype, seq, t_ns, t_tick, t_due = _HEADER.unpack_from(data)
+    if mtype not in limits:  # a silent tick: the netem reads its head only (peek_header)
+        raise WireError("type", f"message type {mtype} is the netem's alone")
     lims = limits[mtype]
     n = len(lims)
     if len(data) < HEAD_B + 8 * n:  # a run refuses a payload_B too small for its fields (testbed/nodes.py)

@@ -42,11 +42,13 @@ from common.wire import (
     LIMITS,
     MESSAGE_B,
     MSG_MASTER_STATE,
+    MSG_SILENT_TICK,
     MSG_SLAVE_STATE,
     SEQ_JUMP,
     SEQ_STALE,
     SeqWindow,
     WireError,
+    WireLimits,
     decode,
     encode_notice,
     peek_header,
@@ -64,9 +66,18 @@ from netem.trace import concat_columns, time_order, write_trace_columns
 RELEASE_COLUMNS = ("direction", "seq", "offered_s", "emulated_s", "read_s", "actual_s")
 # With an external role (realtime.external, docs/wire.md) the netem is the only witness of what that
 # role did: one row per datagram from it offered to the channel, with its payload, so the summary
-# and the reference can treat its data like a role's own trace (testbed/external.py).
-INPUT_COLUMNS = {"m2s": ("seq", "tick_s", "sent_s", "received_s", "xm_m", "vm_m_per_s"),
-                 "s2m": ("seq", "tick_s", "sent_s", "received_s", "xs_m", "fs_N")}
+# and the reference can treat its data like a role's own trace (testbed/external.py). Its payload
+# columns are the scheme's fields, then the role's report fields (docs/wire.md).
+INPUT_HEAD = ("seq", "tick_s", "sent_s", "received_s")
+
+
+def input_columns(limits: WireLimits | None, label: str) -> tuple[str, ...]:
+    """netem_in_<label>.csv's columns: the head, then the run's fields and report of ``label``
+    (pf's fields when the run gives no limits: a netem started on its own)."""
+    lim = limits or WireLimits.from_maxima(1.0, 1.0, 1.0)
+    named = lim.m2s + lim.report_m2s if label == "m2s" else lim.s2m + lim.report_s2m
+    return INPUT_HEAD + tuple(n for n, _v in named)
+
 EXTERNAL_SENDS = {"master": "m2s", "slave": "s2m"}
 FATE_CHUNK = 20_000  # fate records kept in memory before a chunk goes to disk (~5 ms to write)
 ARRIVAL_HORIZON_S = 10.0  # an arrival stamp older than this belongs to a frame the channel dropped
@@ -109,8 +120,10 @@ class NetemNode(Node):
         # Relaying by lookup (netem/fate_table.py) where every frame's fate can be decided ahead:
         # a causal per-packet model and senders of our own (an external one keeps its own instants).
         own = getattr(self.rt, "external", "none") == "none"
+        # A deadband sender offers only some ticks: the model draws per frame offered, as the
+        # twin's does, so no table of every tick's fate (netem/fate_table.py) can be drawn ahead.
         self.table = (FateTable(self.model, run.traffic, run.duration_s)
-                      if self.causal and own and hasattr(self.model, "plan") else None)
+                      if self.causal and own and hasattr(self.model, "plan") and not run.silent_ticks else None)
         self.stats = self.model.stats if self.table is None else self.table.stats
         self.relay: CompiledRelay | None = None  # the table's relay, compiled (common/rt/kernels.py)
         self._shown: dict[str, Any] = {}  # status(): the last delay p50 and drawn power, held when none is new
@@ -132,7 +145,8 @@ class NetemNode(Node):
         ext = EXTERNAL_SENDS.get(getattr(self.rt, "external", "none"))
         if ext is not None:
             # every digit: what the outside process sent, as it sent it (docs/wire.md section 9)
-            self.inputs[ext] = self.recorder(f"netem_in_{ext}{self.tag}.csv", INPUT_COLUMNS[ext], fmt=EXACT)
+            self.inputs[ext] = self.recorder(f"netem_in_{ext}{self.tag}.csv",
+                                              input_columns(self.run_spec.limits, ext), fmt=EXACT)
         inputs, expects = {}, {Direction.M2S: MSG_MASTER_STATE, Direction.S2M: MSG_SLAVE_STATE}
         for d, port in ((Direction.M2S, self.rt.netem_master_port), (Direction.S2M, self.rt.netem_slave_port)):
             fds = self.run_spec.sockets  # inherited from the orchestrator: (master side, slave side)
@@ -195,14 +209,15 @@ class NetemNode(Node):
                                      "notices"))
         recv_one, of_ns, now_s = stamps.recv_one, self.clock.of_ns, self.clock.now_s
         model, causal = self.model, self.causal
-        limits = LIMITS if self.run_spec.limits is None else self.run_spec.limits.table()
+        record_in = self.inputs[label].append if label in self.inputs else None
+        # an outside sender's datagrams are read with its report fields too (docs/wire.md)
+        limits = LIMITS if self.run_spec.limits is None else self.run_spec.limits.table(report=record_in is not None)
         window = self._seq[direction]
         end_cap = self._end_cap_s()
         fates = getattr(model, "fates", None) if self.notify else None
         delivered = OUTCOMES.index(DELIVERED)
         out, notice_dest = self.out, self._dest[direction]  # out[direction] is bound after this reader
         ns = time.monotonic_ns
-        record_in = self.inputs[label].append if label in self.inputs else None
 
         def notice(seq: int, t_tick: float, t_del: float, dropped: bool) -> None:
             """Tell the receiver the fate of a frame not released just now, so it knows the frame is
@@ -213,6 +228,29 @@ class NetemNode(Node):
             except OSError:
                 self.count(f"send_errors_{label}")
             counters[k_notice] = counters.get(k_notice, 0) + 1
+
+        silent_ticks = self.run_spec.silent_ticks
+        k_silent = f"silent_{label}"
+
+        def silent(seq: int, t_tick: float, now: float) -> None:
+            """A tick the sender's deadband kept home (common/wire.py SILENT_TICK): nothing is offered
+            to the channel, as in the twin, and the receiver is told that nothing of it is coming,
+            after whatever is due (the notices' order is the releases')."""
+            if t_tick > now + FUTURE_TICK_S:
+                counters[k_future] = counters.get(k_future, 0) + 1
+                return
+            verdict = window.check(seq, now)
+            if verdict in (SEQ_JUMP, SEQ_STALE):  # as a state's (read, below)
+                k = k_seq if verdict == SEQ_JUMP else k_replay
+                counters[k] = counters.get(k, 0) + 1
+                return
+            counters[k_silent] = counters.get(k_silent, 0) + 1
+            hot = self.hot
+            if hot is not None and hot.end_s - now < DRAIN_S:
+                hot.end_s = min(now + DRAIN_S, end_cap)
+            if self.notify:
+                self.pump(now)
+                notice(seq, t_tick, t_tick, True)
 
         def read() -> None:
             got = recv_one()
@@ -225,7 +263,11 @@ class NetemNode(Node):
                 return
             try:
                 # the header first: a message of another type is refused as such, whatever it carries
-                if peek_header(data, payload_B)[0] != expect:
+                head = peek_header(data, payload_B)
+                if head[0] == MSG_SILENT_TICK and silent_ticks:
+                    silent(head[1], head[3], now)
+                    return
+                if head[0] != expect:
                     counters[k_type] = counters.get(k_type, 0) + 1
                     return
                 _, msg, t_sent_ns, _ = decode(data, limits, payload_B)
@@ -245,8 +287,7 @@ class NetemNode(Node):
                 return
             counters[k_received] = counters.get(k_received, 0) + 1
             if record_in is not None:  # an external sender: its payload is its only trace
-                a, b = msg.pay[0], msg.pay[1]  # type: ignore[union-attr]
-                record_in((seq, t_tick, of_ns(t_sent_ns), of_ns(t_ns), a, b))
+                record_in((seq, t_tick, of_ns(t_sent_ns), of_ns(t_ns), *msg.pay))  # type: ignore[union-attr]
             hot = self.hot
             if hot is not None and hot.end_s - now < DRAIN_S:  # senders behind the clock: keep relaying
                 hot.end_s = min(now + DRAIN_S, end_cap)

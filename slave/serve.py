@@ -41,7 +41,9 @@ def serve(st, ft, io, rx, rxi, rxf, addr, q, hq, rrx, rw, tx, txi, txf, rtm, ci,
             if core.take(ci, cf, int(row[0]), row[rk.RX_P:], row[3]) != SEQ_NEW:  # the core sees the delivery instant
                 rk.refuse(st, row)
         seq = core.step(ci, cf, state, p, rows, t)
-        rk.tick_end(st, io, tx, txi, txf, addr, rtm, seq, t, cf[sc.Y_TX:sc.Y_TX + ci[sc.X_NF_TX]], cf[core.SF_NEXT])
+        silent = seq < 0  # the send policy kept the state home: the tick's seq goes out as a silent tick
+        rk.tick_end(st, io, tx, txi, txf, addr, rtm, ci[core.SI_SEQ] - 1 if silent else seq, t,
+                    cf[sc.Y_TX:sc.Y_TX + ci[sc.X_NF_TX]], cf[core.SF_NEXT], silent)
 
 
 KERNELS.rebind(globals())  # the exported kernels are the built ones, when there is a current build

@@ -10,11 +10,17 @@ role's records in the shape the testbed's own role leaves them (``<role>.csv``, 
 indices, losses and timing exactly as for its own processes, and the reference (testbed/reference.py)
 replays the external role from the same records through the recorded fates.
 
+The external role runs the run's scheme (RUN's ``scheme``, docs/wire.md). What the indices need of
+it and its scheme's fields do not carry (an external slave's F_s under pp or wave, an external
+master's F_m) it writes as report fields after them (common/schemes/setup.py ``report``), which the
+netem records with the rest and no receiver reads.
+
 What the netem cannot see is not invented: an external slave's velocity, valve input and pressures
 are NaN in slave.csv, what it received is what the netem released to it, its latency and host-late
-records are empty. An external master does not send its force F_m; its master.csv carries the
-force the project's master law (Eq. 16, master/core.py) renders from the slave packets the netem
-delivered to it, at their intended arrivals: what the testbed's master would have rendered.
+records are empty. An external pf master does not send its force F_m; its master.csv carries the
+force pf's master law (Eq. 16, master/core.py) renders from the slave packets the netem
+delivered to it, at their intended arrivals: what the testbed's master would have rendered. An
+external master of another scheme reports its F_m, and what it received is known only to it.
 """
 
 from __future__ import annotations
@@ -32,14 +38,20 @@ from common.peer import PeerState
 from common.records import CsvRecorder, read_columns_csv
 from common.rt.periodic import RX_COLUMNS, TIMING_COLUMNS
 from common.schemes import pf
+from common.schemes.setup import fields, report
 from common.traffic import tick_times
 from common.wire import SEQ_NEW
 from master.core import eq16_force_N
 from testbed.scenario import Scenario
 
 SENDS = {"master": "m2s", "slave": "s2m"}  # the direction an external role sends in
-VALUES = {"m2s": tuple(n for n, _k in pf.M2S), "s2m": tuple(n for n, _k in pf.S2M)}  # an external role runs pf
 _NAN = float("nan")
+PF_S2M = tuple(n for n, _k in pf.S2M)
+
+
+def sent_values(control: ControlParams, role: str) -> tuple[str, ...]:
+    """What an external ``role`` puts in its datagrams, by name: its scheme's fields, then its report."""
+    return tuple(n for n, _k in fields(control, SENDS[role]) + report(control, role))  # type: ignore[arg-type]
 
 
 def external_role(scn: Scenario) -> str | None:
@@ -54,9 +66,10 @@ def input_files(run_dir: Path, label: str) -> list[Path]:
     return ([first] if first.exists() else []) + segs
 
 
-def read_inputs(run_dir: Path, label: str) -> dict[str, np.ndarray]:
-    """What the netem received from the external side, one row per seq (the first copy), in seq order."""
-    cols = ("seq", "tick_s", "sent_s", "received_s", *VALUES[label])
+def read_inputs(run_dir: Path, label: str, values: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """What the netem received from the external side, one row per seq (the first copy), in seq
+    order: the head and ``values`` (``sent_values``)."""
+    cols = ("seq", "tick_s", "sent_s", "received_s", *values)
     parts = [read_columns_csv(p) for p in input_files(run_dir, label)]
     parts = [p for p in parts if len(p.get("seq", []))]
     if not parts:
@@ -67,20 +80,23 @@ def read_inputs(run_dir: Path, label: str) -> dict[str, np.ndarray]:
 
 
 class ReplaySlave:
-    """The slave's side of the twin, replayed from what an external slave sent (seq -> x_s, F_s).
+    """The slave's side of the twin, replayed from what an external slave sent: seq -> its scheme's
+    fields (``fields``, in order: what the twin's master takes), and x_s, F_s for its trace (a field
+    or a report field).
 
     Ticks on the slave's schedule like slave/core.py; a tick whose datagram the netem never saw
     sends the last values again (the replay channel loses it anyway) and leaves no trace row, as
     the wall-clock record has none."""
 
-    def __init__(self, rec: dict[str, np.ndarray], period_s: float, t0_s: float, record: bool = True) -> None:
+    def __init__(self, rec: dict[str, np.ndarray], period_s: float, t0_s: float, record: bool = True,
+                 fields: tuple[str, ...] = PF_S2M) -> None:
         self.period_s, self.t0_s = period_s, t0_s
-        self._vals = {int(s): (float(a), float(b)) for s, a, b in
-                      zip(rec["seq"].tolist(), rec["xs_m"].tolist(), rec["fs_N"].tolist(), strict=True)}
+        self._vals = _by_seq(rec, fields)
+        self._judged = _by_seq(rec, ("xs_m", "fs_N"))
         self._k = 0
         self._next_s = t0_s
         self._rx_seq = -1
-        self._last = next(iter(self._vals.values()), (0.0, 0.0))
+        self._last = next(iter(self._vals.values()), (0.0,) * len(fields))
         self.watchdog_trips = 0
         self.trace: list[tuple] | None = [] if record else None
 
@@ -102,37 +118,53 @@ class ReplaySlave:
         if got is not None:
             self._last = got
             if self.trace is not None:
+                xs, fs = self._judged[k]
                 # what an outside slave does not send (its velocity, its valve, its port) is unknown
-                self.trace.append((now_s, got[0], _NAN, got[1], _NAN, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN))
+                self.trace.append((now_s, xs, _NAN, fs, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN))
         self._k = k + 1
         self._next_s = self.t0_s + self._k * self.period_s
         return SlaveState(k, now_s, *self._last)
 
 
+def _by_seq(rec: dict[str, np.ndarray], names: tuple[str, ...]) -> dict[int, tuple[float, ...]]:
+    """seq -> the values of ``names`` in that datagram."""
+    return dict(zip(rec["seq"].astype(int).tolist(), zip(*(rec[n].tolist() for n in names), strict=True),
+                    strict=True)) if len(rec["seq"]) else {}
+
+
 class ReplayMaster:
-    """The master's side of the twin, replayed from what an external master sent (seq -> x_m, v_m),
-    with the force the project's master law renders from the slave data delivered to it: Eq. 16,
-    zero-order hold, stale packets refused and the watchdog, exactly as master/core.py does."""
+    """The master's side of the twin, replayed from what an external master sent: seq -> its
+    scheme's fields (``fields``), x_m and v_m for its trace, and its force: under pf the force the
+    project's master law renders from the slave data delivered to it (Eq. 16, zero-order hold,
+    stale packets refused and the watchdog, exactly as master/core.py does), under another scheme
+    the F_m it reported (common/schemes/setup.py ``report``)."""
 
     def __init__(self, rec: dict[str, np.ndarray], control: ControlParams, period_s: float,
                  record: bool = True) -> None:
         self.c, self.period_s, self.t0_s = control, period_s, 0.0
-        self._vals = {int(s): (float(a), float(b)) for s, a, b in
-                      zip(rec["seq"].tolist(), rec["xm_m"].tolist(), rec["vm_m_per_s"].tolist(), strict=True)}
+        names = tuple(n for n, _k in fields(control, "m2s"))
+        self._vals = _by_seq(rec, names)
+        vm = "vm_m_per_s" if "vm_m_per_s" in names else "xm_m"  # a scheme without v_m: NaN below
+        self._judged = _by_seq(rec, ("xm_m", vm) + (("fm_N",) if "fm_N" in rec else ()))
+        self._has_vm = vm == "vm_m_per_s"
+        rx = tuple(n for n, _k in fields(control, "s2m"))
+        self._rx_x, self._rx_f = rx.index("xs_m"), rx.index("fs_N") if "fs_N" in rx else None
         self._k = 0
         self._next_s = 0.0
-        self._last = next(iter(self._vals.values()), (0.0, 0.0))
+        self._last = next(iter(self._vals.values()), (0.0,) * len(names))
+        self._last_judged = next(iter(self._judged.values()), (0.0, 0.0, 0.0))
         self.peer = PeerState(period_s, 0.0, control.master_watchdog_s)
         self.xs_rx_m: float | None = None
-        self.fs_rx_N = 0.0
+        self.fs_rx_N = 0.0 if self._rx_f is not None else _NAN
         self.fm_N = 0.0
         self.trace: list[tuple] | None = [] if record else None
 
     def on_slave_state(self, msg: SlaveState, now_s: float) -> bool:
         if self.peer.check(msg.seq, now_s) != SEQ_NEW:
             return False
-        self.xs_rx_m = msg.xs_m
-        self.fs_rx_N = msg.fs_N
+        self.xs_rx_m = msg.pay[self._rx_x]
+        if self._rx_f is not None:
+            self.fs_rx_N = msg.pay[self._rx_f]
         return True
 
     def next_deadline_s(self) -> float:
@@ -149,19 +181,23 @@ class ReplayMaster:
         k = self._k
         got = self._vals.get(k)
         if got is not None:
-            self._last = got
-        xm, vm = self._last
+            self._last, self._last_judged = got, self._judged[k]
+        xm, vm = self._last_judged[0], self._last_judged[1] if self._has_vm else _NAN
         c = self.c
         starved, new = self.peer.at_tick(now_s)
         xs = self.xs_rx_m
-        f = 0.0 if xs is None or starved else eq16_force_N(c, self.fs_rx_N, xm, xs)
+        if c.scheme == "pf":
+            f = 0.0 if xs is None or starved else eq16_force_N(c, self.fs_rx_N, xm, xs)
+            port = (f / c.H, vm)  # pf's master port (the audit)
+        else:
+            f, port = self._last_judged[2], (_NAN, _NAN)  # its own law's port is known only to it
         self.fm_N = f
         if got is not None and self.trace is not None:
             self.trace.append((now_s, xm, vm, f, _NAN if xs is None else xs, self.fs_rx_N, new,
-                               1.0 if starved else 0.0, f / c.H, vm, _NAN))  # pf's master port (the audit)
+                               1.0 if starved else 0.0, *port, _NAN))
         self._k = k + 1
         self._next_s = self._k * self.period_s
-        return MasterState(k, now_s, xm, vm)
+        return MasterState(k, now_s, *self._last)
 
 
 def replay_external(cores: Any, scn: Scenario, run_dir: Path) -> None:
@@ -169,12 +205,16 @@ def replay_external(cores: Any, scn: Scenario, run_dir: Path) -> None:
     role = external_role(scn)
     if role is None:
         return
-    rec = read_inputs(run_dir, SENDS[role])
+    rec = read_inputs(run_dir, SENDS[role], sent_values(scn.control, role))
     tr = scn.traffic
     if role == "slave":
-        cores.slave = ReplaySlave(rec, tr.period_s, tr.slave_t0_s)
+        cores.slave = ReplaySlave(rec, tr.period_s, tr.slave_t0_s, fields=_names(scn.control, "s2m"))
     else:
         cores.master = ReplayMaster(rec, scn.control, tr.period_s)
+
+
+def _names(control: ControlParams, direction: str) -> tuple[str, ...]:
+    return tuple(n for n, _k in fields(control, direction))  # type: ignore[arg-type]
 
 
 def _netem_delivered(run_dir: Path, label: str) -> int:
@@ -205,14 +245,19 @@ def write_external_records(run_dir: Path, scn: Scenario) -> dict[str, Any] | Non
     from slave.core import SLAVE_TRACE_COLUMNS
 
     label = SENDS[role]
-    rec = read_inputs(run_dir, label)
+    rec = read_inputs(run_dir, label, sent_values(scn.control, role))
     n = len(rec["seq"])
     P = scn.traffic.period_s
+    nan = np.full(n, _NAN)
+    watchdog_trips = None
     if role == "slave":
-        nan = np.full(n, _NAN)
         rows = zip(rec["tick_s"], rec["xs_m"], nan, rec["fs_N"], *([nan] * (len(SLAVE_TRACE_COLUMNS) - 4)), strict=True)
         _write(run_dir / "slave.csv", SLAVE_TRACE_COLUMNS, rows)
-        watchdog_trips = None
+    elif scn.control.scheme != "pf":
+        # its force is its report; what it received, and its law's port, are known only to it
+        vm = rec.get("vm_m_per_s", nan)
+        rows = zip(rec["tick_s"], rec["xm_m"], vm, rec["fm_N"], *([nan] * (len(MASTER_TRACE_COLUMNS) - 4)), strict=True)
+        _write(run_dir / "master.csv", MASTER_TRACE_COLUMNS, rows)
     else:
         from testbed.reference import ReplayChannel, fate_files
         from testbed.twin import Cores, run_cores

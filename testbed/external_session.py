@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 from common.errors import TeleopError
 from common.roles import START_ORDER
-from common.schemes.setup import fields
+from common.schemes.setup import fields, report, run_params
 from common.traffic import DRAIN_S
 from common.wire import WIRE_VERSION
 from testbed.external import external_role
@@ -57,7 +57,11 @@ def external_run_line(scn: Scenario, role: str) -> str:
              "fields_s2m": ",".join(n for n, _k in fields(scn.control, "s2m")),
              # the run's own value limits, per payload field (both directions: what you send is
              # checked against them at the netem, what you get was): one JSON word, no spaces
-             "limits": json.dumps(wire_limits(scn).fields(), separators=(",", ":"))}
+             "limits": json.dumps(wire_limits(scn).fields(), separators=(",", ":")),
+             # the settings the scheme's laws read (docs/schemes.md), and what the indices need of
+             # this role that its fields do not carry: written after them (docs/wire.md, "Report fields")
+             "params": json.dumps(run_params(scn.control), separators=(",", ":")),
+             "report": ",".join(n for n, _k in report(scn.control, role))}  # type: ignore[arg-type]
     if role == "slave":  # the testbed slave's controller, for an outside slave that wants the same law
         words |= {"K_V_per_m": repr(scn.control.K_V_per_m), "u_max_V": repr(scn.control.u_max_V),
                   "watchdog_s": repr(scn.control.slave_watchdog_s)}

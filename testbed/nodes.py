@@ -17,7 +17,7 @@ from pathlib import Path
 
 from common.errors import ConfigError, TeleopError
 from common.rt.node import Node, NodeRun
-from common.schemes.setup import fields
+from common.schemes.setup import fields, report
 from common.wire import MAX_UDP_PAYLOAD_B, WireLimits, state_B
 from testbed.scenario import Scenario, check_drive, load_scenario
 
@@ -39,7 +39,14 @@ def wire_limits(scn: Scenario) -> WireLimits:
     force_N = max(dp * p.area_m2, p.ks_N_per_m * max(0.0, p.stroke_m - p.contact_m))
     return WireLimits.from_maxima(p.stroke_m, max(valve_m_per_s, HAND_PEAK_M_PER_S * scn.master.scale), force_N,
                                   fields(scn.control, "m2s"), fields(scn.control, "s2m"),
-                                  scn.control.wave.b_Ns_per_m, scn.duration_s)
+                                  scn.control.wave.b_Ns_per_m, scn.duration_s,
+                                  external_report(scn, "master"), external_report(scn, "slave"))
+
+
+def external_report(scn: Scenario, role: str) -> tuple[tuple[str, str], ...]:
+    """The report fields an outside ``role`` writes after its scheme's (none when ``role`` is the
+    testbed's own)."""
+    return report(scn.control, role) if scn.realtime.external == role else ()  # type: ignore[arg-type]
 
 
 def check_packet_size(scn: Scenario) -> None:
@@ -54,18 +61,23 @@ def check_packet_size(scn: Scenario) -> None:
         raise ConfigError("traffic.payload_B", size, f"the real-time testbed's datagram carries {need} B of state "
                           f"(scheme {scn.control.scheme}: {n} fields after the 32-byte head), so it needs at least "
                           f"{need} (the twin and teleop channel model any size)")
+    for role, d in (("master", "m2s"), ("slave", "s2m")):
+        rep = external_report(scn, role)
+        need = state_B(len(fields(scn.control, d)) + len(rep))  # type: ignore[arg-type]
+        if rep and size < need:
+            raise ConfigError("traffic.payload_B", size, f"the external {role} writes its report "
+                              f"({', '.join(n for n, _k in rep)}) after scheme {scn.control.scheme}'s fields "
+                              f"(docs/wire.md, \"Report fields\"), so its datagrams need at least {need}")
     if size > MAX_UDP_PAYLOAD_B:
         raise ConfigError("traffic.payload_B", size, f"more than one UDP datagram carries ({MAX_UDP_PAYLOAD_B} B)")
 
 
 def check_send_policy(scn: Scenario) -> None:
-    """The deadband codec runs in the twin only, for now: a receiver's conservative sync waits for
-    evidence of every tick of its peer (docs/realtime.md, "Causal time"), and a tick the codec keeps
-    home leaves none. It needs a silent-tick notice outside the emulated link, as the fate notices
-    are (docs/schemes.md, "The deadband on the testbed")."""
-    if scn.control.send != "every_tick":
-        raise ConfigError("control.send", scn.control.send, "the real-time testbed sends every tick for now; "
-                          "the deadband codec runs in the twin (teleop sim, sweep, thresholds)")
+    """The deadband codec's silent ticks (common/wire.py SILENT_TICK) are the testbed's own roles':
+    an outside process sends every tick (docs/wire.md)."""
+    if scn.control.send != "every_tick" and scn.realtime.external != "none":
+        raise ConfigError("control.send", scn.control.send, f"an external {scn.realtime.external} sends every "
+                          "tick; the deadband runs with the testbed's own master and slave")
 
 
 def node_run(scn: Scenario, run_dir: Path, orchestrated: bool = False, segment: int = 0,
@@ -76,7 +88,7 @@ def node_run(scn: Scenario, run_dir: Path, orchestrated: bool = False, segment: 
     check_send_policy(scn)
     wait = scn.realtime.wait_budget_ms * 1e-3 if causal(scn.channel) else 0.0
     return NodeRun(scn.name, scn.seed, scn.duration_s, scn.traffic, scn.realtime, run_dir, orchestrated, segment,
-                   wait, wire_limits(scn), sockets)
+                   wait, wire_limits(scn), silent_ticks=scn.control.send == "deadband", sockets=sockets)
 
 
 def build_node(role: str, scn: Scenario, run_dir: Path, orchestrated: bool = False, segment: int = 0,

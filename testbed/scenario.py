@@ -87,11 +87,6 @@ class Scenario:
     def check(self, path: str) -> None:
         if self.expected_region not in (None, "acceptable", "marginal", "unacceptable"):
             raise ConfigError("expected_region", self.expected_region, "expected acceptable, marginal or unacceptable")
-        if self.realtime.external != "none" and self.control.scheme != "pf":
-            # the reference verdict of an external run replays the testbed's side with pf's law
-            # (testbed/external.py); the other schemes' outside roles come with that replay compiled
-            raise ConfigError("realtime.external", self.realtime.external,
-                              f"an external role runs scheme pf only for now, not {self.control.scheme}")
 
 
 def check_drive(scn: Scenario) -> None:

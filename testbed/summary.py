@@ -131,6 +131,7 @@ def summarise_run(run_dir: Path, scn: Scenario) -> dict[str, Any]:
     out["packets"] = loss
     out["latency_us"] = _latency_us(rx)
     out["timing"] = _timing(proc, n_ticks, expected, wall_ran_s, scn)
+    out["send"] = _send_policy(proc, scn)
     out["socket_drops"] = {r: proc.get(r, {}).get("socket_drops", 0) or 0 for r in ROLES}
     out["watchdog_trips"] = {r: proc.get(r, {}).get("watchdog_trips") for r in PERIODIC_ROLES}
     # conservative sync: how often and how long each side waited for packet fates (docs/realtime.md)
@@ -265,6 +266,20 @@ def achieved_rate_fraction(n: int, expected: int, wall_ran_s: float, duration_s:
 def _rate_text(role_timing: dict[str, Any]) -> str:
     frac = role_timing["achieved_rate_fraction"]
     return "- (silent)" if frac is None else f"{frac * 100:.2f} %"
+
+
+def _send_policy(proc: dict[str, Any], scn: Scenario) -> dict[str, Any]:
+    """What each direction put on the air against its ticks (the twin's ``send`` block,
+    testbed/twin.py send_summary): a tick the send policy kept home went to the netem as a silent
+    tick, counted by its sender."""
+    out: dict[str, Any] = {"policy": scn.control.send}
+    for role in PERIODIC_ROLES:
+        if not scn.traffic.sends(SENDS[role]):
+            continue
+        c = proc.get(role, {}).get("counters", {})
+        sent, ticks = c.get("sent", 0), c.get("sent", 0) + c.get("silent", 0)
+        out[SENDS[role]] = {"ticks": ticks, "sent": sent, "saved": 1.0 - sent / ticks if ticks else 0.0}
+    return out
 
 
 def _timing(proc: dict[str, Any], n_ticks: dict[str, int], expected: int, wall_ran_s: float,

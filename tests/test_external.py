@@ -298,3 +298,67 @@ def test_an_outside_slaves_skipped_repeated_and_corrupt_datagrams_are_its_faults
     np.testing.assert_array_equal(timing["intended_s"], scn.traffic.slave_t0_s + timing["seq"] * scn.traffic.period_s)
     sl = read_columns_csv(tmp_path / "slave.csv")
     np.testing.assert_array_equal(sl["t_s"], timing["intended_s"])
+
+
+@pytest.mark.parametrize("role", ["slave", "master"])
+def test_an_outside_wave_role_from_the_docs_runs_and_its_reference_agrees(tmp_path, port_overrides, role):
+    """The stdlib tools speak `wave` from docs/schemes.md and RUN's params alone, and write their
+    report field (a slave's F_s, a master's F_m): the run completes with the twin's fates, the
+    records carry the report as sent, and the reference (the testbed's own role against the replayed
+    outside one, through the recorded fates) gives the wall clock's indices."""
+    s, _cores, _twin = run_with_outside(role, 6, tmp_path, port_overrides,
+                                        ("control.scheme=wave", "traffic.payload_B=56"))
+    label = "s2m" if role == "slave" else "m2s"
+    rec = read_columns_csv(tmp_path / f"netem_in_{label}.csv")
+    mine = read_columns_csv(tmp_path / f"{role}.csv")
+    if role == "slave":
+        assert list(rec)[4:] == ["ws_sqrtW", "xs_m", "fs_N"]
+        np.testing.assert_array_equal(mine["fs_N"], rec["fs_N"])
+        assert np.ptp(mine["xs_m"]) > 1e-3 and np.ptp(rec["fs_N"]) > 0.1  # it moved, and reported its load
+    else:
+        assert list(rec)[4:] == ["um_sqrtW", "xm_m", "fm_N"]
+        np.testing.assert_array_equal(mine["fm_N"], rec["fm_N"])
+        assert np.isnan(mine["vm_m_per_s"]).all()  # a wave master does not send v_m: not invented
+        assert np.count_nonzero(rec["fm_N"]) > 1000  # it rendered the slave's waves
+    assert s["reference"]["available"]
+    if s["host_late"][label]["packets"] == 0 and s["host_late"]["m2s" if role == "slave" else "s2m"]["packets"] == 0:
+        wall, ref = s["indices"], s["reference"]["indices"]
+        for k in ("ise_x", "iae_x", "ise_F", "iae_F", "mmo_F"):
+            assert wall[k] == pytest.approx(ref[k], rel=1e-6, abs=1e-9), k
+        assert wall["mmo_x"] == pytest.approx(ref["mmo_x"], abs=2e-6)
+
+
+@pytest.mark.parametrize(("scheme", "role", "report"), [
+    ("pf", "slave", ""), ("pf", "master", ""), ("wave", "slave", "fs_N"), ("wave", "master", "fm_N"),
+    ("pp", "slave", "fs_N"), ("4ch", "slave", ""), ("4ch", "master", "fm_N")])
+def test_the_run_line_tells_an_outside_role_its_schemes_params_and_what_it_reports(scheme, role, report):
+    """RUN carries the settings the scheme's laws read and the report fields: what the indices need
+    of the outside role that its scheme's fields do not carry (docs/wire.md, "Report fields"); the
+    limits cover the report too, as the netem checks it."""
+    scn = load_scenario("S3", [f"realtime.external={role}", f"control.scheme={scheme}", "traffic.payload_B=64"])
+    words = dict(w.split("=", 1) for w in external_run_line(scn, role).split()[1:])
+    assert words["report"] == report
+    params = json.loads(words["params"])
+    assert params["K_V_per_m"] == scn.control.K_V_per_m and params["H"] == scn.control.H
+    if scheme == "wave":
+        assert params["wave"]["b_Ns_per_m"] == scn.control.wave.b_Ns_per_m
+    assert ("wave" in params) == (scheme == "wave") and ("G_N_per_m" in params) == (scheme == "pf")
+    assert set(report.split(",") if report else []) <= set(json.loads(words["limits"]))
+
+
+def test_a_packet_too_small_for_the_outside_roles_report_is_one_line(capsys):
+    from teleop.cli import main
+
+    assert main(["run", "S3", "--external", "slave", "--duration", "1", "--set", "control.scheme=wave"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "traffic.payload_B" in err and "fs_N" in err and "56" in err, err
+
+
+def test_an_outside_role_under_the_deadband_is_one_line(capsys):
+    """Silent ticks are the testbed's own roles' (common/wire.py SILENT_TICK): an outside process sends
+    every tick (docs/wire.md), so the combination is refused before anything starts."""
+    from teleop.cli import main
+
+    assert main(["run", "S3", "--external", "slave", "--duration", "1", "--set", "control.send=deadband"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "control.send" in err and "external slave" in err, err

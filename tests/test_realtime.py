@@ -97,6 +97,41 @@ def test_every_scheme_gets_the_twins_verdict_on_the_testbed(tmp_path, port_overr
     assert s["verdict"]["region"] == (s["region"] if s["validity"]["valid"] else twin.region)
 
 
+@pytest.mark.parametrize("channel", [["channel.model=bernoulli", "channel.loss=0.2"],
+                                     ["channel.model=delay", "channel.delay_s=0.02"]], ids=["loss", "delay"])
+def test_the_deadband_on_the_testbed_sends_what_the_twin_sends_and_gets_its_verdict(tmp_path, port_overrides,
+                                                                                     channel):
+    """A tick the codec keeps home is a silent tick to the netem (common/wire.py SILENT_TICK): the
+    netem offers nothing for it, as the twin's channel sees nothing, and tells the receiver, whose
+    conservative wait then has evidence of every tick. So the packets put on the air, their fates and
+    the reference are the twin's, number for number; through a delay too (held frames and silent ticks
+    interleave on the notices' socket)."""
+    from testbed.twin import build_cores, run_cores, run_trial
+
+    overrides = [*port_overrides, *channel, "control.send=deadband"]
+    s = run_realtime("S3", overrides, seed=3, duration_s=2.0, out_dir=tmp_path)
+    scn = load_scenario("S3", overrides, seed=3, duration_s=2.0)
+    twin = run_trial(scn)
+    assert s["send"] == twin.extra["send"]  # the same ticks kept home, each way
+    assert s["send"]["m2s"]["saved"] > 0.5 and s["send"]["s2m"]["saved"] > 0.5
+    wall = read_trace(tmp_path / "fates.npz")
+    cores = build_cores(scn, 3, record=False, record_fates=True)
+    run_cores(cores, scn.duration_s)
+    tw = cores.channel.fates.to_arrays()  # type: ignore[attr-defined]
+    for d, label in ((0, "m2s"), (1, "s2m")):
+        w, t = wall.direction == d, tw["direction"] == d
+        np.testing.assert_array_equal(wall.seq[w], tw["seq"][t])  # only what was sent, seq for seq
+        np.testing.assert_array_equal(wall.outcome[w], tw["outcome"][t])
+        np.testing.assert_array_equal(wall.t_deliver_s[w], tw["t_deliver_s"][t])
+        p = s["packets"][label]
+        assert p["sent"] == s["send"][label]["sent"] and p["unexplained"] == 0
+    assert s["complete"] and s["timing"]["master"]["achieved_rate_fraction"] > 0.9  # silent ticks are ticks
+    assert s["reference"]["indices"] == twin.indices.as_dict()
+    assert s["validity"]["valid"] == (not s["validity"]["reasons"])
+    if s["validity"]["valid"]:
+        assert s["region"] == twin.region
+
+
 def test_wall_clock_run_draws_the_twins_packet_fates(tmp_path, port_overrides):
     overrides = [*port_overrides, "duration_s=1.5"]  # S3: the phy model, ~16 % loss
     run_realtime("S3", overrides, seed=11, out_dir=tmp_path)

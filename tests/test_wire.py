@@ -181,3 +181,29 @@ def test_the_length_is_checked_before_the_magic_both_ways(size_B):
     with pytest.raises(WireError) as ei:
         peek_header(b"XX" + good[2:], size_B)
     assert ei.value.kind == "magic"
+
+
+def test_a_silent_tick_is_48_bytes_for_the_netem_alone():
+    """A tick the deadband kept home (SILENT_TICK): its seq and tick in a 48-byte head, fields 0,
+    whatever the run's size; the netem reads its head (peek_header), no receiver takes it, by
+    decode as by the receivers' compiled check."""
+    import numpy as np
+
+    from common.rt import kernels as rk
+    from common.rt.tick import payload_table, words8
+    from common.wire import LIMITS, MSG_SILENT_TICK, encode_silent
+
+    data = encode_silent(77, 1.25, 9)
+    assert len(data) == MESSAGE_B and data[32:] == bytes(16)
+    assert peek_header(data, 200) == (MSG_SILENT_TICK, 77, 9, 1.25)
+    with pytest.raises(WireError) as ei:
+        decode(data, size_B=200)
+    assert ei.value.kind == "type"
+    with pytest.raises(WireError) as ei:
+        peek_header(data + bytes(8), 50)  # a silent tick of another length than 48
+    assert ei.value.kind == "oversized"
+    ft = np.zeros(rk.FT_LEN)
+    payload_table(ft, LIMITS)
+    buf = np.zeros(words8(2048), np.uint8)
+    buf[:len(data)] = np.frombuffer(data, np.uint8)
+    assert rk.COUNTER_NAMES[rk.check_received(buf, len(data), 200, MSG_SLAVE_STATE, ft)] == "bad_type"

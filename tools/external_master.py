@@ -6,8 +6,13 @@ do. The operator is a scripted stroke (raised cosine from --home to --peak and b
 --cycle seconds, after a 0.5 s hold); the master sends its position and velocity each tick (a
 datagram of RUN's payload_B bytes: the 48-byte message, then zeros) on absolute deadlines at the
 run's rate, takes slave packets causally (at the first tick at or after their intended arrival,
-newest seq only) and ignores fate notices. It renders no force itself: the testbed computes the
-master's force with Eq. 16 from the slave data the netem delivered to it.
+newest seq only) and ignores fate notices. The law is the run's scheme (RUN's `scheme`, gains from
+RUN's `params`):
+* `pf`: it sends x_m, v_m and renders no force itself: the testbed computes the master's force with
+  Eq. 16 from the slave data the netem delivered to it.
+* `wave` (docs/schemes.md): the received wave w_s through the first-order filter (a missing wave is
+  zero), F_m,sl = b v_m - sqrt(2b) y, u_m = sqrt(2b) v_m - y; it sends u_m, x_m and reports the force
+  it renders, F_m = sat(H F_m,sl, f_max) (zero before any slave wave and after watchdog_s without one).
 
     teleop run S3 --external master &
     python tools/external_master.py [--host 127.0.0.1] [--port 47100]
@@ -16,17 +21,56 @@ master's force with Eq. 16 from the slave data the netem delivered to it.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import socket
 import struct
 import sys
 import time
 
-MESSAGE = struct.Struct("<2sBBIqdddd")  # docs/wire.md section 4: 48 bytes, little-endian, then zero padding
+MESSAGE = struct.Struct("<2sBBIqdddd")  # docs/wire.md section 4: the head and two fields, little-endian
+FIELD = struct.Struct("<d")  # a further field (our report field, docs/wire.md section 4)
 MAGIC, VERSION = b"TE", 4
 MASTER_STATE, SLAVE_STATE, FATE_NOTICE = 1, 2, 3
 EPS = 1e-12
 _buf = bytearray()
+
+
+class Pf:
+    """Sends (x_m, v_m); the testbed renders its force (Eq. 16), so none here."""
+
+    def __init__(self, params: dict, period: float) -> None:
+        pass
+
+    def take(self, _xs: float, _fs: float) -> None:
+        pass
+
+    def step(self, x: float, v: float, _fresh: bool, _starved: bool) -> tuple[float, tuple[float, float]]:
+        return math.nan, (x, v)
+
+
+class Wave:
+    """The wave master of docs/schemes.md (loss: a missing wave is zero); sends (u_m, x_m)."""
+
+    def __init__(self, params: dict, period: float) -> None:
+        w = params["wave"]
+        self.b = w["b_Ns_per_m"]
+        self.a = math.exp(-2.0 * math.pi * w["filter_Hz"] * period) if w["filter_Hz"] > 0 else 0.0
+        self.H, self.f_max = params["H"], params["f_max_N"]
+        self.y, self.w_s, self.taken = 0.0, 0.0, False
+
+    def take(self, w_s: float, _xs: float) -> None:
+        self.w_s, self.taken = w_s, True
+
+    def step(self, x: float, v: float, fresh: bool, starved: bool) -> tuple[float, tuple[float, float]]:
+        s2b = math.sqrt(2.0 * self.b)
+        self.y = self.a * self.y + (1.0 - self.a) * (self.w_s if fresh else 0.0)
+        f_sl = self.b * v - s2b * self.y
+        fm = 0.0 if not self.taken or starved else max(-self.f_max, min(self.f_max, self.H * f_sl))
+        return fm, (s2b * v - self.y, x)
+
+
+LAWS: dict[str, type[Pf] | type[Wave]] = {"pf": Pf, "wave": Wave}
 
 
 def _line(ctl: socket.socket) -> str:
@@ -84,15 +128,19 @@ def main() -> int:
     a = ap.parse_args()
 
     ctl, run = handshake(a.host, a.port, a.wait)
-    if run.get("scheme", "pf") != "pf":  # this reference master is pf's: x_m, v_m out; x_s, F_s in
-        print(f"external_master: the run's scheme is {run['scheme']}; this master speaks pf only", file=sys.stderr)
+    scheme = run.get("scheme", "pf")
+    if scheme not in LAWS:
+        print(f"external_master: the run's scheme is {scheme}; this master speaks {', '.join(LAWS)}", file=sys.stderr)
         return 2
     period, t0 = float(run["period_s"]), float(run["t0_s"])
+    law: Pf | Wave = LAWS[scheme](json.loads(run.get("params", "{}")), period)
+    report = [n for n in run.get("report", "").split(",") if n]
+    watchdog = float(run["watchdog_s"])
     duration, end = float(run["duration_s"]), float(run["end_s"])
     sends = run.get("sends", "1") == "1"
     home = float(run.get("x0_m", "0.3")) if a.home is None else a.home
     size = int(run["payload_B"])  # every state datagram, both ways: the message and zeros up to this
-    pad = bytes(size - MESSAGE.size)
+    pad = bytes(size - MESSAGE.size - FIELD.size * len(report))
     udp_host = run["host"]
     netem = (udp_host, int(run["netem_port"]))
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -105,7 +153,9 @@ def main() -> int:
         raise SystemExit(f"external_master: expected START, got {' '.join(words)}")
     epoch_ns = int(words[1])
     ctl.setblocking(False)
-    counts = {"sent": 0, "received": 0, "refused": 0, "notices": 0, "late_ticks": 0}
+    counts = {"sent": 0, "received": 0, "refused": 0, "notices": 0, "stale": 0, "late_ticks": 0}
+    pending: list[tuple[float, int, float, float]] = []  # (t_due, seq, field 0, field 1) drained, not yet due
+    newest, t_rx = -1, -math.inf  # the newest slave seq taken, and its intended arrival
 
     def now_s() -> float:
         return (time.monotonic_ns() - epoch_ns) * 1e-9
@@ -120,13 +170,14 @@ def main() -> int:
             if addr[:2] != netem or n not in (size, MESSAGE.size):
                 counts["refused"] += 1
                 continue
-            magic, ver, mtype, _seq, _, t_tick, t_due, _xs, _fs = MESSAGE.unpack_from(data)  # padding unread
+            magic, ver, mtype, seq, _, t_tick, t_due, fa, fb = MESSAGE.unpack_from(data)  # padding unread
             if magic != MAGIC or ver != VERSION or not (t_due >= t_tick):
                 counts["refused"] += 1
             elif mtype == FATE_NOTICE and n == MESSAGE.size:  # a notice is 48 bytes
                 counts["notices"] += 1  # allowed to ignore (docs/wire.md section 6)
             elif mtype == SLAVE_STATE and n == size:
-                counts["received"] += 1  # a haptic display would render from these
+                counts["received"] += 1
+                pending.append((t_due, seq, fa, fb))
             else:
                 counts["refused"] += 1
 
@@ -144,9 +195,20 @@ def main() -> int:
         if now_s() - t > period:
             counts["late_ticks"] += 1
         drain()
+        pending.sort()
+        fresh = False
+        while pending and pending[0][0] <= t + EPS:
+            t_due, seq, fa, fb = pending.pop(0)
+            if seq <= newest:
+                counts["stale"] += 1
+                continue
+            newest, t_rx, fresh = seq, t_due, True
+            law.take(fa, fb)
+        x, v = stroke(t, home, a.peak, a.cycle)
+        fm, out = law.step(x, v, fresh, t - t_rx > watchdog)
         if sends and t < a.stop_sending_at:
-            x, v = stroke(t, home, a.peak, a.cycle)
-            msg = MESSAGE.pack(MAGIC, VERSION, MASTER_STATE, k & 0xFFFFFFFF, time.monotonic_ns(), t, t, x, v)
+            msg = MESSAGE.pack(MAGIC, VERSION, MASTER_STATE, k & 0xFFFFFFFF, time.monotonic_ns(), t, t, *out)
+            msg += b"".join(FIELD.pack(fm) for _ in report)  # fm_N: the only report a master has
             sock.sendto(msg + pad, netem)
             counts["sent"] += 1
         k += 1

@@ -3,8 +3,13 @@
 
 Python standard library only, nothing from the project: it is what a rig's controller would do.
 The plant is a first-order actuator (a valve-driven cylinder whose velocity follows the valve
-input, v = kv * u) pushing a viscous load, so the force it senses is F_s = load * v; the
-controller is the paper's Eq. 15, u = sat(K (x_m* - x_s)), with K and u_max from the RUN line.
+input, v = kv * u) pushing a viscous load, so the force it senses is F_s = load * v. The
+controller is the run's scheme (RUN's `scheme`, gains from RUN's `params`):
+* `pf`: the paper's Eq. 15, u = sat(K (x_m* - x_s)); it sends x_s, F_s.
+* `wave` (docs/schemes.md): the received wave u_m through the first-order filter (a missing wave
+  is zero: that keeps the channel passive), the velocity command v_sd = (sqrt(2b) y - F_s) / b
+  integrated into the set point x_sd with the bounded drift correction towards the received x_m,
+  u = sat(K (x_sd - x_s)); it sends w_s = y - sqrt(2/b) F_s, x_s, and reports F_s (RUN's `report`).
 It ticks on absolute deadlines at the run's rate and phase (each datagram RUN's payload_B bytes:
 the 48-byte message, then zeros), applies master packets causally (at the first tick at or after
 their intended arrival, newest seq only), nulls the valve when no master command came for
@@ -24,7 +29,8 @@ import struct
 import sys
 import time
 
-MESSAGE = struct.Struct("<2sBBIqdddd")  # docs/wire.md section 4: 48 bytes, little-endian, then zero padding
+MESSAGE = struct.Struct("<2sBBIqdddd")  # docs/wire.md section 4: the head and two fields, little-endian
+FIELD = struct.Struct("<d")  # a further field (a report field of ours, docs/wire.md section 4)
 MAGIC, VERSION = b"TE", 4
 MASTER_STATE, SLAVE_STATE, FATE_NOTICE = 1, 2, 3
 EPS = 1e-12
@@ -46,6 +52,56 @@ def handshake(host: str, port: int, wait_s: float) -> tuple[socket.socket, dict[
     if not words or words[0] != "RUN":
         raise SystemExit(f"external_slave: refused: {' '.join(words)}")
     return ctl, dict(w.split("=", 1) for w in words[1:])
+
+
+class Pf:
+    """Eq. 15 on the newest x_m; sends (x_s, F_s)."""
+
+    def __init__(self, params: dict, period: float) -> None:
+        self.K, self.u_max = params["K_V_per_m"], params["u_max_V"]
+
+    def start(self, x0: float) -> None:
+        self.xm = x0
+
+    def take(self, xm: float, _vm: float) -> None:
+        self.xm = xm
+
+    def step(self, x: float, f: float, _fresh: bool, starved: bool) -> tuple[float, tuple[float, float]]:
+        u = 0.0 if starved else max(-self.u_max, min(self.u_max, self.K * (self.xm - x)))
+        return u, (x, f)
+
+
+class Wave:
+    """The wave slave of docs/schemes.md (loss: a missing wave is zero); sends (w_s, x_s)."""
+
+    def __init__(self, params: dict, period: float) -> None:
+        w = params["wave"]
+        self.b, self.T = w["b_Ns_per_m"], period
+        self.a = math.exp(-2.0 * math.pi * w["filter_Hz"] * period) if w["filter_Hz"] > 0 else 0.0
+        self.gain, self.vmax = w["drift_gain_per_s"], w["drift_max_m_per_s"]
+        self.K, self.u_max = params["K_V_per_m"], params["u_max_V"]
+
+    def start(self, x0: float) -> None:
+        self.xm, self.xsd, self.y, self.u_m, self.taken = x0, x0, 0.0, 0.0, False
+
+    def take(self, u_m: float, xm: float) -> None:
+        self.u_m, self.xm, self.taken = u_m, xm, True
+
+    def step(self, x: float, f: float, fresh: bool, starved: bool) -> tuple[float, tuple[float, float]]:
+        s2b = math.sqrt(2.0 * self.b)
+        self.y = self.a * self.y + (1.0 - self.a) * (self.u_m if fresh else 0.0)
+        v_sd = (s2b * self.y - f) / self.b
+        w_s = self.y - s2b / self.b * f
+        if starved:
+            self.xsd = x
+            return 0.0, (w_s, x)
+        self.xsd += v_sd * self.T
+        if self.gain > 0.0 and self.taken:
+            self.xsd += self.T * max(-self.vmax, min(self.vmax, self.gain * (self.xm - self.xsd)))
+        return max(-self.u_max, min(self.u_max, self.K * (self.xsd - x))), (w_s, x)
+
+
+LAWS: dict[str, type[Pf] | type[Wave]] = {"pf": Pf, "wave": Wave}
 
 
 _buf = bytearray()
@@ -82,17 +138,21 @@ def main() -> int:
     a = ap.parse_args()
 
     ctl, run = handshake(a.host, a.port, a.wait)
-    if run.get("scheme", "pf") != "pf":  # this reference slave is pf's: x_m, v_m in; x_s, F_s out
-        print(f"external_slave: the run's scheme is {run['scheme']}; this slave speaks pf only", file=sys.stderr)
+    scheme = run.get("scheme", "pf")
+    if scheme not in LAWS:
+        print(f"external_slave: the run's scheme is {scheme}; this slave speaks {', '.join(LAWS)}", file=sys.stderr)
         return 2
     period, t0 = float(run["period_s"]), float(run["t0_s"])
     duration, end = float(run["duration_s"]), float(run["end_s"])
-    K, u_max, watchdog = float(run["K_V_per_m"]), float(run["u_max_V"]), float(run["watchdog_s"])
+    watchdog = float(run["watchdog_s"])
     sends = run.get("sends", "1") == "1"
     # the run's value limits per field (JSON); beyond them the testbed refuses a datagram
-    x_limit = json.loads(run.get("limits", "{}")).get("xm_m", 100.0)
+    limits = json.loads(run.get("limits", "{}"))
+    rx_limits = [limits.get(n, 100.0) for n in run.get("fields_m2s", "xm_m,vm_m_per_s").split(",")[:2]]
+    report = [n for n in run.get("report", "").split(",") if n]
     size = int(run["payload_B"])  # every state datagram, both ways: the message and zeros up to this
-    pad = bytes(size - MESSAGE.size)
+    pad = bytes(size - MESSAGE.size - FIELD.size * len(report))
+    law: Pf | Wave = LAWS[scheme](json.loads(run.get("params", "{}")), period)
     udp_host = run["host"]
     netem = (udp_host, int(run["netem_port"]))
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -110,10 +170,10 @@ def main() -> int:
         return (time.monotonic_ns() - epoch_ns) * 1e-9
 
     x, v = float(run.get("x0_m", "0")), 0.0  # at rest where the testbed's slave would start
-    xm_star = x  # before the first command: hold the initial position
+    law.start(x)  # before the first command: hold the initial position
     newest = -1  # newest master seq applied
     t_rx = 0.0  # intended arrival of the last command taken (the start counts as one)
-    pending: list[tuple[float, int, float]] = []  # (t_due, seq, x_m) drained, not yet due
+    pending: list[tuple[float, int, float, float]] = []  # (t_due, seq, field 0, field 1) drained, not yet due
     counts = {"sent": 0, "received": 0, "refused": 0, "notices": 0, "stale": 0, "late_ticks": 0}
 
     def drain() -> None:
@@ -126,14 +186,15 @@ def main() -> int:
             if addr[:2] != netem or n not in (size, MESSAGE.size):
                 counts["refused"] += 1
                 continue
-            magic, ver, mtype, seq, _, t_tick, t_due, xa, _ = MESSAGE.unpack_from(data)  # padding unread
-            if magic != MAGIC or ver != VERSION or not (t_due >= t_tick) or not abs(xa) <= x_limit:
+            magic, ver, mtype, seq, _, t_tick, t_due, fa, fb = MESSAGE.unpack_from(data)  # padding unread
+            in_range = mtype != MASTER_STATE or (abs(fa) <= rx_limits[0] and abs(fb) <= rx_limits[1])
+            if magic != MAGIC or ver != VERSION or not (t_due >= t_tick) or not in_range:
                 counts["refused"] += 1
             elif mtype == FATE_NOTICE and n == MESSAGE.size:  # a notice is 48 bytes
                 counts["notices"] += 1  # allowed to ignore (docs/wire.md section 6)
             elif mtype == MASTER_STATE and n == size:
                 counts["received"] += 1
-                pending.append((t_due, seq, xa))
+                pending.append((t_due, seq, fa, fb))
             else:
                 counts["refused"] += 1
 
@@ -152,17 +213,21 @@ def main() -> int:
             counts["late_ticks"] += 1
         drain()
         pending.sort()
+        fresh = False
         while pending and pending[0][0] <= t + EPS:
-            t_due, seq, xa = pending.pop(0)
+            t_due, seq, fa, fb = pending.pop(0)
             if seq <= newest:
                 counts["stale"] += 1
                 continue
-            newest, xm_star, t_rx = seq, xa, t_due
-        u = 0.0 if t - t_rx > watchdog else max(-u_max, min(u_max, K * (xm_star - x)))
+            newest, t_rx, fresh = seq, t_due, True
+            law.take(fa, fb)
         f = a.load * v
+        u, out = law.step(x, f, fresh, t - t_rx > watchdog)
         if sends and t < a.stop_sending_at and k not in a.skip_seq:
-            fk = math.nan if k in a.nan_seq else f
-            msg = MESSAGE.pack(MAGIC, VERSION, SLAVE_STATE, k & 0xFFFFFFFF, time.monotonic_ns(), t, t, x, fk)
+            if k in a.nan_seq:
+                out = (out[0], math.nan)
+            msg = MESSAGE.pack(MAGIC, VERSION, SLAVE_STATE, k & 0xFFFFFFFF, time.monotonic_ns(), t, t, *out)
+            msg += b"".join(FIELD.pack(f) for _ in report)  # fs_N: the only report a slave has
             for _ in range(2 if k in a.repeat_seq else 1):
                 sock.sendto(msg + pad, netem)
                 counts["sent"] += 1

@@ -58,6 +58,7 @@ from common.wire import (
     MAX_FIELDS,
     MESSAGE_B,
     MSG_FATE_NOTICE,
+    MSG_SILENT_TICK,
     RESYNC_PACKETS,
     SEQ_JUMP,
     SEQ_NEW,
@@ -91,6 +92,7 @@ Q_HEAD, Q_COUNT, HQ_HEAD, HQ_COUNT = 102, 103, 104, 105  # packets drained, not 
 P_RX_ROWS, P_RX_FIRST, P_TM_ROWS, P_W_ROWS = 106, 107, 108, 109  # rows written; this tick's first rx row
 P_HOST_LATE, P_BAD_SEQ_NOTICE, P_WAITS, P_OVERRUNS, P_SENT, P_MSG_TYPE = 110, 111, 112, 113, 114, 115
 P_REFUSED, P_LATE_TICKS, P_SENDS = 116, 117, 118  # refused by the core as stale; ticks a period late; sends
+P_SILENT = 119  # ticks the send policy kept home (a SILENT_TICK to the netem instead of the state)
 ST_LEN = 128
 # --- ft: per direction (d * F_DIR + slot), then global ---
 F_T_NEWEST = 0
@@ -134,7 +136,7 @@ R_UNTIL, R_STOP, R_PLAN, R_ROOM, R_ROWS = 0, 1, 2, 3, 4
 R_TICK = 5  # tick_begin: the tick is due now and its packets are in the rx rows
 # common.wire's layout, and libc's constants, as the plain ints numba freezes into the code
 HEADER_B = DUE_OFFSET + 8  # the header, through t_due_s
-MAGIC_0, MAGIC_1, MSG_NOTICE = MAGIC[0], MAGIC[1], MSG_FATE_NOTICE
+MAGIC_0, MAGIC_1, MSG_NOTICE, MSG_SILENT = MAGIC[0], MAGIC[1], MSG_FATE_NOTICE, MSG_SILENT_TICK
 SOL_SOCKET, SCM_TIMESTAMPNS, MSG_DONTWAIT = socket.SOL_SOCKET, SO_TIMESTAMPNS, socket.MSG_DONTWAIT
 CLOCK_MONOTONIC, POLLIN, TIMER_ABSTIME, EAGAIN = time.CLOCK_MONOTONIC, select.POLLIN, 1, errno.EAGAIN
 
@@ -159,7 +161,8 @@ KERNELS = Kernels(__file__, "common.rt._kernels_aot", {
     "apply_due": "i8(i8[::1], f8[::1], f8[:, ::1], f8[:, ::1], f8)",
     "tick_rx": _TICK_RX,
     "drain": _DRAIN,
-    "tick_tx": "f8(i8[::1], i8[::1], u1[:, ::1], i8[:, ::1], f8[:, ::1], u1[:, :, ::1], f8[:, ::1], i8, f8, f8[::1])",
+    "tick_tx": ("f8(i8[::1], i8[::1], u1[:, ::1], i8[:, ::1], f8[:, ::1], u1[:, :, ::1], f8[:, ::1], i8, f8, "
+                "f8[::1], b1)"),
     "refuse": "void(i8[::1], f8[::1])",
     "peer_take": "i8(i8[::1], f8[::1], i8, f8)",
     "peer_at_tick": "Tuple((b1, i8))(i8[::1], f8[::1], f8)",
@@ -801,24 +804,28 @@ def tick_rx(st, ft, io, rx, rxi, rxf, addr, q, hq, rrx, rw, t):
 
 
 @njit(cache=True)
-def tick_tx(st, io, tx, txi, txf, addr, rtm, seq, t, pay):
+def tick_tx(st, io, tx, txi, txf, addr, rtm, seq, t, pay, silent):
     """Send the tick's state (common.wire.encode_master / encode_slave: ``st[P_MSG_TYPE]``; its
-    payload fields ``pay``) and record it; the send's run time (its t_send_ns), NaN (nothing sent)
-    when the record is full."""
+    payload fields ``pay``), or with ``silent`` the tick's SILENT_TICK (common.wire.encode_silent:
+    the send policy kept the state home), and record it; the send's run time (its t_send_ns), NaN
+    (nothing sent) when the record is full."""
     k = st[P_TM_ROWS]
     if k >= rtm.shape[0]:
         return np.nan
     t_ns = _now_ns(io)
     w, x = txi[0], txf[0]
-    w[0] = _head_word(st[P_MSG_TYPE], seq)
+    w[0] = _head_word(MSG_SILENT if silent else st[P_MSG_TYPE], seq)
     w[1] = t_ns
     x[2], x[3] = t, t
     for i in range(pay.shape[0]):
-        x[4 + i] = pay[i]
-    if _send(st, st[FD_OUT], tx.ctypes.data, st[G_SIZE], addr, 0) < 0:
+        x[4 + i] = 0.0 if silent else pay[i]
+    if _send(st, st[FD_OUT], tx.ctypes.data, MESSAGE_B if silent else st[G_SIZE], addr, 0) < 0:
         st[C_SEND_ERR] += 1  # the peer's port unreachable (ICMP) or a full buffer: counted, not fatal
     actual = _run_s(st, t_ns)
-    st[P_SENT] += 1
+    if silent:
+        st[P_SILENT] += 1
+    else:
+        st[P_SENT] += 1
     r = rtm[k]
     r[0], r[1], r[2] = seq, t, actual
     st[P_TM_ROWS] = k + 1
@@ -863,12 +870,12 @@ def refuse(st, row):
 
 
 @njit(cache=True)
-def tick_end(st, io, tx, txi, txf, addr, rtm, seq, t, pay, next_s):
-    """After the core's tick at ``t``: its state (seq, payload fields ``pay``) sent, and the tick
-    counted late when the clock already passed the next one's instant ``next_s`` (which then runs
-    at once)."""
+def tick_end(st, io, tx, txi, txf, addr, rtm, seq, t, pay, next_s, silent):
+    """After the core's tick at ``t``: its state (seq, payload fields ``pay``) sent, or its silent
+    tick, and the tick counted late when the clock already passed the next one's instant ``next_s``
+    (which then runs at once)."""
     if st[P_SENDS]:
-        tick_tx(st, io, tx, txi, txf, addr, rtm, seq, t, pay)
+        tick_tx(st, io, tx, txi, txf, addr, rtm, seq, t, pay, silent)
     if _run_s(st, _now_ns(io)) >= next_s:
         st[P_LATE_TICKS] += 1
 

@@ -66,6 +66,9 @@ class NodeRun:
     # What a receiver (and the netem) accepts on the wire: magnitudes derived from the run's plant
     # and device (common/wire.py, WireLimits); None: the generic sanity limits only.
     limits: WireLimits | None = None
+    # The senders' send policy keeps some ticks home (control.send: deadband): each such tick is a
+    # SILENT_TICK to the netem (common/wire.py), which offers nothing for it and tells the receiver.
+    silent_ticks: bool = False
     # File descriptors of sockets already bound for this process (the netem's two, inherited from
     # the orchestrator so that its ports are never free while it restarts); empty: bind its own.
     sockets: tuple[int, ...] = ()

@@ -123,6 +123,7 @@ class PeriodicNode(Node):
             causal=causal, budget_s=budget, offset_ns=stamps.offset_ns, spin_s=self.spin_s,
             sends_on=bool(self._sends))
         self._sends_st = self.kern.st  # where the tick reads how many rows wait to be formatted
+        self._no_pay = np.zeros(self.kern.n_tx)  # a silent tick's fields
         self._waited = Samples()
         self.waits = self.recorder(f"{self.role}_waits.csv", WAIT_COLUMNS)
         if self.serve_ticks is not None:
@@ -181,7 +182,10 @@ class PeriodicNode(Node):
         msg = self.core.tick(t)
         if not self._sends:  # traffic.directions: this station ticks but stays silent
             return
-        self.kern.send(msg.seq, t, np.asarray(msg.pay, dtype=np.float64))
+        if msg is None:  # the send policy kept the state home: the netem is told, outside the link
+            self.kern.send(int(self.core.ci[self.core.SEQ_SLOT]) - 1, t, self._no_pay, silent=True)
+        else:
+            self.kern.send(msg.seq, t, np.asarray(msg.pay, dtype=np.float64))
         if self._sends_st[P_TM_ROWS] >= FORMAT_EVERY:
             self._format_rows()
         now = self.clock.now_s()

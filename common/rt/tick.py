@@ -21,7 +21,7 @@ COUNTERS = {rk.C_RECEIVED: "received", rk.C_FOREIGN: "foreign", rk.C_TYPE: "bad_
             rk.C_OVERSIZED: "bad_oversized", rk.C_MAGIC: "bad_magic", rk.C_VERSION: "bad_version",
             rk.C_TIME: "bad_time", rk.C_NONFINITE: "bad_nonfinite", rk.C_RANGE: "bad_range",
             rk.P_BAD_SEQ_NOTICE: "bad_seq_notice", rk.P_WAITS: "waits", rk.P_OVERRUNS: "wait_overruns",
-            rk.P_SENT: "sent"}
+            rk.P_SENT: "sent", rk.P_SILENT: "silent"}
 
 
 def payload_table(ft: np.ndarray, limits: Mapping[int, tuple[float, ...]]) -> None:
@@ -100,7 +100,7 @@ class TickKernel:
         rx_args = (idle_st, idle_ft, *self._rx_args()[2:])
         rk.tick_rx(*rx_args, 0.0)
         rk.drain(*rx_args[:-2])
-        rk.tick_tx(idle_st, self.io, *self._tx_args, self.addr, self.rtm[:0], 0, 0.0, np.zeros(self.n_tx))
+        rk.tick_tx(idle_st, self.io, *self._tx_args, self.addr, self.rtm[:0], 0, 0.0, np.zeros(self.n_tx), False)
 
     def serve_args(self) -> tuple:
         """The receive's and the send's arrays, in the order a compiled serve takes them
@@ -147,10 +147,11 @@ class TickKernel:
             self._make_room()
         return int(self.st[rk.P_RX_FIRST]), int(self.st[rk.P_RX_ROWS])
 
-    def send(self, seq: int, t: float, pay: np.ndarray) -> float:
-        """Send the tick's state (its payload fields ``pay``); its send time (run seconds)."""
+    def send(self, seq: int, t: float, pay: np.ndarray, silent: bool = False) -> float:
+        """Send the tick's state (its payload fields ``pay``), or with ``silent`` its silent tick
+        (the send policy kept the state home); its send time (run seconds)."""
         while True:
-            actual = rk.tick_tx(self.st, self.io, *self._tx_args, self.addr, self.rtm, seq, t, pay)
+            actual = rk.tick_tx(self.st, self.io, *self._tx_args, self.addr, self.rtm, seq, t, pay, silent)
             if actual == actual:
                 return actual
             self._make_room()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Literal
 
 import numpy as np
@@ -54,3 +55,30 @@ def configure(ci: np.ndarray, cf: np.ndarray, control: Any, role: Role, period_s
     cf[sc.Y_LOSS_CAP] = control.loss.extrapolate_cap_ticks
     cf[sc.Y_KF_Q] = control.loss.kalman_tracking_index ** 2
     cf[sc.Y_RX_SEQ], cf[sc.Y_RX_PREV_SEQ] = -1.0, -2.0
+
+
+# What the indices need of each role (Table III: x_m and F_m at the master, x_s and F_s at the
+# slave), by name: every scheme carries the positions, not every one the forces.
+_JUDGED = {"master": (("xm_m", "position"), ("fm_N", "force")), "slave": (("xs_m", "position"), ("fs_N", "force"))}
+
+
+def report(control: Any, role: Role) -> tuple[tuple[str, str], ...]:
+    """The report fields of an outside process in ``role`` (docs/wire.md, "Report fields"): what the
+    indices need of it that its scheme's fields do not carry, written after them in the padding of
+    every datagram it sends. The netem records them; no receiver reads them, so they change nothing
+    on the emulated link. pf's master reports nothing: its force is Eq. 16 of what the netem
+    delivered to it, which the testbed renders itself (testbed/external.py)."""
+    if role == "master" and control.scheme == "pf":
+        return ()
+    sent = {n for n, _k in fields(control, "m2s" if role == "master" else "s2m")}
+    return tuple(f for f in _JUDGED[role] if f[0] not in sent)
+
+
+def run_params(control: Any) -> dict[str, Any]:
+    """The control settings the scheme reads (``ControlParams.reads``), by name, a block as a dict of
+    its fields: what RUN tells an outside process (docs/wire.md)."""
+    out: dict[str, Any] = {}
+    for name in sorted(control.reads()):
+        v = getattr(control, name)
+        out[name] = dataclasses.asdict(v) if dataclasses.is_dataclass(v) and not isinstance(v, type) else v
+    return out
