@@ -14,6 +14,7 @@ powers linear (2 dBi -> Gt_ = 1.585); netem.propagation converts.
 from __future__ import annotations
 
 import dataclasses
+import os
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -94,6 +95,28 @@ class BurstParams:
 
 
 @dataclass(frozen=True)
+class TraceParams:
+    """Model ``trace``: replay a recorded link (netem/link_trace.py has the formats, docs/survey.md
+    the rules)."""
+
+    path: str = field(default="", metadata=spec(
+        doc="a survey or run directory, a fates .npz, an NS2 .tr trace or a .csv (seq, t_send_s, t_recv_s)"))
+    end: Literal["refuse", "stop", "loop"] = field(default="refuse", metadata=spec(
+        doc="a trial longer than the trace: refused (default), the link stops (every later packet lost), "
+        "or the trace starts again"))
+    other_rate: Literal["refuse", "resample"] = field(default="refuse", metadata=spec(
+        doc="a trace recorded at another rate: refused (default), or resampled by time (each packet "
+        "gets the fate of the trace's latest packet sent at or before it)"))
+    offset_s: float = field(default=0.0, metadata=spec(
+        ge=0, doc="where in the trace the trial starts (a block of a long trace)"))
+
+    def __post_init__(self) -> None:
+        # the scenario records where the trace was, whatever directory a child process runs in
+        if self.path and not os.path.isabs(self.path):
+            object.__setattr__(self, "path", os.path.abspath(self.path))
+
+
+@dataclass(frozen=True)
 class ChannelConfig:
     model: str = field(
         default="ideal", metadata=spec(doc="channel model name (netem.models.REGISTRY)")
@@ -122,6 +145,7 @@ class ChannelConfig:
     radio: RadioParams = field(default_factory=RadioParams)
     mac: MacParams = field(default_factory=MacParams)
     burst: BurstParams = field(default_factory=BurstParams)
+    trace: TraceParams = field(default_factory=TraceParams)
     schedule: Schedule = field(
         default_factory=Schedule,
         metadata=spec(doc="setting name -> piecewise-linear points in time (docs/channel.md)"),
@@ -136,6 +160,10 @@ class ChannelConfig:
             )
         check_model_settings(self.schedule, self.model, f"{path}.schedule" if path else "schedule")
         check_reads(self, path)
+        if self.model == "trace" and not self.trace.path:
+            raise ConfigError(f"{path}.trace.path" if path else "trace.path", "",
+                              "model trace needs the recorded link (a survey directory, a fates .npz, an NS2 "
+                              ".tr trace or a .csv)")
 
 
 # Not user settings, so never "unread": the model name, the schedules (checked on their own) and

@@ -59,6 +59,7 @@ MODEL_SETTINGS: dict[str, tuple[str, ...]] = {
     "retry": (*_DELAY_LINE, "radio.", "mac."),
     "burst": (*_DELAY_LINE, "burst."),
     "dcf": ("radio.", "mac."),  # no delay line; samples radio schedules every 1 ms (netem/models/dcf.py)
+    "trace": ("trace.",),  # the recorded link decides everything: no delay line of its own
 }
 
 

@@ -178,6 +178,14 @@ def write_trace_columns(path: str | Path, cols: dict[str, np.ndarray], meta: dic
     return path
 
 
+def fate_files(run_dir: Path) -> list[Path]:
+    """A run's (or a survey's) fates.npz and the segments of a restarted netem (fates.1.npz, ...),
+    oldest first."""
+    first = run_dir / "fates.npz"
+    segs = sorted(run_dir.glob("fates.[0-9]*.npz"), key=lambda p: int(p.name.split(".")[1]))
+    return ([first] if first.exists() else []) + [p for p in segs if "part" not in p.name]
+
+
 def read_trace(path: str | Path) -> FateTrace:
     """Read a trace written by `write_trace`; a file that is not one is an InputFileError."""
     path = Path(path)

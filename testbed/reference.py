@@ -30,59 +30,32 @@ from common.schema import to_plain
 from master.core import MASTER_TRACE_COLUMNS
 from master.recording import OPERATOR_FILE, replay_overrides
 from netem.fates import DELIVERED, OUTCOMES
-from netem.link import Delivery, DeliveryQueues, Direction, DirectionStats, Frame
-from netem.trace import read_trace
+from netem.link import Direction
+from netem.link_trace import from_fate_files, from_fates
+from netem.models.trace import NOT_OFFERED, TraceChannel
+from netem.trace import fate_files
 from slave.core import SLAVE_TRACE_COLUMNS
 from testbed.energy import audit, judged
 from testbed.external import replay_external
 from testbed.scenario import Scenario, apply_override, scenario_from_plain
 from testbed.twin import aligned_indices, build_cores, columns, indices_from_traces, one_way_delays_s, run_cores
 
-NOT_OFFERED = "not_offered"  # a loss cause of the replay only: the netem never saw the frame
 _DELIVERED = OUTCOMES.index(DELIVERED)
 
 
-class ReplayChannel(DeliveryQueues):
-    """A channel model that replays recorded fates: ``fates[(direction, seq)] = (outcome, t_deliver_s)``."""
+class ReplayChannel(TraceChannel):
+    """The recorded fates replayed exactly: ``fates[(direction, seq)] = (outcome, t_deliver_s)``,
+    each frame delivered at its recorded instant; a frame with no record is lost as ``not_offered``
+    (the channel model ``trace``'s own class, netem/models/trace.py, in its exact mode)."""
 
     def __init__(self, fates: dict[tuple[int, int], tuple[int, float]]) -> None:
-        super().__init__()
-        self._fates = fates
-        self.stats = {d: DirectionStats() for d in Direction}
+        super().__init__(from_fates(fates), 0.0, None)
 
     @classmethod
-    def from_files(cls, paths: list[Path]) -> ReplayChannel:
-        fates: dict[tuple[int, int], tuple[int, float]] = {}
-        for p in paths:
-            tr = read_trace(p)
-            for d, s, o, t in zip(tr.direction.tolist(), tr.seq.tolist(), tr.outcome.tolist(),
-                                  tr.t_deliver_s.tolist(), strict=True):
-                fates[(d, s)] = (o, t)
-        return cls(fates)
-
-    def offer(self, frame: Frame, now_s: float) -> None:
-        d = frame.direction
-        st = self.stats[d]
-        st.offered += 1
-        fate = self._fates.get((int(d), frame.seq & 0xFFFFFFFF))
-        if fate is None:
-            st.count_loss(NOT_OFFERED)
-            return
-        outcome, t = fate
-        if outcome != _DELIVERED:
-            st.count_loss(OUTCOMES[outcome])
-            return
-        self._pending[d].append(Delivery(t, frame))
-
-    def advance(self, now_s: float) -> list[Delivery]:
-        return self.pop_due(now_s, self.stats)
-
-
-def fate_files(run_dir: Path) -> list[Path]:
-    """fates.npz and the segments of a restarted netem (fates.1.npz, ...), oldest first."""
-    first = run_dir / "fates.npz"
-    segs = sorted(run_dir.glob("fates.[0-9]*.npz"), key=lambda p: int(p.name.split(".")[1]))
-    return ([first] if first.exists() else []) + [p for p in segs if "part" not in p.name]
+    def from_files(cls, paths: list[Path]) -> ReplayChannel:  # type: ignore[override]
+        self = cls.__new__(cls)
+        TraceChannel.__init__(self, from_fate_files(str(paths[0]) if paths else "fates", "run", paths), 0.0, None)
+        return self
 
 
 def reference_scenario(scn: Scenario, run_dir: Path) -> Scenario:

@@ -92,6 +92,11 @@ class Scenario:
             # (testbed/external.py); the other schemes' outside roles come with that replay compiled
             raise ConfigError("realtime.external", self.realtime.external,
                               f"an external role runs scheme pf only for now, not {self.control.scheme}")
+        if self.channel.model == "trace":  # a recorded link that cannot carry this trial: said now
+            from netem.models.trace import check_trace
+
+            tr = self.traffic
+            check_trace(self.channel.trace, tr.rate_hz, self.duration_s, tr.sending)
 
 
 def check_drive(scn: Scenario) -> None:

@@ -23,6 +23,7 @@ _FACTORIES = {
     "retry": ("netem.models.retry", "make_retry"),
     "burst": ("netem.models.burst", "make_burst"),
     "dcf": ("netem.models.dcf", "make_dcf"),
+    "trace": ("netem.models.trace", "make_trace"),
 }
 
 

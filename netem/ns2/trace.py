@@ -27,6 +27,7 @@ class FlowTrace:
     t_send_s: dict[int, float] = field(default_factory=dict)
     t_recv_s: dict[int, float] = field(default_factory=dict)
     queue_drops: int = 0
+    queue_uids: set[int] = field(default_factory=set)  # the packets the interface queue dropped
     arp_drops: int = 0
     other_drops: int = 0
 
@@ -74,6 +75,7 @@ def parse_trace(path: str) -> dict[str, FlowTrace]:
                 why = kv.get("-Nw")
                 if level == "IFQ" and why == "---":
                     ft.queue_drops += 1
+                    ft.queue_uids.add(uid)
                 elif why == "ARP":
                     ft.arp_drops += 1
                 else:
