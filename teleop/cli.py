@@ -47,6 +47,7 @@ COMMANDS = {
     "plot": "teleop.cmd_plot",
     "compare": "teleop.cmd_compare",
     "config": "teleop.cmd_config",
+    "survey": "teleop.cmd_survey",
 }
 COMMAND_MODULES = tuple(dict.fromkeys(COMMANDS.values()))
 
@@ -55,6 +56,8 @@ EXAMPLES = {
     "sim": ["teleop sim S3", "teleop sim S5 --seed 7 --duration 10 --out sim-s5 --json",
             "teleop sim S3 --set channel.model=bernoulli --set channel.loss=0.3"],
     "scenarios": ["teleop scenarios"],
+    "survey": ["teleop survey --listen   # on the slave's laptop",
+               "teleop survey 192.168.1.20 S3 --duration 120 --distance-m 30 --out site-a   # on the master's"],
     "ns2": ["teleop ns2 validate   # every case against NS2 2.35 (make validate-ns2)",
             "teleop ns2 cases      # the cases, as teleop channel options"],
     "master": ["teleop master S3 --run-dir runs/manual   # one process; netem and slave in other shells"],
