@@ -99,7 +99,8 @@ def _dense(source: str, seq: np.ndarray, t_send: np.ndarray, t_recv: np.ndarray,
     bad = (oc == _DELIVERED) & ~(tr >= ts)
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
-        raise InputFileError(f"{source}: packet {k} is received ({float(tr[k])!r} s) before it was sent ({float(ts[k])!r} s)")
+        raise InputFileError(f"{source}: packet {k} is received ({float(tr[k])!r} s) "
+                             f"before it was sent ({float(ts[k])!r} s)")
     if not np.all(np.isfinite(ts[oc != MISSING])):
         raise InputFileError(f"{source}: a send time is not a finite number")
     return DirectionTrace(ts, tr, oc)

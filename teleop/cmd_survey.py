@@ -25,7 +25,8 @@ def _schedule(text: str) -> list[tuple[float, float]]:
         else:
             pts = [(float(a), float(b)) for a, b in (p.split(":") for p in text.split(","))]
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a distance in m, or t_s:d_m points (0:10,60:40)") from None
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected a distance in m, or t_s:d_m points (0:10,60:40)") from None
     if any(d <= 0 for _, d in pts) or any(b[0] < a[0] for a, b in zip(pts, pts[1:], strict=False)):
         raise argparse.ArgumentTypeError(f"{text!r}: distances must be > 0 and times ascending")
     return pts

@@ -52,7 +52,7 @@ class ReplayChannel(TraceChannel):
         super().__init__(from_fates(fates), 0.0, None)
 
     @classmethod
-    def from_files(cls, paths: list[Path]) -> ReplayChannel:  # type: ignore[override]
+    def from_files(cls, paths: list[Path]) -> ReplayChannel:
         self = cls.__new__(cls)
         TraceChannel.__init__(self, from_fate_files(str(paths[0]) if paths else "fates", "run", paths), 0.0, None)
         return self

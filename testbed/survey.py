@@ -27,6 +27,7 @@ counted (a duplicate is not a second fate). The survey directory (never an exist
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import shutil
@@ -56,7 +57,7 @@ PEER_SILENT_S = 2.0  # no control reply for this long: the peer is gone
 _HEAD = struct.Struct("<2sBBIq")  # magic, version, type, seq, t_send_ns: what a survey reads back
 
 
-class PeerGone(TeleopError):
+class PeerGoneError(TeleopError):
     """The other host stopped answering."""
 
     exit_code = 1
@@ -79,7 +80,7 @@ class _Control:
         try:
             self.sock.sendall(json.dumps(msg).encode() + b"\n")
         except OSError as e:
-            raise PeerGone(f"the peer is gone ({e})") from None
+            raise PeerGoneError(f"the peer is gone ({e})") from None
 
     def recv(self, timeout_s: float = PEER_SILENT_S) -> dict[str, Any]:
         self.sock.settimeout(timeout_s)
@@ -87,9 +88,9 @@ class _Control:
             try:
                 chunk = self.sock.recv(1 << 20)
             except (TimeoutError, OSError) as e:
-                raise PeerGone(f"the peer stopped answering ({e or 'timed out'})") from None
+                raise PeerGoneError(f"the peer stopped answering ({e or 'timed out'})") from None
             if not chunk:
-                raise PeerGone("the peer closed the connection")
+                raise PeerGoneError("the peer closed the connection")
             self._buf += chunk
         line, self._buf = self._buf.split(b"\n", 1)
         return json.loads(line)
@@ -146,7 +147,7 @@ def _send_ticks(sock: socket.socket, dest: tuple[str, int], traffic: TrafficPara
     """One datagram per tick of ``label`` at ``start + t0 + k period`` (this host's clock)."""
     P, t0 = traffic.period_s, traffic.t0_s(label)
     n = max(0, math.ceil((duration_s - t0) / P - 1e-9))
-    cls, enc = (MasterState, encode_master) if label == "m2s" else (SlaveState, encode_slave)
+    master = label == "m2s"
     for k in range(n):
         if stop.is_set():
             return
@@ -154,9 +155,10 @@ def _send_ticks(sock: socket.socket, dest: tuple[str, int], traffic: TrafficPara
         due = start_ns + int(round(tick * 1e9))
         while (left := due - _now_ns()) > 0:
             time.sleep(min(left * 1e-9, 0.0005) if left > 200_000 else 0)
-        msg = cls(k, tick, 0.0, 0.0)
+        data = (encode_master(MasterState(k, tick, 0.0, 0.0), _now_ns(), traffic.payload_B) if master
+                else encode_slave(SlaveState(k, tick, 0.0, 0.0), _now_ns(), traffic.payload_B))
         try:
-            sock.sendto(enc(msg, _now_ns(), traffic.payload_B), dest)
+            sock.sendto(data, dest)
         except OSError:
             continue  # a full buffer or no route: the packet is lost, as on the link
         sent[0] = k + 1
@@ -184,10 +186,8 @@ def _exchange(ctl: _Control, rounds: int) -> dict[str, Any]:
 def link_quality() -> dict[str, Any]:
     """What the operating system says about the wireless link, where it says anything."""
     out: dict[str, Any] = {}
-    try:
+    with contextlib.suppress(OSError):
         out["proc_net_wireless"] = Path("/proc/net/wireless").read_text().splitlines()[2:]
-    except OSError:
-        pass
     iw = shutil.which("iw")
     if iw:
         try:
@@ -217,7 +217,7 @@ def listen(port: int = PORT, bind: str = "0.0.0.0", data_to: tuple[str, int] | N
     try:
         conn, addr = srv.accept()
     except TimeoutError:
-        raise PeerGone(f"no survey client within {accept_s:g} s") from None
+        raise PeerGoneError(f"no survey client within {accept_s:g} s") from None
     ctl = _Control(conn)
     hello = ctl.recv()
     traffic = TrafficParams(**hello["traffic"])
@@ -246,7 +246,7 @@ def listen(port: int = PORT, bind: str = "0.0.0.0", data_to: tuple[str, int] | N
                 rec = {"op": "report", "sent": sent[0], "received": rx.record(), "link": link_quality()}
                 ctl.send(rec)
                 return rec
-    except PeerGone as e:
+    except PeerGoneError as e:
         log(f"survey: {e}; what was received is kept in memory only (the client writes the survey)")
         return {"sent": sent[0], "received": rx.record(), "vanished": str(e)}
     finally:
@@ -302,7 +302,7 @@ def survey(host: str, traffic: TrafficParams, duration_s: float, port: int = POR
         ctl.send({"op": "report"})
         rep = ctl.recv(timeout_s=30.0)
         out["peer"] = {"sent": rep["sent"], "received": rep["received"], "link": rep.get("link")}
-    except PeerGone as e:
+    except PeerGoneError as e:
         out["vanished"] = str(e)
         out["vanished_after_s"] = (_now_ns() - out.get("start_ns", _now_ns())) * 1e-9
         log(f"survey: {e}; keeping what this side recorded")
@@ -337,7 +337,6 @@ def _offset_at(rec: dict[str, Any], t_ns: np.ndarray) -> np.ndarray:
 def fate_columns(rec: dict[str, Any]) -> dict[str, np.ndarray]:
     """Both directions' fates as FateLog columns (client time from the traffic's start)."""
     tr = TrafficParams(**rec["traffic"])
-    start = rec["start_ns"]
     parts = []
     for d, label in ((0, "m2s"), (1, "s2m")):
         if not tr.sends(label):
@@ -355,10 +354,8 @@ def fate_columns(rec: dict[str, Any]) -> dict[str, np.ndarray]:
         k = k[keep]
         ts = np.asarray(got["t_send_ns"], dtype=np.float64)[keep]
         tr_ns = np.asarray(got["t_recv_ns"], dtype=np.float64)[keep]
-        if label == "m2s":  # sent on the client's clock, received on the listener's
-            delay = (tr_ns - _offset_at(rec, ts)) - ts
-        else:  # sent on the listener's, received on the client's
-            delay = tr_ns - (ts - _offset_at(rec, tr_ns))
+        # m2s: sent on the client's clock, received on the listener's; s2m the other way round
+        delay = (tr_ns - _offset_at(rec, ts)) - ts if label == "m2s" else tr_ns - (ts - _offset_at(rec, tr_ns))
         t_del[k] = tick[k] + delay * 1e-9
         lost = np.isnan(t_del)
         parts.append({"direction": np.full(n, d, np.uint8), "seq": seq, "t_enqueue_s": tick,
@@ -428,7 +425,7 @@ def measurements(cols: dict[str, np.ndarray], schedule: list[tuple[float, float]
 def write_survey(out: Path, rec: dict[str, Any]) -> dict[str, Any]:
     """The survey directory (``out`` must be new or empty: the caller checks, common/outdir.py)."""
     if "start_ns" not in rec:
-        raise PeerGone(f"the peer vanished before the traffic started ({rec.get('vanished')}): nothing recorded")
+        raise PeerGoneError(f"the peer vanished before the traffic started ({rec.get('vanished')}): nothing recorded")
     out.mkdir(parents=True, exist_ok=True)
     cols = fate_columns(rec)
     write_trace_columns(out / "fates.npz", cols, {"source": "teleop survey", "model": "survey",
