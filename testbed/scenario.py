@@ -87,6 +87,11 @@ class Scenario:
     def check(self, path: str) -> None:
         if self.expected_region not in (None, "acceptable", "marginal", "unacceptable"):
             raise ConfigError("expected_region", self.expected_region, "expected acceptable, marginal or unacceptable")
+        if self.channel.model == "trace":  # a recorded link that cannot carry this trial: said now
+            from netem.models.trace import check_trace
+
+            tr = self.traffic
+            check_trace(self.channel.trace, tr.rate_hz, self.duration_s, tr.sending)
 
 
 def check_drive(scn: Scenario) -> None:
