@@ -90,6 +90,7 @@ def print_human(res, out: Path | None) -> None:
     from rich.table import Table
 
     from testbed.indices import INDEX_NAMES, INDEX_UNITS
+    from testbed.summary import send_text
 
     th = res.scenario.indices.thresholds
     from teleop.cli import console
@@ -115,6 +116,9 @@ def print_human(res, out: Path | None) -> None:
     loss = res.loss()
     c.print(f"region: [bold]{res.region}[/bold]   loss m2s {loss['m2s'] * 100:.2f} %   "
             f"s2m {loss['s2m'] * 100:.2f} %   ({res.duration_s / res.wall_s:.0f}x real time)")
+    sent = send_text(summary["send"])
+    if sent:
+        c.print(sent)
     warning = summary["warning"]
     if warning:
         c.print(f"[yellow]warning: {warning}[/yellow]")

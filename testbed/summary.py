@@ -268,6 +268,16 @@ def _rate_text(role_timing: dict[str, Any]) -> str:
     return "- (silent)" if frac is None else f"{frac * 100:.2f} %"
 
 
+def send_text(send: dict[str, Any] | None) -> str | None:
+    """A ``send`` block in one line ("send: deadband  m2s 788 of 5000 ticks (84.2 % saved) ..."),
+    None under every_tick (nothing saved: nothing to say)."""
+    if not send or send.get("policy") == "every_tick":
+        return None
+    parts = [f"{d} {v['sent']} of {v['ticks']} ticks ({v['saved'] * 100:.1f} % saved)"
+             for d, v in send.items() if d != "policy"]
+    return f"send: {send['policy']}  " + "  ".join(parts)
+
+
 def _send_policy(proc: dict[str, Any], scn: Scenario) -> dict[str, Any]:
     """What each direction put on the air against its ticks (the twin's ``send`` block,
     testbed/twin.py send_summary): a tick the send policy kept home went to the netem as a silent
@@ -585,6 +595,9 @@ def print_summary(s: dict[str, Any], c: Any = None) -> None:
         lat = s["latency_us"][d]
         c.print(f"{d}: sent {p['sent']}  received {p['received']}  loss modelled {mod}  measured {meas}  "
                 f"unexplained {p['unexplained']}  latency p50 {lat['p50'] or 0:.0f} us p99 {lat['p99'] or 0:.0f} us")
+    sent = send_text(s.get("send"))
+    if sent:
+        c.print(sent)
     t = s["timing"]
     n = t["netem"]
     rel = n.get("release_error_us") or {}

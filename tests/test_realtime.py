@@ -80,7 +80,9 @@ def test_three_processes_run_a_lossy_trial_and_leave_a_complete_run_dir(tmp_path
 
 @pytest.mark.parametrize("sets", [["control.scheme=wave", "control.loss_handling=passive"],
                                   ["control.scheme=tdpa", "traffic.payload_B=56"],
-                                  ["control.scheme=4ch", "traffic.payload_B=56"]], ids=["wave", "tdpa", "4ch"])
+                                  ["control.scheme=4ch", "traffic.payload_B=56"],
+                                  ["control.scheme=pp", "control.loss_handling=kalman"]],
+                         ids=["wave", "tdpa", "4ch", "pp"])
 def test_every_scheme_gets_the_twins_verdict_on_the_testbed(tmp_path, port_overrides, sets):
     """The schemes live in the cores the twin and the testbed share: the reference (the twin on the
     run's fates) is `teleop sim` of the same seed, and a valid run's numbers are the reference's."""
