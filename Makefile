@@ -21,7 +21,7 @@ $(STAMP): pyproject.toml
 # The numba kernels built ahead of time (common/aot.py says why), again whenever a kernel's source
 # changes; without a C compiler it says so and the JIT runs.
 $(KERNEL): $(STAMP) netem/models/dcf_core.py common/rt/kernels.py slave/plant.py slave/core.py slave/serve.py \
-		master/core.py master/serve.py common/aot.py testbed/build_kernels.py testbed/twin_loop.py \
+		master/core.py master/serve.py master/strokes.py common/aot.py testbed/build_kernels.py testbed/twin_loop.py \
 		$(wildcard common/schemes/*.py)
 	@# numba's JIT cache checks only a function's own file: a kernel that calls an edited scheme
 	@# (common/schemes/) would keep running its old code under TELEOP_KERNELS=jit

@@ -25,7 +25,7 @@ from common.traffic import tick_times
 from common.wire import MSG_SLAVE_STATE
 from master.core import MASTER_TRACE_COLUMNS, R_VINT, R_XINT, MasterCore
 from master.device import MasterParams
-from master.operator import OperatorParams, OperatorSource, Spring, make_source
+from master.operator import OperatorParams, OperatorSource, Spring, intentions, make_source
 from master.recording import DRIVERS, OPERATOR_COLUMNS, OPERATOR_FILE, TappedSource, check_operator_drive, driver_label
 from master.serve import serve
 
@@ -65,10 +65,10 @@ class IntentionTable:
         if k_end <= have:
             return
         t = tick_times(self.t0_s, self.period_s, self.duration_s, have, k_end - have)  # the cores' floats
-        asked = np.array([self.source.intention(tk) for tk in t.tolist()]).reshape(-1, 2)
+        x, v = intentions(self.source, t)
         keep = slice(max(k_now - self.k0, 0), None)
-        self.x = np.concatenate((self.x[keep], asked[:, 0]))
-        self.v = np.concatenate((self.v[keep], asked[:, 1]))
+        self.x = np.concatenate((self.x[keep], x))
+        self.v = np.concatenate((self.v[keep], v))
         self.k0 = max(k_now, self.k0)
 
 

@@ -86,6 +86,16 @@ class OperatorSource(Protocol):
         ...
 
 
+def intentions(source: OperatorSource, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``source.intention`` at each of the ascending instants ``t_s``, in order: in one call where
+    the source has one (the script: ``ScriptedTask.intentions``), else one instant at a time."""
+    many = getattr(source, "intentions", None)
+    if many is not None:
+        return many(t_s)
+    asked = np.array([source.intention(t) for t in np.asarray(t_s, dtype=np.float64).tolist()]).reshape(-1, 2)
+    return np.ascontiguousarray(asked[:, 0]), np.ascontiguousarray(asked[:, 1])
+
+
 class ScriptedTask:
     """Fig. 7: raised-cosine strokes home -> turning point -> home, cycle after cycle.
 
@@ -123,6 +133,25 @@ class ScriptedTask:
             self._cycle = (start, start + T, w, amp)
         ph = w * (t_s - start)
         return self.p.home_m + 0.5 * amp * (1.0 - math.cos(ph)), 0.5 * amp * w * math.sin(ph)
+
+    def intentions(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``intention`` at each of the ascending instants ``t_s``, in one compiled call
+        (master/strokes.py): the same floats, the same draws of the cycles."""
+        from master.strokes import raised_cosine
+
+        t = np.ascontiguousarray(t_s, dtype=np.float64)
+        x, v = np.empty(len(t)), np.empty(len(t))
+        if not len(t):
+            return x, v
+        self._extend_to(float(t[-1]))
+        n = len(self._durations)
+        starts = np.array(self._starts[:n])
+        # as ``intention`` computes them: end = start + T, w = 2 pi / T, the turning point less home
+        ends = np.array([s + d for s, d in zip(self._starts, self._durations, strict=False)])
+        omegas = np.array([2.0 * math.pi / d for d in self._durations])
+        amps = np.array([self._peaks[k] - self.p.home_m for k in self._kinds])
+        raised_cosine(t, starts, ends, omegas, amps, self.p.home_m, self.p.start_hold_s, x, v)
+        return x, v
 
     def cycles(self, until_s: float) -> list[tuple[float, float, str]]:
         """(start, duration, kind) of every cycle that starts before ``until_s`` (for reports)."""

@@ -26,7 +26,7 @@ from common.aot import build, missing_tool  # noqa: E402
 KERNEL_MODULES = ("netem.models.dcf_core", "common.rt.kernels", "slave.plant", "common.schemes.fill",
                   "common.schemes.pf", "common.schemes.pp", "common.schemes.wave", "common.schemes.tdpa",
                   "common.schemes.fourch", "common.schemes.codec", "common.schemes.laws", "slave.core",
-                  "slave.serve", "master.core", "master.serve", "testbed.twin_loop")
+                  "slave.serve", "master.core", "master.serve", "master.strokes", "testbed.twin_loop")
 
 
 def main() -> int:

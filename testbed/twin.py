@@ -24,7 +24,7 @@ import numpy as np
 from common.rng import stream
 from common.traffic import SIMULTANEOUS_S, TrafficParams
 from master.core import MASTER_TRACE_COLUMNS, MasterCore
-from master.operator import make_source
+from master.operator import intentions, make_source
 from master.recording import driver_label
 from netem.channel_sim import build_model
 from netem.fates import FateLog, NullFateLog
@@ -307,11 +307,7 @@ def _run_alternating_compiled(cores: Cores, tm: np.ndarray, ts: np.ndarray, td_m
     from testbed.twin_loop import alternating
 
     master, slave = cores.master, cores.slave
-    src = master.source
-    xi = np.empty(len(tm))
-    vi = np.empty(len(tm))
-    for k, t in enumerate(tm.tolist()):
-        xi[k], vi[k] = src.intention(t)
+    xi, vi = intentions(master.source, tm)
     master.reserve(len(tm))
     slave.reserve(len(ts))
     packed = int(alternating(master.ci, master.cf, master.rows, xi, vi, slave.ci, slave.cf, slave.state, slave._p,

@@ -173,3 +173,23 @@ def test_the_intention_table_asks_the_source_at_each_tick_in_tick_order(monkeypa
         chunked.fill(k, k + chunked.ahead)
     assert got == expected
     assert len(chunked.x) <= 2 * chunked.ahead  # bounded, however long the run
+
+
+@pytest.mark.parametrize("seed", [1, 2, 7])
+def test_the_scripts_intentions_in_one_call_are_the_per_instant_ones_to_the_bit(seed):
+    """master/strokes.py computes the raised cosine compiled for the twin and the real-time master's
+    table: every float must be what ``intention`` gives at that instant (the pins rest on it), and
+    the cycles drawn must be the same draws."""
+    from common.traffic import tick_times
+
+    t = tick_times(0.0, 1e-3, 25.0)
+    one, many = task(seed), task(seed)
+    x, v = many.intentions(t)
+    ref = np.array([one.intention(tk) for tk in t.tolist()])
+    np.testing.assert_array_equal(x, ref[:, 0])
+    np.testing.assert_array_equal(v, ref[:, 1])
+    assert many.cycles(25.0) == one.cycles(25.0) and len(one.cycles(25.0)) > 3
+    assert np.ptp(x) > 0.01  # strokes, not the hold alone
+    # and asked again in pieces, after the whole (the table's refills), nothing moves
+    x2, _ = many.intentions(t[12_000:12_500])
+    np.testing.assert_array_equal(x2, ref[12_000:12_500, 0])
