@@ -36,9 +36,16 @@ class LossApplication:
     # (`replaced_settings`): the loss model replaces the channel's loss, so S3's or burst's own
     # loss settings are not a mistake here, and would otherwise be refused as unread.
     resets: tuple[str, ...] = ()
+    # The system's channel is a recorded link (model trace): its fates and delays stay, and the
+    # loss is *added* on top of them, independent per packet (netem/models/trace.py); the x axis is
+    # then the added loss, not the total.
+    on_trace: bool = False
 
     def describe(self) -> str:
-        if self.model == "bernoulli":
+        if self.on_trace:
+            text = ("the recorded link (channel.trace) with a Bernoulli loss added on top, independent per "
+                    "packet, the same in both directions (the axis is the added loss)")
+        elif self.model == "bernoulli":
             text = "Bernoulli loss, independent per packet, the same mean loss in both directions"
         elif self.model == "burst":
             text = (f"Gilbert-Elliott burst loss (mean burst {self.burst_len:g} packets), the same "
@@ -79,6 +86,8 @@ class LossApplication:
         """Overrides that put a constant mean loss ``level`` on the channel."""
         self._check(level, "--levels")
         base = ["channel.schedule={}", *self.resets]
+        if self.on_trace:
+            return [*base, f"channel.loss={level!r}", "channel.loss_m2s=null", "channel.loss_s2m=null"]
         if self.model == "bernoulli":
             return [*base, "channel.model=bernoulli", f"channel.loss={level!r}",
                     "channel.loss_m2s=null", "channel.loss_s2m=null"]
@@ -94,6 +103,9 @@ class LossApplication:
         """Overrides for one trial of ``ramp_s`` whose configured loss rises linearly 0 -> loss_max."""
         self._check(loss_max, "--ramp-max")
         base = ["channel.schedule={}", *self.resets, f"duration_s={ramp_s!r}"]
+        if self.on_trace:
+            return [*base, "channel.loss_m2s=null", "channel.loss_s2m=null",
+                    f"channel.schedule.loss=[[0, 0.0], [{ramp_s!r}, {loss_max!r}]]"]
         if self.model == "bernoulli":
             return [*base, "channel.model=bernoulli", "channel.loss_m2s=null", "channel.loss_s2m=null",
                     f"channel.schedule.loss=[[0, 0.0], [{ramp_s!r}, {loss_max!r}]]"]
@@ -126,7 +138,7 @@ def replaced_settings(channel: Any, model: str, user_overrides: list[str] | tupl
 def configured_loss(cfg: Any, t_s: np.ndarray) -> np.ndarray:
     """The channel's configured mean loss at times ``t_s``, averaged over the two directions."""
     t_s = np.asarray(t_s, dtype=float)
-    if cfg.model == "bernoulli":
+    if cfg.model in ("bernoulli", "trace"):  # on a trace: the loss added on top of the recorded one
         out = np.zeros_like(t_s)
         for own in ("loss_m2s", "loss_s2m"):
             static = getattr(cfg, own)

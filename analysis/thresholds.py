@@ -48,6 +48,7 @@ from analysis.ramp import RampSpec, on_common_axis, run_ramp, run_ramp_wall
 from analysis.sweep import TrialSpec, run_spec
 from common.errors import ConfigError, InputFileError
 from testbed.indices import INDEX_NAMES, Thresholds
+from testbed.repetitions import Repetition, Repetitions, repetitions
 
 BOUNDS = ("lower", "upper")
 F_NAME = {"lower": "F_M", "upper": "F_U"}
@@ -230,9 +231,18 @@ class Plan:
     step_s: float = 0.5
     confidence: float = 0.95
     clock: str = "virtual"
+    # The loaded system (testbed.scenario.Scenario), when known: on a recorded link (model trace)
+    # the trials are blocks of the trace, not seeds (testbed/repetitions.py).
+    system: Any = None
 
     def seeds(self) -> list[int]:
         return list(range(self.first_seed, self.first_seed + self.trials))
+
+    def repetitions(self, trial_s: float) -> Repetitions:
+        """The trials of a method whose trials are ``trial_s`` long: seeds, or blocks of a trace."""
+        if self.system is None:
+            return Repetitions(tuple(Repetition(s) for s in self.seeds()))
+        return repetitions(self.system, self.first_seed, self.trials, trial_s)
 
 
 def find_thresholds(plan: Plan, thresholds: Thresholds, executor: Executor | None = None,
@@ -269,10 +279,13 @@ def _ramp_method(plan: Plan, thresholds: Thresholds, ex: Executor,
     if plan.window_s > plan.ramp_s:
         raise ConfigError("--window", plan.window_s, f"longer than the ramp ({plan.ramp_s:g} s)")
     ov = (*plan.overrides, *plan.loss.ramp_overrides(plan.ramp_max, plan.ramp_s))
-    specs = [RampSpec(TrialSpec(plan.scenario, ov, s), plan.window_s, plan.step_s) for s in plan.seeds()]
+    reps = plan.repetitions(plan.ramp_s)
+    specs = [RampSpec(TrialSpec(plan.scenario, (*ov, *rp.overrides), rp.seed), plan.window_s, plan.step_s)
+             for rp in reps.trials]
     res = on_common_axis(ex.map(run_ramp_wall if plan.clock == "wall" else run_ramp, specs, progress))
     r = analyse("ramp", res[0]["loss"], [t["indices"] for t in res], thresholds, plan.confidence,
                 [t["measured_loss"] for t in res])
+    r["repetitions"] = reps.describe()
     r["t_end_s"] = res[0]["t_end_s"]
     if plan.clock == "wall":
         r["trial_sources"] = _sources(t["source"] for t in res)
@@ -285,21 +298,23 @@ def _ramp_method(plan: Plan, thresholds: Thresholds, ex: Executor,
 def _stepped_method(plan: Plan, thresholds: Thresholds, ex: Executor,
                     progress: Callable[[int, int], None] | None) -> dict[str, Any]:
     """One trial per level and seed; F from each seed's index-vs-level curves."""
-    levels, seeds = list(plan.levels), plan.seeds()
-    specs = [TrialSpec(plan.scenario, (*plan.overrides, *plan.loss.level_overrides(lv), f"duration_s={plan.trial_s!r}"),
-                       s) for lv in levels for s in seeds]
+    levels, reps = list(plan.levels), plan.repetitions(plan.trial_s)
+    trials = reps.trials  # trial k of every level is the same seed (and block of a trace): paired curves
+    specs = [TrialSpec(plan.scenario, (*plan.overrides, *plan.loss.level_overrides(lv), f"duration_s={plan.trial_s!r}",
+                                       *rp.overrides), rp.seed) for lv in levels for rp in trials]
     if plan.clock == "wall":
         from analysis.executors import run_spec_wall
 
         res = ex.map(run_spec_wall, specs, progress)
     else:
         res = ex.map(run_spec, specs, progress)
-    n = len(seeds)  # res is level-major: trial k at level i is res[i * n + k]
+    n = len(trials)  # res is level-major: trial k at level i is res[i * n + k]
     curves = [{name: [res[i * n + k]["indices"][name] for i in range(len(levels))] for name in INDEX_NAMES}
               for k in range(n)]
     measured = [[float(np.mean(list(res[i * n + k]["loss"].values()))) for i in range(len(levels))]
                 for k in range(n)]
     r = analyse("stepped", levels, curves, thresholds, plan.confidence, measured)
+    r["repetitions"] = reps.describe()
     if plan.clock == "wall":  # the verdict's source (testbed/summary.py): "wall" or "reference"
         r["trial_sources"] = _sources(SOURCE_WALL if t["verdict"]["source"] == "wall" else SOURCE_REFERENCE
                                       for t in res)
@@ -311,9 +326,11 @@ def _paper_method(plan: Plan, thresholds: Thresholds, ex: Executor,
                   progress: Callable[[int, int], None] | None) -> dict[str, Any]:
     """Fig. 8: one trial_s ramp 0 -> paper_max per seed; F at the first crossing of the running indices."""
     ov = (*plan.overrides, *plan.loss.ramp_overrides(plan.paper_max, plan.trial_s))
-    specs = [Fig8Spec(TrialSpec(plan.scenario, ov, s), thresholds) for s in plan.seeds()]
+    reps = plan.repetitions(plan.trial_s)
+    specs = [Fig8Spec(TrialSpec(plan.scenario, (*ov, *rp.overrides), rp.seed), thresholds) for rp in reps.trials]
     res = on_common_time(ex.map(run_fig8_wall if plan.clock == "wall" else run_fig8, specs, progress))
     r = analyse_fig8(res, thresholds, plan.paper_max, plan.confidence)
+    r["repetitions"] = reps.describe()
     if plan.clock == "wall":
         r["trial_sources"] = _sources(t["source"] for t in res)
     r["settings"] = {"ramp_max": plan.paper_max, "trial_s": plan.trial_s, "slope_per_s": plan.paper_max / plan.trial_s,

@@ -59,7 +59,9 @@ MODEL_SETTINGS: dict[str, tuple[str, ...]] = {
     "retry": (*_DELAY_LINE, "radio.", "mac."),
     "burst": (*_DELAY_LINE, "burst."),
     "dcf": ("radio.", "mac."),  # no delay line; samples radio schedules every 1 ms (netem/models/dcf.py)
-    "trace": ("trace.",),  # the recorded link decides everything: no delay line of its own
+    # the recorded link decides fates and delays (no delay line of its own); ``loss`` adds an
+    # independent loss on top (what `teleop thresholds` controls on a trace)
+    "trace": ("trace.", "loss", "loss_m2s", "loss_s2m"),
 }
 
 

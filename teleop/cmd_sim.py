@@ -15,6 +15,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_json_arg(p)
     add_out_dir(p, "also write trace.csv, operator.csv, scenario.json, summary.json and plot.png into DIR "
                 "(new or empty)")
+    p.add_argument("--trials", type=int, default=1, metavar="N",
+                   help="N trials, each index's mean and 95 %% t-interval across them: seeds SEED, SEED+1, ... or, "
+                        "on a recorded link (channel.model trace), N consecutive blocks of the trace, one trial "
+                        "long each (docs/survey.md)")
     from teleop.cmd_run import add_replay_args
 
     add_replay_args(p)
@@ -76,6 +80,8 @@ def run(args: argparse.Namespace) -> int:
     args.overrides = [*args.overrides, *replay_args_overrides(args)]
     scn = scenario_from_args(args)
     check_drive(scn)
+    if args.trials != 1:
+        return run_repeated(args, scn)
     res = run_trial(scn, keep_traces=args.out is not None)  # no --out: memory bounded, any length
     if args.out is not None:
         write_outputs(res, args.out)
@@ -120,3 +126,60 @@ def print_human(res, out: Path | None) -> None:
         c.print(f"[yellow]warning: {warning}[/yellow]")
     if out is not None:
         c.print(f"wrote {out}/trace.csv, operator.csv, scenario.json, summary.json, plot.png")
+
+
+def run_repeated(args: argparse.Namespace, scn) -> int:
+    """``--trials N``: N trials of the system (`testbed.repetitions`: seeds, or blocks of a trace),
+    each index's and each direction's loss mean with its t-interval across them."""
+    from analysis.sweep import stats
+    from common.errors import ConfigError
+    from testbed.indices import INDEX_NAMES
+    from testbed.repetitions import repetitions
+    from testbed.scenario import load_scenario
+    from testbed.twin import run_trial
+
+    if args.trials < 2:
+        raise ConfigError("--trials", args.trials, "must be >= 1")
+    if args.out is not None:
+        raise ConfigError("--out", str(args.out), "writes one trial's files; leave out --trials (or give 1)")
+    reps = repetitions(scn, scn.seed, args.trials, scn.duration_s)
+    runs = [run_trial(load_scenario(args.scenario, [*args.overrides, *rp.overrides], rp.seed, scn.duration_s),
+                      keep_traces=False).summary() for rp in reps.trials]
+    regions = {r: sum(s["region"] == r for s in runs) for r in ("acceptable", "marginal", "unacceptable")}
+    out = {"scenario": scn.name, "duration_s": scn.duration_s, "channel": scn.channel.model,
+           "scheme": runs[0]["scheme"], "repetitions": reps.describe(), "confidence": 0.95,
+           "indices": {n: stats([s["indices"][n] for s in runs], 0.95) for n in INDEX_NAMES},
+           "loss": {d: stats([s["loss"][d] for s in runs], 0.95) for d in ("m2s", "s2m")},
+           "regions": regions, "trials": runs}
+    if args.json:
+        print_json(out)
+        return 0
+    print_repeated(out)
+    return 0
+
+
+def print_repeated(out: dict) -> None:
+    from rich.table import Table
+
+    from teleop.cli import console
+    from testbed.indices import INDEX_UNITS
+
+    def cell(st: dict, scale: float = 1.0) -> str:
+        lo, hi = st["ci"]
+        s = f"{st['mean'] * scale:.4g}"
+        return s if lo is None else f"{s} [{lo * scale:.4g}, {hi * scale:.4g}]"
+
+    c = console()
+    tab = Table(title=f"{out['scenario']} — {out['repetitions']['trials']} trials of {out['duration_s']:g} s, "
+                      f"channel {out['channel']}: mean [95 % t-interval]")
+    tab.add_column("index")
+    tab.add_column("mean [CI]", justify="right")
+    tab.add_column("per trial", justify="right")
+    for name, st in out["indices"].items():
+        tab.add_row(f"{name} ({INDEX_UNITS[name]})", cell(st),
+                    " ".join(f"{s['indices'][name]:.3g}" for s in out["trials"]))
+    for d, st in out["loss"].items():
+        tab.add_row(f"loss {d} (%)", cell(st, 100.0), " ".join(f"{s['loss'][d] * 100:.3g}" for s in out["trials"]))
+    c.print(tab)
+    c.print(f"trials: {out['repetitions']['text']}")
+    c.print("regions: " + ", ".join(f"{r} {k}" for r, k in out["regions"].items()))

@@ -146,8 +146,13 @@ def plan_from_args(args: argparse.Namespace):
     from testbed.scenario import check_drive
 
     check_drive(scn)
+    on_trace = scn.channel.model == "trace"  # a recorded link: the loss is added on top of it
+    if on_trace and args.loss_model != "bernoulli":
+        raise ConfigError("--loss-model", args.loss_model, "on a recorded link (channel.model trace) the loss is "
+                          "added on top of the trace's, independent per packet: bernoulli only")
     loss = LossApplication(args.loss_model, args.burst_len, scn.channel.radio,
-                           replaced_settings(scn.channel, args.loss_model, overrides))
+                           replaced_settings(scn.channel, "trace" if on_trace else args.loss_model, overrides),
+                           on_trace=on_trace)
     top = loss.max_level()
     if args.levels is None:
         levels = [lv for lv in stepped_levels("0:0.95:0.05") if lv <= top]
@@ -160,7 +165,9 @@ def plan_from_args(args: argparse.Namespace):
     plan = Plan(args.scenario, overrides=tuple(overrides), methods=METHODS[args.method], trials=args.trials,
                 first_seed=args.seed, loss=loss, levels=tuple(levels), trial_s=args.trial_s, ramp_max=ramp_max,
                 paper_max=paper_max, ramp_s=args.ramp_s, window_s=args.window, step_s=args.step,
-                confidence=args.confidence, clock=args.clock)
+                confidence=args.confidence, clock=args.clock, system=scn)
+    for m in plan.methods:  # a trace too short for the trials' blocks: refused now, in one line
+        plan.repetitions(plan.ramp_s if m == "ramp" else plan.trial_s)
     for lv in plan.levels:
         loss.level_overrides(lv)  # range check of every level for this loss model
     loss.ramp_overrides(ramp_max, args.ramp_s)
@@ -216,6 +223,8 @@ def print_human(result: dict) -> None:
             _print_paper(r)
         else:
             _print_method(m, r, st)
+        if r.get("repetitions", {}).get("kind") == "blocks":
+            print(f"  trials: {r['repetitions']['text']}")
         limited = (r.get("trial_sources") or {}).get(SOURCE_REFERENCE, 0)
         if limited:  # --clock wall: said, so a reader knows which clock the numbers are from
             print(f"  host-limited: {limited} of {r['trials']} trials judged on the reference twin's traces "
@@ -236,7 +245,8 @@ def _print_method(m: str, r: dict, st: dict) -> None:
     for key in ("F_M", "F_U"):
         f = r[key]
         conf = int(round(f["confidence"] * 100))
-        print(f"  {key} = {_fmt(f)}  ({conf} % CI over trials)   binds: {binds_text(f)}   mean-curve crossing: "
+        over = "blocks of the trace" if r.get("repetitions", {}).get("kind") == "blocks" else "trials"
+        print(f"  {key} = {_fmt(f)}  ({conf} % CI over {over})   binds: {binds_text(f)}   mean-curve crossing: "
               f"{'n/a' if f['mean_curve']['F'] is None else format(f['mean_curve']['F'] * 100, '.1f') + ' %'}")
 
 

@@ -19,7 +19,13 @@ is drawn: the seed does not change the fates.
   recorded delay would put it ahead of its predecessor is released with it (a survey's reordered
   packets are counted in its summary, not replayed out of order).
 
-In the fate log a ``trace_end`` or ``not_offered`` loss is recorded as ``phy`` (its stats say which).
+* ``loss`` / ``loss_m2s`` / ``loss_s2m`` (and their schedules) add an independent per-packet loss
+  on top of the recorded fates, drawn from the direction's seeded generator exactly as model
+  ``bernoulli`` draws it (cause ``added``): what `teleop thresholds` controls on a trace. At their
+  defaults (0, none) nothing is drawn and the replay is the recording's.
+
+In the fate log a ``trace_end``, ``not_offered`` or ``added`` loss is recorded as ``phy`` (its stats
+say which).
 """
 
 from __future__ import annotations
@@ -33,14 +39,16 @@ from netem.config import ChannelConfig, TraceParams
 from netem.fates import DELIVERED, DROP_PHY, OUTCOMES, NullFateLog
 from netem.link import Direction, Frame
 from netem.link_trace import MISSING, DirectionTrace, LinkTrace, load_link_trace
-from netem.models.simple import DelayLine, PerPacketLossChannel
+from netem.models.simple import BernoulliDelayChannel, DelayLine, PerPacketLossChannel, _loss_per_direction
 
 NOT_OFFERED = "not_offered"  # the file holds no fate for this packet
 TRACE_END = "trace_end"  # past the end of the trace, with end: stop
+ADDED = "added"  # the added loss (channel.loss on a trace)
 RATE_TOLERANCE = 1e-6  # relative: a trace's rate is the trial's when its period is within this
 _DELIVERED = OUTCOMES.index(DELIVERED)
 _PHY = OUTCOMES.index(DROP_PHY)
 _GONE = 254  # internal outcome code: past the end (stop)
+_ADDED = 253  # internal outcome code: delivered by the trace, lost to the added loss
 
 
 class _TraceLine(DelayLine):
@@ -125,9 +133,11 @@ class TraceChannel(PerPacketLossChannel):
     offered to the recording netem."""
 
     def __init__(self, link: LinkTrace, rate_hz: float, params: TraceParams | None,
-                 rngs: dict[Direction, np.random.Generator] | None = None) -> None:
-        rngs = rngs or {d: np.random.default_rng(0) for d in Direction}  # nothing is drawn from them
+                 rngs: dict[Direction, np.random.Generator] | None = None, cfg: ChannelConfig | None = None) -> None:
+        rngs = rngs or {d: np.random.default_rng(0) for d in Direction}  # drawn only for an added loss
         super().__init__(ChannelConfig(), rngs, delay=False)
+        self._added = None if cfg is None or not _adds_loss(cfg) else BernoulliDelayChannel(
+            cfg, _loss_per_direction(cfg), rngs, delay=False, schedule=cfg.schedule)
         self.line = _TraceLine(ChannelConfig(), rngs, delay=False)
         self.next_deadline_s = self.line.next_deadline_s
         self.link = link
@@ -152,6 +162,9 @@ class TraceChannel(PerPacketLossChannel):
         i = np.where(gone, 0, i)
         tr = rp.tr
         oc = np.where(gone, _GONE, tr.outcome[i]).astype(np.uint8)
+        if self._added is not None:  # one draw per packet, lost or not, as model bernoulli draws
+            lost, _ = self._added._plan_lost(d, t_s)
+            oc = np.where(lost & (oc == _DELIVERED), _ADDED, oc).astype(np.uint8)
         ok = oc == _DELIVERED
         return np.where(ok, tr.t_recv_s[i] + (t_s - tr.t_send_s[i]), math.nan), oc
 
@@ -159,7 +172,7 @@ class TraceChannel(PerPacketLossChannel):
         st = self.stats[d]
         st.offered += len(oc)
         for code, n in zip(*np.unique(oc[oc != _DELIVERED], return_counts=True), strict=True):
-            cause = NOT_OFFERED if code == MISSING else TRACE_END if code == _GONE else OUTCOMES[int(code)]
+            cause = {MISSING: NOT_OFFERED, _GONE: TRACE_END, _ADDED: ADDED}.get(int(code)) or OUTCOMES[int(code)]
             st.lost[cause] = st.lost.get(cause, 0) + int(n)
 
     def offer(self, frame: Frame, now_s: float) -> None:
@@ -213,5 +226,18 @@ def check_trace(params: TraceParams, rate_hz: float, duration_s: float, sending:
                                "set channel.trace.end=stop or loop to replay it anyway")
 
 
+def trace_length_s(params: TraceParams, rate_hz: float, sending: tuple[str, ...]) -> float:
+    """How much trace the sending directions hold from their start (the shorter one's, s)."""
+    link = link_for(params)
+    return min(_Replay(link, d, link.dirs[d], rate_hz, params).length_s()
+               for d in Direction if d.label in sending)
+
+
+def _adds_loss(cfg: ChannelConfig) -> bool:
+    """Whether ``cfg`` puts a loss on top of the trace (a static one above 0, or a schedule)."""
+    return (any(v for v in _loss_per_direction(cfg).values())
+            or any(cfg.schedule.get(k) is not None for k in ("loss", "loss_m2s", "loss_s2m")))
+
+
 def make_trace(cfg: ChannelConfig, rngs: dict[Direction, np.random.Generator], rate_hz: float) -> TraceChannel:
-    return TraceChannel(link_for(cfg.trace), rate_hz, cfg.trace, rngs)
+    return TraceChannel(link_for(cfg.trace), rate_hz, cfg.trace, rngs, cfg)
