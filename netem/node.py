@@ -24,15 +24,18 @@ netem/relay.py) and the reader below serves only the models offered frame by fra
 
 from __future__ import annotations
 
+import ipaddress
 import socket
 import time
 from collections import deque
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from common.errors import ConfigError
 from common.histogram import FOLD_AT, LogHistogram, Samples
 from common.records import BlockRecorder
 from common.rt.loop import KernelRxStamps, open_udp
@@ -85,16 +88,45 @@ EXACT = "%.17g"  # a float64 in decimal that reads back as the very same float64
 FUTURE_TICK_S = 1.0  # a sender's intended tick this far ahead of the netem's clock is not a real sender's
 
 
+@dataclass(frozen=True)
+class NetemHosts:
+    """Where a netem started on its own sits between two hosts (``--bind``, ``--master-host``,
+    ``--slave-host``): the local address its two ports bind (0.0.0.0: every interface), and the
+    addresses of the master and the slave, the only sources it takes datagrams from and where it
+    relays them. Numeric addresses. By default all three are ``realtime.host`` (the one-machine
+    testbed, loopback); `teleop run` never sets them."""
+
+    bind: str
+    master: str
+    slave: str
+
+    @staticmethod
+    def parse(bind: str | None, master: str | None, slave: str | None, default: str) -> NetemHosts:
+        out = []
+        for flag, v in (("--bind", bind), ("--master-host", master), ("--slave-host", slave)):
+            v = default if v is None else v
+            try:
+                ipaddress.ip_address(v)
+            except ValueError:
+                raise ConfigError(flag, v, "expected a numeric IP address (e.g. 10.0.0.2)") from None
+            out.append(v)
+        if len({":" in v for v in out[1:]}) > 1:
+            raise ConfigError("--slave-host", out[2], f"not of the master's address family ({out[1]})")
+        return NetemHosts(*out)
+
+
 class NetemNode(Node):
     role = "netem"
 
-    def __init__(self, run: NodeRun, channel: ChannelConfig) -> None:
+    def __init__(self, run: NodeRun, channel: ChannelConfig, hosts: NetemHosts | None = None) -> None:
         super().__init__(run)
         self.channel = channel
         self.model = build_model(channel, run.seed, run.traffic.rate_hz)
         rt = self.rt
+        self.hosts = hosts or NetemHosts(rt.host, rt.host, rt.host)
         # addr[d]: where frames travelling in direction d come from; _dest[d]: where they go
-        self.addr = {Direction.M2S: (rt.host, rt.master_port), Direction.S2M: (rt.host, rt.slave_port)}
+        self.addr = {Direction.M2S: (self.hosts.master, rt.master_port),
+                     Direction.S2M: (self.hosts.slave, rt.slave_port)}
         self._dest = (self.addr[Direction.S2M], self.addr[Direction.M2S])
         self._release_err = Samples()
         self._residence = Samples()
@@ -150,7 +182,7 @@ class NetemNode(Node):
         inputs, expects = {}, {Direction.M2S: MSG_MASTER_STATE, Direction.S2M: MSG_SLAVE_STATE}
         for d, port in ((Direction.M2S, self.rt.netem_master_port), (Direction.S2M, self.rt.netem_slave_port)):
             fds = self.run_spec.sockets  # inherited from the orchestrator: (master side, slave side)
-            sock = open_udp(self.rt.host, port, self.rt.rcvbuf_B, fds[d] if fds else None)
+            sock = open_udp(self.hosts.bind, port, self.rt.rcvbuf_B, fds[d] if fds else None)
             self.ports.append(sock.getsockname()[1])
             self.out[1 - d] = sock
             inputs[d] = sock

@@ -19,11 +19,17 @@ def register(sub: argparse._SubParsersAction) -> None:
         add_scenario_args(p)
         p.add_argument("--run-dir", type=Path, default=None, metavar="DIR",
                        help="where to write traces (default runs/<role>-<time>)")
+        if role == "netem":
+            from testbed.nodes import add_netem_host_args
+
+            add_netem_host_args(p)
         p.set_defaults(orchestrated=False, segment=0)  # only the orchestrator's children (testbed/nodes.py)
         p.set_defaults(func=lambda args, role=role: run(role, args))
 
 
 def run(role: str, args: argparse.Namespace) -> int:
-    from testbed.nodes import run_node
+    from testbed.nodes import netem_hosts, run_node
 
-    return run_node(role, scenario_from_args(args), args.run_dir, args.orchestrated, args.segment)
+    scn = scenario_from_args(args)
+    hosts = netem_hosts(args, scn) if role == "netem" else None
+    return run_node(role, scn, args.run_dir, args.orchestrated, args.segment, hosts=hosts)

@@ -14,6 +14,7 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from common.errors import ConfigError, TeleopError
 from common.rt.node import Node, NodeRun
@@ -92,7 +93,7 @@ def node_run(scn: Scenario, run_dir: Path, orchestrated: bool = False, segment: 
 
 
 def build_node(role: str, scn: Scenario, run_dir: Path, orchestrated: bool = False, segment: int = 0,
-               sockets: tuple[int, ...] = ()) -> Node:
+               sockets: tuple[int, ...] = (), hosts: Any = None) -> Node:
     run = node_run(scn, run_dir, orchestrated, segment, sockets)
     # Imported on demand: each process loads only its own role (the slave's numba kernels, ...).
     if role == "master":
@@ -107,14 +108,14 @@ def build_node(role: str, scn: Scenario, run_dir: Path, orchestrated: bool = Fal
     if role == "netem":
         from netem.node import NetemNode
 
-        return NetemNode(run, scn.channel)
+        return NetemNode(run, scn.channel, hosts)
     raise ValueError(f"no role {role!r}")
 
 
 def run_node(role: str, scn: Scenario, run_dir: Path | None = None, orchestrated: bool = False,
-             segment: int = 0, sockets: tuple[int, ...] = ()) -> int:
+             segment: int = 0, sockets: tuple[int, ...] = (), hosts: Any = None) -> int:
     run_dir = run_dir or Path("runs") / f"{role}-{time.strftime('%Y%m%d-%H%M%S')}"
-    node = build_node(role, scn, run_dir, orchestrated, segment, sockets)  # refuses a mistake first
+    node = build_node(role, scn, run_dir, orchestrated, segment, sockets, hosts)  # refuses a mistake first
     run_dir.mkdir(parents=True, exist_ok=True)  # only then: a refused process leaves no empty run directory
     return node.run()
 
@@ -126,6 +127,26 @@ def add_node_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--segment", type=int, default=0, help=argparse.SUPPRESS)  # restarted within a run
     # the netem's two sockets, bound by the orchestrator and inherited (fd numbers, comma-separated)
     p.add_argument("--fds", type=_fds, default=(), help=argparse.SUPPRESS)
+
+
+def add_netem_host_args(p: argparse.ArgumentParser) -> None:
+    """A netem started on its own between two hosts (netem.node.NetemHosts): docs/realtime.md."""
+    p.add_argument("--bind", default=None, metavar="IP",
+                   help="the local address the netem's two ports bind (default realtime.host; 0.0.0.0: every one)")
+    p.add_argument("--master-host", default=None, metavar="IP",
+                   help="the master's address: datagrams taken only from it, relayed to it (default realtime.host)")
+    p.add_argument("--slave-host", default=None, metavar="IP",
+                   help="the slave's address (default realtime.host)")
+
+
+def netem_hosts(args: argparse.Namespace, scn: Scenario) -> Any:
+    """The netem's addresses from ``--bind/--master-host/--slave-host`` (None: none given)."""
+    given = (args.bind, args.master_host, args.slave_host)
+    if all(v is None for v in given):
+        return None
+    from netem.node import NetemHosts
+
+    return NetemHosts.parse(*given, default=scn.realtime.host)
 
 
 def _fds(text: str) -> tuple[int, ...]:
@@ -143,10 +164,13 @@ def main(role: str, argv: Sequence[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--duration", type=float, default=None, metavar="S")
     add_node_args(p)
+    if role == "netem":
+        add_netem_host_args(p)
     args = p.parse_args(sys.argv[1:] if argv is None else argv)
     try:
         scn = load_scenario(args.scenario, args.overrides, args.seed, args.duration)
-        return run_node(role, scn, args.run_dir, args.orchestrated, args.segment, args.fds)
+        hosts = netem_hosts(args, scn) if role == "netem" else None
+        return run_node(role, scn, args.run_dir, args.orchestrated, args.segment, args.fds, hosts)
     except TeleopError as e:
         print(f"{role}: error: {e}", file=sys.stderr)
         return e.exit_code

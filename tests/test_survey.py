@@ -133,42 +133,85 @@ def _netns_available() -> bool:
     return r.returncode == 0
 
 
+class Namespaces:
+    """Three network namespaces the test makes and removes: A (10.77.1.1) - N (10.77.1.2, 10.77.2.2)
+    - B (10.77.2.1), two veth pairs, N forwarding between them (the survey's TCP control link); the
+    data goes to the netem in N, which relays it. Traffic only between them."""
+
+    def __init__(self) -> None:
+        tag = f"tsv{os.getpid() % 100000}"
+        self.a, self.n, self.b = f"{tag}a", f"{tag}n", f"{tag}b"
+        self.made: list[str] = []
+
+    def make(self) -> None:
+        a, n, b = self.a, self.n, self.b
+        cmds = [["ip", "link", "add", f"{a}0", "type", "veth", "peer", "name", f"{n}1"],
+                ["ip", "link", "add", f"{b}0", "type", "veth", "peer", "name", f"{n}2"],
+                ["ip", "link", "set", f"{a}0", "netns", a], ["ip", "link", "set", f"{n}1", "netns", n],
+                ["ip", "link", "set", f"{n}2", "netns", n], ["ip", "link", "set", f"{b}0", "netns", b],
+                ["ip", "-n", a, "addr", "add", "10.77.1.1/24", "dev", f"{a}0"],
+                ["ip", "-n", n, "addr", "add", "10.77.1.2/24", "dev", f"{n}1"],
+                ["ip", "-n", n, "addr", "add", "10.77.2.2/24", "dev", f"{n}2"],
+                ["ip", "-n", b, "addr", "add", "10.77.2.1/24", "dev", f"{b}0"],
+                *[["ip", "-n", ns, "link", "set", dev, "up"]
+                  for ns, dev in ((a, "lo"), (n, "lo"), (b, "lo"), (a, f"{a}0"), (n, f"{n}1"), (n, f"{n}2"),
+                                  (b, f"{b}0"))],
+                ["ip", "-n", a, "route", "add", "10.77.2.0/24", "via", "10.77.1.2"],
+                ["ip", "-n", b, "route", "add", "10.77.1.0/24", "via", "10.77.2.2"],
+                ["ip", "netns", "exec", n, "sysctl", "-qw", "net.ipv4.ip_forward=1"]]
+        for ns in (a, n, b):
+            self._run(["ip", "netns", "add", ns])
+            self.made.append(ns)
+        for c in cmds:
+            self._run(c)
+
+    @staticmethod
+    def _run(c: list[str]) -> None:
+        r = subprocess.run(c, capture_output=True, text=True)
+        if r.returncode != 0:
+            pytest.skip(f"cannot make the namespaces: {' '.join(c)}: {r.stderr.strip()}")
+
+    def remove(self) -> None:
+        for ns in self.made:  # removing a namespace removes its end of each veth pair, and so the pair
+            subprocess.run(["ip", "netns", "del", ns], capture_output=True)
+
+    def exec(self, ns: str) -> list[str]:
+        return ["ip", "netns", "exec", ns]
+
+
 @pytest.mark.slow
 @pytest.mark.skipif(not _netns_available(), reason="ip netns is not available (needs root and iproute2)")
-def test_a_survey_between_two_network_namespaces_over_a_veth_pair(tmp_path):
-    """Two namespaces the test makes (and removes) joined by a veth pair. The netem binds loopback
-    only (realtime.host), so here the survey runs straight over the veth: every packet delivered,
-    both ways, and the offset of one host's clock estimated within 50 us of 0."""
-    tag = f"tsv{os.getpid() % 100000}"
-    a, b = f"{tag}a", f"{tag}b"
-    cmds = [["ip", "netns", "add", a], ["ip", "netns", "add", b],
-            ["ip", "link", "add", f"{tag}x", "type", "veth", "peer", "name", f"{tag}y"],
-            ["ip", "link", "set", f"{tag}x", "netns", a], ["ip", "link", "set", f"{tag}y", "netns", b],
-            ["ip", "-n", a, "addr", "add", "10.77.0.1/24", "dev", f"{tag}x"],
-            ["ip", "-n", b, "addr", "add", "10.77.0.2/24", "dev", f"{tag}y"],
-            ["ip", "-n", a, "link", "set", f"{tag}x", "up"], ["ip", "-n", b, "link", "set", f"{tag}y", "up"]]
+def test_a_survey_across_network_namespaces_through_the_netem_finds_its_fates_packet_for_packet(tmp_path):
+    """Survey A in one namespace, the project's netem (burst) in a second with a veth to each side
+    (``--bind 0.0.0.0 --master-host A --slave-host B``), survey B in a third: the survey's fates
+    equal the netem's recorded ones packet for packet both ways, and the clock offset (truly 0: one
+    kernel, one CLOCK_MONOTONIC) is estimated within 50 us."""
+    mp, nmp, nsp, sp = 47401, 47402, 47403, 47404  # fresh namespaces: nobody else holds them
+    ns = Namespaces()
     try:
-        for c in cmds:
-            r = subprocess.run(c, capture_output=True, text=True)
-            if r.returncode != 0:
-                pytest.skip(f"cannot make the namespaces: {' '.join(c)}: {r.stderr.strip()}")
-        listener = _popen(["ip", "netns", "exec", b, sys.executable, "-m", "teleop", "survey", "--listen",
-                           "--port", "47415"])
+        ns.make()
+        sets = [f"realtime.master_port={mp}", f"realtime.netem_master_port={nmp}",
+                f"realtime.netem_slave_port={nsp}", f"realtime.slave_port={sp}", *NETEM]
+        run_dir = tmp_path / "netem"
+        netem = _popen([sys.executable, "-m", "netem", "S3", "--duration", "6", "--run-dir", str(run_dir),
+                        "--bind", "0.0.0.0", "--master-host", "10.77.1.1", "--slave-host", "10.77.2.1",
+                        *[a for s in sets for a in ("--set", s)]], prefix=ns.exec(ns.n))
+        listener = _popen([sys.executable, "-m", "teleop", "survey", "--listen", "--port", str(sp),
+                           "--data-to", f"10.77.2.2:{nsp}"], prefix=ns.exec(ns.b))
         try:
+            _wait_ready(netem, "netem")
             _wait_ready(listener, "listener")
             out = tmp_path / "survey"
-            client = subprocess.run(["ip", "netns", "exec", a, sys.executable, "-m", "teleop", "survey", "10.77.0.2",
-                                     "S3", "--port", "47415", "--duration", str(DURATION_S), "--out", str(out),
-                                     "--json"], capture_output=True, text=True, cwd=ROOT, timeout=60)
+            client = subprocess.run([*ns.exec(ns.a), sys.executable, "-m", "teleop", "survey", "10.77.2.1", "S3",
+                                     "--port", str(sp), "--data-port", str(mp), "--data-to", f"10.77.1.2:{nmp}",
+                                     "--duration", str(DURATION_S), "--out", str(out), "--json"],
+                                    capture_output=True, text=True, cwd=ROOT, timeout=60)
             assert client.returncode == 0, client.stderr
             assert listener.wait(timeout=20) == 0
+            netem.wait(timeout=30)
         finally:
-            _reap(listener)
-        s = json.loads(client.stdout)
-        assert s["complete"] and abs(s["clock"]["offset_before_us"]) < 50 and abs(s["clock"]["offset_after_us"]) < 50
-        link = load_link_trace(str(out))
-        for d in (0, 1):
-            assert len(link.dirs[d]) == 2000 and np.all(link.dirs[d].outcome == 0)
+            for p in (netem, listener):
+                _reap(p)
+        _check_same_fates(read_trace(run_dir / "fates.npz"), out, json.loads(client.stdout))
     finally:
-        subprocess.run(["ip", "netns", "del", a], capture_output=True)
-        subprocess.run(["ip", "netns", "del", b], capture_output=True)
+        ns.remove()
