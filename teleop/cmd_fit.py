@@ -34,10 +34,25 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
-    from analysis.fit import channel_yaml, fit_loss, fit_power, plot_fit, read_measurements
-    from common.errors import ConfigError
+def fit_measurements(m, r, confidence: float = 0.95, pmin_dBm: float | None = None, pr0_dBm: float | None = None,
+                     fix_sigma: float | None = None, fix_n: float | None = None) -> dict:
+    """The fit of measurements ``m`` (analysis.fit.Measurements) on the base radio ``r``: powers by
+    least squares; losses by the probit MLE with Pr(d0) from ``r`` held fixed unless one of
+    ``pr0_dBm``, ``fix_sigma``, ``fix_n`` is given (`teleop fit`, and the survey's summary)."""
+    from analysis.fit import fit_loss, fit_power
     from netem.propagation import mean_rx_dbm
+
+    if m.kind == "power":
+        return fit_power(m, d0, confidence)
+    pmin = r.pmin_dBm if pmin_dBm is None else pmin_dBm
+    if pr0_dBm is None and fix_sigma is None and fix_n is None:
+        pr0_dBm = mean_rx_dbm(r.pt_mW, r.gt_dBi, r.gr_dBi, r.freq_Hz, r.L, d0, r.n, d0)
+    return fit_loss(m, pmin, d0, confidence, pr0_dBm, fix_sigma, fix_n)
+
+
+def run(args: argparse.Namespace) -> int:
+    from analysis.fit import channel_yaml, plot_fit, read_measurements
+    from common.errors import ConfigError
     from testbed.scenario import load_radio
 
     if not 0.5 <= args.confidence < 1.0:
@@ -55,16 +70,8 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError("--d0", args.d0, e.why) from None
         raise
     r = base.channel.radio
-    d0 = r.d0_m
     m = read_measurements(args.file, args.kind)
-    if m.kind == "power":
-        fit = fit_power(m, d0, args.confidence)
-    else:
-        pmin = r.pmin_dBm if args.pmin_dbm is None else args.pmin_dbm
-        pr0 = args.pr0_dbm
-        if pr0 is None and args.fix_sigma is None and args.fix_n is None:
-            pr0 = mean_rx_dbm(r.pt_mW, r.gt_dBi, r.gr_dBi, r.freq_Hz, r.L, d0, r.n, d0)
-        fit = fit_loss(m, pmin, d0, args.confidence, pr0, args.fix_sigma, args.fix_n)
+    fit = fit_measurements(m, r, args.confidence, args.pmin_dbm, args.pr0_dbm, args.fix_sigma, args.fix_n)
     yaml_text = channel_yaml(fit, r)
     fit["channel_yaml"] = yaml_text
     if args.yaml is not None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -52,6 +53,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def survey_fit(path: Path, radio) -> dict:
+    """`teleop fit`'s n and sigma (Pr(d0) from the scenario's radio held fixed) of a survey's
+    measurements.csv, for its summary; what stops a fit (one distance, no loss anywhere) is said."""
+    from analysis.fit import read_measurements
+    from common.errors import TeleopError
+    from teleop.cmd_fit import fit_measurements
+
+    try:
+        fit = fit_measurements(read_measurements(path, "loss"), radio)
+    except TeleopError as e:
+        return {"error": str(e)}
+    keep = ("n", "sigma_dB", "pr0_dBm")
+    return {"method": fit["method"], "held_fixed": fit["held_fixed"], "points": fit["points"],
+            "packets": fit["packets"], **{k: fit[k] for k in keep if k in fit},
+            "how": "teleop fit measurements.csv with the survey scenario's radio (Pr(d0) fixed)"}
+
+
 def run(args: argparse.Namespace) -> int:
     from common.errors import ConfigError
     from common.outdir import check_out_dir
@@ -72,6 +90,9 @@ def run(args: argparse.Namespace) -> int:
     rec = survey(args.host, scn.traffic, scn.duration_s, port, args.data_port, args.data_to, args.distance_m,
                  log=lambda *a, **k: print(*a, file=sys.stderr))
     summary = write_survey(out, rec)
+    if (out / "measurements.csv").exists():
+        summary["fit"] = survey_fit(out / "measurements.csv", scn.channel.radio)
+        (out / "summary.json").write_text(json.dumps(summary, indent=1, sort_keys=True))
     if args.json:
         print_json(summary)
     else:
@@ -83,6 +104,12 @@ def run(args: argparse.Namespace) -> int:
         c = summary["clock"]
         print(f"clock offset {c['offset_before_us']:.1f} us (+-{c['uncertainty_before_us']:.1f}), "
               f"drift {c.get('drift_ppm', float('nan')):.3f} ppm; written to {out}")
+        fit = summary.get("fit")
+        if fit is not None and "error" not in fit:
+            print(f"teleop fit (measurements.csv, Pr(d0) of the scenario's radio): n {fit['n']['estimate']:.3f}, "
+                  f"sigma {fit['sigma_dB']['estimate']:.2f} dB")
+        elif fit is not None:
+            print(f"no fit of n and sigma: {fit['error']}")
     if not summary["complete"]:
         print(f"survey: incomplete, the peer vanished ({summary['vanished']}); {out} keeps what was recorded",
               file=sys.stderr)

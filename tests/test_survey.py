@@ -59,7 +59,8 @@ def _survey_through_netem(tmp_path, ports):
         _wait_ready(listener, "listener")
         out = tmp_path / "survey"
         client = subprocess.run([sys.executable, "-m", "teleop", "survey", "127.0.0.1", "S3", "--port", str(sp),
-                                 "--data-port", str(mp), "--data-to", f"127.0.0.1:{nmp}", "--duration",
+                                 "--data-port", str(mp), "--data-to", f"127.0.0.1:{nmp}", "--distance-m", "30",
+                                 "--duration",
                                  str(DURATION_S), "--out", str(out), "--json"],
                                 capture_output=True, text=True, cwd=ROOT, timeout=60)
         assert client.returncode == 0, client.stderr
@@ -95,6 +96,7 @@ def _check_same_fates(netem, out, summary):
 def test_a_loopback_survey_through_the_netem_finds_its_fates_packet_for_packet(tmp_path, testbed_ports):
     netem, out, summary = _survey_through_netem(tmp_path, testbed_ports)
     _check_same_fates(netem, out, summary)
+    assert summary["measurements"][0]["d_m"] == 30 and "error" in summary["fit"]  # one distance: no n, sigma
 
 
 def test_a_survey_onto_an_existing_directory_is_refused(tmp_path):
@@ -215,3 +217,30 @@ def test_a_survey_across_network_namespaces_through_the_netem_finds_its_fates_pa
         _check_same_fates(read_trace(run_dir / "fates.npz"), out, json.loads(client.stdout))
     finally:
         ns.remove()
+
+
+def test_the_survey_summary_fits_n_and_sigma_where_its_distances_move_the_loss(tmp_path):
+    """A survey's measurements.csv (loss per distance of its schedule) fitted as `teleop fit` fits
+    it: the fates here are the phy model's (Eq. 5, S3's radio) along the same distance schedule, in
+    virtual time, so n and sigma must come out near the model's."""
+    from netem.channel_sim import run_channel
+    from netem.propagation import distance_for_loss
+    from teleop.cmd_survey import survey_fit
+    from testbed.scenario import load_scenario
+    from testbed.survey import measurements
+
+    base = load_scenario("S3")
+    r = base.channel.radio
+    near, far = (distance_for_loss(p, r.pt_mW, r.gt_dBi, r.gr_dBi, r.freq_Hz, r.L, r.d0_m, r.n, r.pmin_dBm,
+                                   r.sigma_dB) for p in (0.05, 0.95))
+    walk = [(0.0, round(near, 3)), (20.0, round(far, 3))]  # --distance-m 0:NEAR,20:FAR
+    scn = load_scenario("S3", ["channel.model=phy", f"channel.schedule.radio.d_m={[list(p) for p in walk]!r}"],
+                        duration_s=20.0)
+    cols = run_channel(scn.channel, scn.traffic, 3, 20.0).model.fates.to_arrays()
+    path = tmp_path / "measurements.csv"
+    path.write_text("d_m,sent,received\n" + "".join(f"{d:g},{s},{k}\n" for d, s, k in measurements(cols, walk)))
+    fit = survey_fit(path, r)
+    assert fit["points"] > 1000 and fit["held_fixed"] == "pr0_dBm"
+    for name, true in (("n", r.n), ("sigma_dB", r.sigma_dB)):
+        est, se = fit[name]["estimate"], fit[name]["se"]
+        assert abs(est - true) < 4 * se and se < 0.1 * true, (name, est, se, true)

@@ -20,7 +20,6 @@ from analysis.thresholds import Plan, find_thresholds, mean_ci
 from common.errors import ConfigError
 from testbed.repetitions import repetitions
 from testbed.scenario import load_scenario
-from testbed.twin import run_trial
 
 BLOCK_S = 2.0
 RATE_HZ = 1000  # S3's
