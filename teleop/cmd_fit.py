@@ -42,6 +42,7 @@ def fit_measurements(m, r, confidence: float = 0.95, pmin_dBm: float | None = No
     from analysis.fit import fit_loss, fit_power
     from netem.propagation import mean_rx_dbm
 
+    d0 = r.d0_m
     if m.kind == "power":
         return fit_power(m, d0, confidence)
     pmin = r.pmin_dBm if pmin_dBm is None else pmin_dBm
