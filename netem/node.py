@@ -24,18 +24,15 @@ netem/relay.py) and the reader below serves only the models offered frame by fra
 
 from __future__ import annotations
 
-import ipaddress
 import socket
 import time
 from collections import deque
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from common.errors import ConfigError
 from common.histogram import FOLD_AT, LogHistogram, Samples
 from common.records import BlockRecorder
 from common.rt.loop import KernelRxStamps, open_udp
@@ -62,6 +59,7 @@ from netem.channel_sim import build_model, causal
 from netem.config import ChannelConfig
 from netem.fate_table import PLAN_CHUNK_S, FateTable
 from netem.fates import DELIVERED, OUTCOMES
+from netem.hosts import NetemHosts
 from netem.link import Direction, Frame
 from netem.relay import CompiledRelay
 from netem.trace import concat_columns, time_order, write_trace_columns
@@ -86,33 +84,6 @@ FATE_CHUNK = 20_000  # fate records kept in memory before a chunk goes to disk (
 ARRIVAL_HORIZON_S = 10.0  # an arrival stamp older than this belongs to a frame the channel dropped
 EXACT = "%.17g"  # a float64 in decimal that reads back as the very same float64
 FUTURE_TICK_S = 1.0  # a sender's intended tick this far ahead of the netem's clock is not a real sender's
-
-
-@dataclass(frozen=True)
-class NetemHosts:
-    """Where a netem started on its own sits between two hosts (``--bind``, ``--master-host``,
-    ``--slave-host``): the local address its two ports bind (0.0.0.0: every interface), and the
-    addresses of the master and the slave, the only sources it takes datagrams from and where it
-    relays them. Numeric addresses. By default all three are ``realtime.host`` (the one-machine
-    testbed, loopback); `teleop run` never sets them."""
-
-    bind: str
-    master: str
-    slave: str
-
-    @staticmethod
-    def parse(bind: str | None, master: str | None, slave: str | None, default: str) -> NetemHosts:
-        out = []
-        for flag, v in (("--bind", bind), ("--master-host", master), ("--slave-host", slave)):
-            v = default if v is None else v
-            try:
-                ipaddress.ip_address(v)
-            except ValueError:
-                raise ConfigError(flag, v, "expected a numeric IP address (e.g. 10.0.0.2)") from None
-            out.append(v)
-        if len({":" in v for v in out[1:]}) > 1:
-            raise ConfigError("--slave-host", out[2], f"not of the master's address family ({out[1]})")
-        return NetemHosts(*out)
 
 
 class NetemNode(Node):

@@ -20,7 +20,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         p.add_argument("--run-dir", type=Path, default=None, metavar="DIR",
                        help="where to write traces (default runs/<role>-<time>)")
         if role == "netem":
-            from testbed.nodes import add_netem_host_args
+            from netem.hosts import add_netem_host_args
 
             add_netem_host_args(p)
         p.set_defaults(orchestrated=False, segment=0)  # only the orchestrator's children (testbed/nodes.py)

@@ -129,22 +129,12 @@ def add_node_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fds", type=_fds, default=(), help=argparse.SUPPRESS)
 
 
-def add_netem_host_args(p: argparse.ArgumentParser) -> None:
-    """A netem started on its own between two hosts (netem.node.NetemHosts): docs/realtime.md."""
-    p.add_argument("--bind", default=None, metavar="IP",
-                   help="the local address the netem's two ports bind (default realtime.host; 0.0.0.0: every one)")
-    p.add_argument("--master-host", default=None, metavar="IP",
-                   help="the master's address: datagrams taken only from it, relayed to it (default realtime.host)")
-    p.add_argument("--slave-host", default=None, metavar="IP",
-                   help="the slave's address (default realtime.host)")
-
-
 def netem_hosts(args: argparse.Namespace, scn: Scenario) -> Any:
     """The netem's addresses from ``--bind/--master-host/--slave-host`` (None: none given)."""
     given = (args.bind, args.master_host, args.slave_host)
     if all(v is None for v in given):
         return None
-    from netem.node import NetemHosts
+    from netem.hosts import NetemHosts
 
     return NetemHosts.parse(*given, default=scn.realtime.host)
 
@@ -165,6 +155,8 @@ def main(role: str, argv: Sequence[str] | None = None) -> int:
     p.add_argument("--duration", type=float, default=None, metavar="S")
     add_node_args(p)
     if role == "netem":
+        from netem.hosts import add_netem_host_args
+
         add_netem_host_args(p)
     args = p.parse_args(sys.argv[1:] if argv is None else argv)
     try:
