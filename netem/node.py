@@ -59,6 +59,7 @@ from netem.channel_sim import build_model, causal
 from netem.config import ChannelConfig
 from netem.fate_table import PLAN_CHUNK_S, FateTable
 from netem.fates import DELIVERED, OUTCOMES
+from netem.hosts import NetemHosts
 from netem.link import Direction, Frame
 from netem.relay import CompiledRelay
 from netem.trace import concat_columns, time_order, write_trace_columns
@@ -88,13 +89,15 @@ FUTURE_TICK_S = 1.0  # a sender's intended tick this far ahead of the netem's cl
 class NetemNode(Node):
     role = "netem"
 
-    def __init__(self, run: NodeRun, channel: ChannelConfig) -> None:
+    def __init__(self, run: NodeRun, channel: ChannelConfig, hosts: NetemHosts | None = None) -> None:
         super().__init__(run)
         self.channel = channel
         self.model = build_model(channel, run.seed, run.traffic.rate_hz)
         rt = self.rt
+        self.hosts = hosts or NetemHosts(rt.host, rt.host, rt.host)
         # addr[d]: where frames travelling in direction d come from; _dest[d]: where they go
-        self.addr = {Direction.M2S: (rt.host, rt.master_port), Direction.S2M: (rt.host, rt.slave_port)}
+        self.addr = {Direction.M2S: (self.hosts.master, rt.master_port),
+                     Direction.S2M: (self.hosts.slave, rt.slave_port)}
         self._dest = (self.addr[Direction.S2M], self.addr[Direction.M2S])
         self._release_err = Samples()
         self._residence = Samples()
@@ -150,7 +153,7 @@ class NetemNode(Node):
         inputs, expects = {}, {Direction.M2S: MSG_MASTER_STATE, Direction.S2M: MSG_SLAVE_STATE}
         for d, port in ((Direction.M2S, self.rt.netem_master_port), (Direction.S2M, self.rt.netem_slave_port)):
             fds = self.run_spec.sockets  # inherited from the orchestrator: (master side, slave side)
-            sock = open_udp(self.rt.host, port, self.rt.rcvbuf_B, fds[d] if fds else None)
+            sock = open_udp(self.hosts.bind, port, self.rt.rcvbuf_B, fds[d] if fds else None)
             self.ports.append(sock.getsockname()[1])
             self.out[1 - d] = sock
             inputs[d] = sock
