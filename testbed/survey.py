@@ -142,9 +142,13 @@ class _Receiver:
                 "duplicates": self.duplicates, "reordered": self.reordered}
 
 
+UNDER_WAY_S = 0.5  # the listener says "traffic under way" once it has sent this long (a peer may watch for it)
+
+
 def _send_ticks(sock: socket.socket, dest: tuple[str, int], traffic: TrafficParams, label: str, start_ns: int,
-                duration_s: float, stop: threading.Event, sent: list[int]) -> None:
-    """One datagram per tick of ``label`` at ``start + t0 + k period`` (this host's clock)."""
+                duration_s: float, stop: threading.Event, sent: list[int], under_way=None) -> None:
+    """One datagram per tick of ``label`` at ``start + t0 + k period`` (this host's clock);
+    ``under_way()`` once ``UNDER_WAY_S`` of them went out."""
     P, t0 = traffic.period_s, traffic.t0_s(label)
     n = max(0, math.ceil((duration_s - t0) / P - 1e-9))
     master = label == "m2s"
@@ -162,6 +166,9 @@ def _send_ticks(sock: socket.socket, dest: tuple[str, int], traffic: TrafficPara
         except OSError:
             continue  # a full buffer or no route: the packet is lost, as on the link
         sent[0] = k + 1
+        if under_way is not None and tick >= UNDER_WAY_S:
+            under_way()
+            under_way = None
 
 
 def _exchange(ctl: _Control, rounds: int) -> dict[str, Any]:
@@ -238,8 +245,11 @@ def listen(port: int = PORT, bind: str = "0.0.0.0", data_to: tuple[str, int] | N
             elif m["op"] == "start":
                 start_ns = int(m["start_client_ns"]) + int(m["offset_ns"])  # onto this host's clock
                 if traffic.sends("s2m"):
+                    def said() -> None:
+                        log(f"survey: traffic under way ({UNDER_WAY_S:g} s sent)", flush=True)
+
                     sender = threading.Thread(target=_send_ticks, args=(udp, dest, traffic, "s2m", start_ns,
-                                                                        duration_s, stop, sent), daemon=True)
+                                                                        duration_s, stop, sent, said), daemon=True)
                     sender.start()
                 ctl.send({"op": "started"})
             elif m["op"] == "report":

@@ -13,7 +13,6 @@ import os
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -116,7 +115,9 @@ def test_a_survey_whose_peer_vanishes_keeps_what_it_recorded_and_says_so(tmp_pat
         _wait_ready(listener, "listener")
         client = _popen([sys.executable, "-m", "teleop", "survey", "127.0.0.1", "--port", str(port),
                          "--duration", "3", "--out", str(tmp_path / "s")])
-        time.sleep(1.5)  # noqa: the peer must vanish mid-way: a kill in the traffic, not a timing assertion
+        # the peer must vanish mid-way: killed once it says its traffic is under way
+        while "under way" not in (line := listener.stdout.readline()):
+            assert line, f"the listener stopped: {listener.stderr.read()}"
         listener.kill()
         _, err = client.communicate(timeout=30)
     finally:
