@@ -43,24 +43,29 @@ def _wait_ready(p, what):
     assert line.startswith(("READY", "STAT")), f"{what}: {line!r} {p.stderr.read() if p.poll() is not None else ''}"
 
 
-def _survey_through_netem(tmp_path, ports):
-    """(netem fates, survey dir, survey summary): client -> netem -> listener and back, on 127.0.0.1."""
+LOOPBACK = {"netem": [], "listener": [], "client": [], "netem_args": [], "to_master": "127.0.0.1",
+            "to_slave": "127.0.0.1", "listener_host": "127.0.0.1", "distance": ["--distance-m", "30"]}
+
+
+def _survey_through_netem(tmp_path, ports, where=LOOPBACK):
+    """(netem fates, survey dir, survey summary): client -> netem -> listener and back; ``where``
+    each process runs (its command's prefix) and the addresses between them (127.0.0.1 by default)."""
     mp, nmp, nsp, sp = ports
     sets = [f"realtime.master_port={mp}", f"realtime.netem_master_port={nmp}", f"realtime.netem_slave_port={nsp}",
             f"realtime.slave_port={sp}", *NETEM]
     run_dir = tmp_path / "netem"
     netem = _popen([sys.executable, "-m", "netem", "S3", "--duration", "6", "--run-dir", str(run_dir),
-                    *[a for s in sets for a in ("--set", s)]])
+                    *where["netem_args"], *[a for s in sets for a in ("--set", s)]], prefix=where["netem"])
     listener = _popen([sys.executable, "-m", "teleop", "survey", "--listen", "--port", str(sp),
-                       "--data-to", f"127.0.0.1:{nsp}"])
+                       "--data-to", f"{where['to_slave']}:{nsp}"], prefix=where["listener"])
     try:
         _wait_ready(netem, "netem")
         _wait_ready(listener, "listener")
         out = tmp_path / "survey"
-        client = subprocess.run([sys.executable, "-m", "teleop", "survey", "127.0.0.1", "S3", "--port", str(sp),
-                                 "--data-port", str(mp), "--data-to", f"127.0.0.1:{nmp}", "--distance-m", "30",
-                                 "--duration",
-                                 str(DURATION_S), "--out", str(out), "--json"],
+        client = subprocess.run([*where["client"], sys.executable, "-m", "teleop", "survey", where["listener_host"],
+                                 "S3", "--port", str(sp), "--data-port", str(mp), "--data-to",
+                                 f"{where['to_master']}:{nmp}", *where["distance"], "--duration", str(DURATION_S),
+                                 "--out", str(out), "--json"],
                                 capture_output=True, text=True, cwd=ROOT, timeout=60)
         assert client.returncode == 0, client.stderr
         assert listener.wait(timeout=20) == 0
@@ -193,29 +198,10 @@ def test_a_survey_across_network_namespaces_through_the_netem_finds_its_fates_pa
     ns = Namespaces()
     try:
         ns.make()
-        sets = [f"realtime.master_port={mp}", f"realtime.netem_master_port={nmp}",
-                f"realtime.netem_slave_port={nsp}", f"realtime.slave_port={sp}", *NETEM]
-        run_dir = tmp_path / "netem"
-        netem = _popen([sys.executable, "-m", "netem", "S3", "--duration", "6", "--run-dir", str(run_dir),
-                        "--bind", "0.0.0.0", "--master-host", "10.77.1.1", "--slave-host", "10.77.2.1",
-                        *[a for s in sets for a in ("--set", s)]], prefix=ns.exec(ns.n))
-        listener = _popen([sys.executable, "-m", "teleop", "survey", "--listen", "--port", str(sp),
-                           "--data-to", f"10.77.2.2:{nsp}"], prefix=ns.exec(ns.b))
-        try:
-            _wait_ready(netem, "netem")
-            _wait_ready(listener, "listener")
-            out = tmp_path / "survey"
-            client = subprocess.run([*ns.exec(ns.a), sys.executable, "-m", "teleop", "survey", "10.77.2.1", "S3",
-                                     "--port", str(sp), "--data-port", str(mp), "--data-to", f"10.77.1.2:{nmp}",
-                                     "--duration", str(DURATION_S), "--out", str(out), "--json"],
-                                    capture_output=True, text=True, cwd=ROOT, timeout=60)
-            assert client.returncode == 0, client.stderr
-            assert listener.wait(timeout=20) == 0
-            netem.wait(timeout=30)
-        finally:
-            for p in (netem, listener):
-                _reap(p)
-        _check_same_fates(read_trace(run_dir / "fates.npz"), out, json.loads(client.stdout))
+        where = {"netem": ns.exec(ns.n), "listener": ns.exec(ns.b), "client": ns.exec(ns.a),
+                 "netem_args": ["--bind", "0.0.0.0", "--master-host", "10.77.1.1", "--slave-host", "10.77.2.1"],
+                 "to_master": "10.77.1.2", "to_slave": "10.77.2.2", "listener_host": "10.77.2.1", "distance": []}
+        _check_same_fates(*_survey_through_netem(tmp_path, (mp, nmp, nsp, sp), where))
     finally:
         ns.remove()
 
