@@ -292,7 +292,7 @@ def plan_units(scenario: str, overrides: Sequence[str], combos: Sequence[Combina
             plan = Plan(scenario, overrides=ov, methods=st.methods, trials=st.trials, first_seed=st.first_seed,
                         loss=loss, levels=st.levels, trial_s=st.trial_s, ramp_max=st.ramp_max,
                         paper_max=st.paper_max, ramp_s=st.ramp_s, window_s=st.window_s, step_s=st.step_s,
-                        confidence=st.confidence)
+                        confidence=st.confidence, system=cs)
             for lv in plan.levels:
                 loss.level_overrides(lv)  # range checks, as `teleop thresholds` makes them
             units.append(bernoulli_unit(c, plan, th))
