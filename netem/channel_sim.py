@@ -165,6 +165,14 @@ def run_channel(
                       delivered)
 
 
+def _background(model: Any, elapsed_s: float) -> dict[str, Any]:
+    """``dcf``'s background station groups, when the channel has any (per group, counted in the kernel)."""
+    bg = getattr(model, "background_stats", None)
+    if not callable(bg) or not model.cfg.stations:
+        return {}
+    return {"background": bg(elapsed_s)}
+
+
 def _dcf_kernel_kind() -> str:
     """"aot" or "jit": which build of the dcf kernel ran (common/aot.py)."""
     from netem.models.dcf_core import KERNELS
@@ -314,6 +322,7 @@ def summarise(run: ChannelRun, warning: str | None = None) -> dict[str, Any]:
         "warning": warning,
         "load": load,
         "directions": dirs,
+        **_background(model, run.duration_s + run.drain_s),
         "load_s": run.load_s,
         "run_s": run.run_s,
         **({"kernel": _dcf_kernel_kind()} if cfg.model == "dcf" else {}),

@@ -93,6 +93,71 @@ class BurstParams:
             )
 
 
+MAX_BACKGROUND = 62  # background stations on the medium at most (netem.models.dcf_core.MAX_STA - 2)
+
+
+@dataclass(frozen=True)
+class StationGroup:
+    """Background stations of ``dcf`` (``channel.stations``): one collision domain with the master
+    and the slave, no hidden terminals. They sit on the perpendicular bisector of the master-slave
+    line, the group's first one ``offset_m`` from its midpoint and the others ``spacing_m`` apart beyond it."""
+
+    count: int = field(default=1, metadata=spec(ge=1, le=MAX_BACKGROUND, doc="stations in the group"))
+    traffic: Literal["saturated", "cbr", "poisson"] = field(
+        default="saturated", metadata=spec(doc="saturated (always a frame to send), cbr or poisson at rate_hz")
+    )
+    rate_hz: float = field(default=100.0, metadata=spec(gt=0, le=1e5, doc="frames/s per station (cbr, poisson)"))
+    packet_B: int = field(
+        default=1500, metadata=spec(ge=1, le=2304, doc="IP packet per frame (NS2 packetSize_); the MAC adds 58 B")
+    )
+    to: Literal["master", "slave", "peer"] = field(
+        default="master", metadata=spec(doc="whom each station sends to (peer: the next station of the group)")
+    )
+    offset_m: float = field(default=0.0, metadata=spec(ge=0, le=1e4, doc="from the master-slave midpoint"))
+    spacing_m: float = field(default=1.0, metadata=spec(ge=0, le=1e4, doc="between the group's stations (0: one spot)"))
+    start_s: float = field(default=0.0, metadata=spec(ge=0, doc="first frame (cbr: staggered over one interval)"))
+
+    def check(self, path: str) -> None:
+        if self.traffic == "saturated" and self.rate_hz != StationGroup.rate_hz:
+            raise ConfigError(f"{path}.rate_hz", self.rate_hz, "saturated stations have no rate (leave it out)")
+        if self.to == "peer" and self.count < 2:
+            raise ConfigError(f"{path}.to", self.to, "a group of one station has no peer")
+
+
+@dataclass(frozen=True)
+class FadingParams:
+    """Correlated shadowing and small-scale fading of the master-slave link (netem/fading.py); the
+    default is NS2's independent draw per frame."""
+
+    shadowing: Literal["iid", "gudmundson"] = field(
+        default="iid",
+        metadata=spec(doc="iid: NS2's N(0, sigma) per frame; gudmundson: correlated over distance travelled"),
+    )
+    decorrelation_m: float = field(
+        default=20.0, metadata=spec(gt=0, le=1e5, doc="Gudmundson's decorrelation distance (R = exp(-dx/d_c))")
+    )
+    small_scale: Literal["none", "rayleigh", "rician"] = field(
+        default="none", metadata=spec(doc="small-scale fading on top of the shadowing (sum of sinusoids)")
+    )
+    rician_K: float = field(default=1.0, metadata=spec(ge=0, le=1e4, doc="Rician K factor (linear)"))
+    speed_mps: float = field(
+        default=0.0,
+        metadata=spec(ge=0, le=1e3, doc="relative speed; 0: the distance travelled follows radio.d_m's schedule"),
+    )
+
+    @property
+    def active(self) -> bool:
+        return self.shadowing != "iid" or self.small_scale != "none"
+
+    def check(self, path: str) -> None:
+        unread = [("decorrelation_m", self.shadowing == "gudmundson"), ("rician_K", self.small_scale == "rician"),
+                  ("speed_mps", self.active)]
+        for name, read in unread:
+            if not read and getattr(self, name) != getattr(FadingParams, name):
+                raise ConfigError(f"{path}.{name}", getattr(self, name),
+                                  f"not read with shadowing {self.shadowing} and small_scale {self.small_scale}")
+
+
 @dataclass(frozen=True)
 class ChannelConfig:
     model: str = field(
@@ -122,6 +187,10 @@ class ChannelConfig:
     radio: RadioParams = field(default_factory=RadioParams)
     mac: MacParams = field(default_factory=MacParams)
     burst: BurstParams = field(default_factory=BurstParams)
+    fading: FadingParams = field(default_factory=FadingParams)
+    stations: tuple[StationGroup, ...] = field(
+        default=(), metadata=spec(doc="background station groups on the dcf medium (docs/channel.md)")
+    )
     schedule: Schedule = field(
         default_factory=Schedule,
         metadata=spec(doc="setting name -> piecewise-linear points in time (docs/channel.md)"),
@@ -136,6 +205,10 @@ class ChannelConfig:
             )
         check_model_settings(self.schedule, self.model, f"{path}.schedule" if path else "schedule")
         check_reads(self, path)
+        here = f"{path}." if path else ""
+        if sum(g.count for g in self.stations) > MAX_BACKGROUND:
+            raise ConfigError(f"{here}stations", sum(g.count for g in self.stations),
+                              f"background stations in all (at most {MAX_BACKGROUND})")
 
 
 # Not user settings, so never "unread": the model name, the schedules (checked on their own) and

@@ -55,10 +55,11 @@ MODEL_SETTINGS: dict[str, tuple[str, ...]] = {
     "ideal": (),
     "delay": _DELAY_LINE,
     "bernoulli": (*_DELAY_LINE, "loss", "loss_m2s", "loss_s2m"),
-    "phy": (*_DELAY_LINE, "radio."),
-    "retry": (*_DELAY_LINE, "radio.", "mac."),
+    "phy": (*_DELAY_LINE, "radio.", "fading."),
+    "retry": (*_DELAY_LINE, "radio.", "mac.", "fading."),
     "burst": (*_DELAY_LINE, "burst."),
-    "dcf": ("radio.", "mac."),  # no delay line; samples radio schedules every 1 ms (netem/models/dcf.py)
+    # no delay line; samples radio schedules every 1 ms (netem/models/dcf.py)
+    "dcf": ("radio.", "mac.", "fading.", "stations"),
 }
 
 

@@ -164,6 +164,21 @@ def _ms(x: float | None) -> str:
     return "-" if x is None else f"{x:.3f}"
 
 
+def _background_table(groups: list[dict]):
+    """One row per background station group (``channel.stations``): what the kernel counted."""
+    from rich.table import Table
+
+    tab = Table(title="background stations (same collision domain; no hidden terminals)")
+    for col in ("group", "stations", "traffic", "to", "offered", "delivered", "lost: queue", "lost: retries",
+                "throughput (Mbit/s)", "delay p50 (ms)", "delay mean (ms)"):
+        tab.add_column(col, justify="right")
+    for i, g in enumerate(groups):
+        tab.add_row(str(i), str(g["stations"]), g["traffic"], g["to"], str(g["offered"]), str(g["delivered"]),
+                    str(g["lost"]["queue"]), str(g["lost"]["retries"]), f"{g['throughput_bps'] / 1e6:.3f}",
+                    _ms(g["median_delay_s"] * 1e3), _ms(g["mean_delay_s"] * 1e3))
+    return tab
+
+
 def print_human(s: dict) -> None:
     from rich.table import Table
 
@@ -222,6 +237,8 @@ def print_human(s: dict) -> None:
     for label, vals in rows:
         tab.add_row(label, *vals)
     c.print(tab)
+    if s.get("background"):
+        c.print(_background_table(s["background"]))
     pps = s.get("packets_per_wall_s")
     load = s["load"]
     c.print(

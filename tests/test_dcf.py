@@ -404,12 +404,12 @@ def test_layout_views_tile_the_buffers_and_agree_with_the_kernel():
                        if isinstance(v, np.ndarray) and v is not buf and np.shares_memory(v, buf))
         ends = [0] + [o + n for o, n in views]
         assert [o for o, _ in views] == ends[:-1] and ends[-1] == buf.size
-    assert st.q_idx.shape == st.q_seq.shape == st.q_t.shape == (2, 8)
-    assert st.at_f.shape == (2, 5, core.N_AT)
+    assert st.q_idx.shape == st.q_seq.shape == st.q_t.shape == (core.MAX_STA, 8)  # a queue per station
+    assert st.at_f.shape == (core.MAX_STA, 5, core.N_AT)
     assert core._oq_seq(st.ibuf) == _offset(st.q_seq, st.ibuf)
     assert core._oat(st.ibuf) == _offset(st.at_f, st.fbuf)
     assert core._at(1, 3, st.ibuf) + core.AT_ACK == _offset(st.at_f[1, 3, core.AT_ACK:], st.fbuf)
-    assert st.si.shape == (2, core.N_SI) and core.S_TX_SEQ == core.N_SI - 1  # the last field
+    assert st.si.shape == (core.MAX_STA, core.N_SI) and core.S_N_TX == core.N_SI - 1  # the last field
     assert core.S_AR_HEAD == core.S_BUSY0 + core.N_TIMERS  # a block of one flag per timer
 
 

@@ -21,7 +21,20 @@ the kernel asks for refills changes nothing):
   backoff start, ``int(u * cw)``, or ``int(u * (cw + 1))`` with ``mac.backoff: standard``);
   child 1 draws the shadowing N(0, 1) of every frame of the master->slave exchange: each DATA
   copy at the slave and each ACK back at the master (``Pr = mean(d) + sigma * z``);
-- ``rngs[S2M]`` the same for the slave station and the slave->master exchange.
+- ``rngs[S2M]`` the same for the slave station and the slave->master exchange;
+- background station j of group g (``channel.stations``): two streams of its own derived from the
+  master->slave generator's seed (`BG_KEY` + g, j, 0 | 1: netem.fading.derived_seed), for its
+  backoffs and Poisson gaps, and for the shadowing of its exchanges and of every frame it
+  overhears (the master and the slave draw what they overhear from their own normal stream);
+  so with no background stations every fate is what it was before they existed;
+- the master-slave link's correlated shadowing and fading (``channel.fading``, netem/fading.py)
+  from streams of their own; the kernel interpolates the process's samples, every `LK_DT_S`.
+
+Background stations (docs/channel.md): all in one collision domain with the master and the slave
+(everyone hears everyone: no hidden terminals), on the perpendicular bisector of the master-slave
+line (`positions`), each pair's mean power from Eq. 4 at their distance with the link's radio
+settings and NS2's iid shadowing; they make their frames inside the kernel (no Python per frame)
+and are counted per group (`background_stats`).
 
 Deviations from NS2, all documented in docs/ns2-validation.md: no ARP (NS2 runs one before the
 first packet), no RTS/CTS (frames above ``mac.rts_threshold_B`` only switch to the long retry
@@ -37,13 +50,14 @@ import math
 import numpy as np
 
 from common.traffic import SIMULTANEOUS_S
-from netem.config import ChannelConfig
+from netem.config import ChannelConfig, StationGroup
+from netem.fading import derived_seed, link_process
 from netem.fates import OUTCOMES, FateLog
 from netem.link import Delivery, Direction, DirectionStats, Frame
 from netem.mac_params import ACK_BITS, MAC_HDR_B
 from netem.models import dcf_core as core
 from netem.models.phy import RadioTimeline
-from netem.propagation import C_M_PER_S
+from netem.propagation import C_M_PER_S, mean_rx_dbm
 
 RADIO_STEP_S = 1e-3  # a scheduled radio setting is re-read every millisecond of virtual time
 CP_THRESH_DB = 10.0  # NS2 CPThresh_ 10 (linear power ratio) = 10 dB
@@ -52,6 +66,28 @@ PLCP_RATE_BPS = 1e6  # NS2 PLCPDataRate_: preamble and PLCP header always at 1 M
 PLCP_LEN_B = 24  # (PreambleLength_ 144 + PLCPHeaderLength_ 48) / 8
 NS2_HDR_LEN_B = PLCP_LEN_B + MAC_HDR_B  # NS2 getHdrLen11(): 58 bytes added to the IP packet
 ACK_LEN_B = PLCP_LEN_B + ACK_BITS // 8  # 38
+BG_KEY = 0xB600  # spawn keys of the background groups' streams (netem.fading.derived_seed)
+LK_DT_S = 1e-4  # the link process is sampled every 0.1 ms (64 samples per Doppler cycle at 150 Hz)
+BG_KINDS = {"saturated": core.K_SATURATED, "cbr": core.K_CBR, "poisson": core.K_POISSON}
+
+
+def positions(d_m: float, groups: tuple[StationGroup, ...]) -> np.ndarray:
+    """(x, y) of every station: master at 0, slave at d, group g's j-th on the bisector."""
+    xy = [(0.0, 0.0), (d_m, 0.0)]
+    for g in groups:
+        xy += [(d_m / 2, g.offset_m + j * g.spacing_m) for j in range(g.count)]
+    return np.array(xy)
+
+
+def destinations(groups: tuple[StationGroup, ...]) -> list[int]:
+    """The station each background station sends to (master 0, slave 1, or the next of its group)."""
+    out: list[int] = []
+    s = 2
+    for g in groups:
+        for j in range(g.count):
+            out.append({"master": 0, "slave": 1}.get(g.to, s + (j + 1) % g.count))
+        s += g.count
+    return out
 
 
 def _data_airtime(cfg: ChannelConfig) -> float:
@@ -84,33 +120,44 @@ def _config_arrays(cfg: ChannelConfig) -> tuple[np.ndarray, np.ndarray]:
     ci[core.CI_HDR_LEN] = NS2_HDR_LEN_B
     ci[core.CI_ACK_LEN] = ACK_LEN_B
     ci[core.CI_SIZE] = mac.packet_B  # airtime size, as in `retry` (see module docstring)
+    ci[core.CI_NSTA] = 2 + sum(g.count for g in cfg.stations)
+    ci[core.CI_LINK] = 1 if cfg.fading.active else 0
     return cf, ci
 
 
 class DcfChannel:
-    """Two 802.11 stations (index = `Direction` of the traffic they send) on one shared medium."""
+    """The master and the slave (index = `Direction` of the traffic they send), and any background
+    stations, on one shared medium."""
 
     def __init__(self, cfg: ChannelConfig, rngs: dict[Direction, np.random.Generator]) -> None:
         self.cfg = cfg
         self.mac = cfg.mac
         self.radio = RadioTimeline(cfg.radio, cfg.schedule)
+        self.link = link_process(cfg.radio, cfg.fading, cfg.schedule, rngs[Direction.M2S])
         cf, ci = _config_arrays(cfg)
+        self._nsta = int(ci[core.CI_NSTA])
         self._st = core.DcfState(cf, ci)
         kids = {d: rngs[d].spawn(2) for d in Direction}
         self._gen_u = [kids[Direction.M2S][0], kids[Direction.S2M][0]]
         self._gen_n = [kids[Direction.M2S][1], kids[Direction.S2M][1]]
+        self._add_background(rngs[Direction.M2S])
         self._refill(force=True)
-        self._t_radio = -math.inf
+        self._t_sched = -math.inf  # next radio schedule step
+        self._t_lk = math.inf  # the link process's samples run out here
         if self.radio.static:
             self._set_radio(0.0)
-            self._t_radio = math.inf
+            self._t_sched = math.inf
+        if self.link is not None:
+            self._fill_link(0.0)
+        self._t_radio = min(self._t_sched, self._t_lk)
         self._stats = {d: DirectionStats() for d in Direction}
         self._fates = FateLog()
         self._frames: dict[int, Frame] = {}
         self._next_idx = 0
         self._n_in = 0
         self._t_last = -math.inf
-        self._t_next = math.inf  # earliest pending event (kernel or unconsumed input)
+        # earliest pending event (kernel or unconsumed input); background stations start on their own
+        self._t_next = -math.inf if self._nsta > 2 else math.inf
         self._lb = math.inf
         # an offered frame reaches the MAC after LL, goes on the air SIFS later at the earliest
         # (in truth DIFS), lasts T_DATA, and is passed up LL after its end
@@ -161,11 +208,15 @@ class DcfChannel:
                 self._refill()
             elif status == core.STATUS_RADIO:
                 t = float(st.gf[core.GF_NEXT_T])
-                k = math.floor(t / RADIO_STEP_S)
-                while (k + 1) * RADIO_STEP_S <= t:  # t / step may round down at a boundary
-                    k += 1
-                self._set_radio(k * RADIO_STEP_S)
-                self._t_radio = (k + 1) * RADIO_STEP_S
+                if t >= self._t_sched:
+                    k = math.floor(t / RADIO_STEP_S)
+                    while (k + 1) * RADIO_STEP_S <= t:  # t / step may round down at a boundary
+                        k += 1
+                    self._set_radio(k * RADIO_STEP_S)
+                    self._t_sched = (k + 1) * RADIO_STEP_S
+                if t >= self._t_lk:
+                    self._fill_link(t)
+                self._t_radio = min(self._t_sched, self._t_lk)
         self._t_next, self._lb = st.gf[core.GF_NEXT_T:core.GF_LB + 1].tolist()
         return out
 
@@ -206,6 +257,31 @@ class DcfChannel:
         """Most frames ever waiting in station ``d``'s interface queue (the MAC's own not counted)."""
         return int(self._st.si[int(d), core.S_Q_PEAK])
 
+    def background_stats(self, elapsed_s: float) -> list[dict]:
+        """Per background group: frames made, delivered, lost (queue, retries), throughput and delay
+        (mean, and the median from the kernel's histogram: HIST_R = 10 % bins)."""
+        self._flush()
+        st = self._st
+        out = []
+        s = 2
+        for g in self.cfg.stations:
+            rows = slice(s, s + g.count)
+            si = st.si[rows]
+            n_deliv = int(si[:, core.S_N_DELIV].sum())
+            hist = st.hist[rows].sum(axis=0)
+            out.append({
+                "stations": g.count, "traffic": g.traffic, "to": g.to,
+                "offered": int(si[:, core.S_N_GEN].sum()),
+                "delivered": n_deliv,
+                "lost": {"queue": int(si[:, core.S_N_QDROP].sum()), "retries": int(si[:, core.S_N_RDROP].sum())},
+                "transmissions": int(si[:, core.S_N_TX].sum()),
+                "throughput_bps": 8.0 * g.packet_B * n_deliv / elapsed_s if elapsed_s > 0 else math.nan,
+                "mean_delay_s": float(st.sf[rows, core.SF_DELAY_SUM].sum() / n_deliv) if n_deliv else math.nan,
+                "median_delay_s": _hist_median(hist),
+            })
+            s += g.count
+        return out
+
     @property
     def events(self) -> int:
         """Kernel events processed so far (timers, arrivals, inputs, deliveries)."""
@@ -213,20 +289,68 @@ class DcfChannel:
 
     # -- internals -----------------------------------------------------------------------------
 
+    def _add_background(self, rng: np.random.Generator) -> None:
+        st = self._st
+        s = 2
+        dsts = destinations(self.cfg.stations)
+        for gi, g in enumerate(self.cfg.stations):
+            ivl = 1.0 / g.rate_hz if g.traffic != "saturated" else 0.0
+            for j in range(g.count):
+                self._gen_u.append(np.random.Generator(np.random.PCG64(derived_seed(rng, BG_KEY + gi, j, 0))))
+                self._gen_n.append(np.random.Generator(np.random.PCG64(derived_seed(rng, BG_KEY + gi, j, 1))))
+                t_first = g.start_s + (j / g.count * ivl if g.traffic == "cbr" else 0.0)
+                st.add_background(s, BG_KINDS[g.traffic], dsts[s - 2], g.packet_B + NS2_HDR_LEN_B, ivl,
+                                  t_first + self.mac.ll_delay_s)
+                s += 1
+
+    def _fill_link(self, t_s: float) -> None:
+        """The link process's next window of samples, from the step at or before ``t_s``."""
+        assert self.link is not None
+        st = self._st
+        t0 = math.floor(t_s / LK_DT_S) * LK_DT_S
+        sh, gi, gq = self.link.samples(t0 + LK_DT_S * np.arange(core.LK_N))
+        st.lk[:, core.LK_SH] = sh
+        st.lk[:, core.LK_I] = gi
+        st.lk[:, core.LK_Q] = gq
+        st.cf[core.C_LK_T0] = t0
+        st.cf[core.C_LK_DT] = LK_DT_S
+        self._t_lk = t0 + (core.LK_N - 2) * LK_DT_S
+
     def _set_radio(self, t_s: float) -> None:
         mean, sigma, rx, cs, d = self.radio.at(t_s)
-        cf = self._st.cf
+        st = self._st
+        cf = st.cf
         cf[core.C_MEAN] = mean
         cf[core.C_SIGMA] = sigma
+        cf[core.C_SIGMA_TP] = sigma if self.link is None else self.link.iid_sigma(sigma)
         cf[core.C_RX] = rx
         cf[core.C_CS] = cs
         prop = d / C_M_PER_S
         cf[core.C_PROP] = prop if prop > 0 else 2 * np.finfo(float).eps  # NS2 get_pdelay
+        st.mean[0, 1] = st.mean[1, 0] = mean
+        st.prop[0, 1] = st.prop[1, 0] = cf[core.C_PROP]
+        if self._nsta > 2:
+            self._set_background_radio(t_s, d)
+
+    def _set_background_radio(self, t_s: float, d_m: float) -> None:
+        """Every other pair's mean power (Eq. 4 at its distance) and propagation delay."""
+        n = self._nsta
+        xy = positions(d_m, self.cfg.stations)
+        dist = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
+        r = self.radio.settings_at(t_s)
+        pr0 = mean_rx_dbm(r.pt_mW, r.gt_dBi, r.gr_dBi, r.freq_Hz, r.L, r.d0_m, r.n, r.d0_m)
+        mean = pr0 - 10.0 * r.n * np.log10(np.maximum(dist, r.d0_m) / r.d0_m)
+        prop = np.where(dist > 0, dist / C_M_PER_S, 2 * np.finfo(float).eps)
+        keep_m, keep_p = self._st.mean[0, 1], self._st.prop[0, 1]  # the master-slave pair, as set
+        self._st.mean[:n, :n] = mean
+        self._st.prop[:n, :n] = prop
+        self._st.mean[0, 1] = self._st.mean[1, 0] = keep_m
+        self._st.prop[0, 1] = self._st.prop[1, 0] = keep_p
 
     def _refill(self, force: bool = False) -> None:
         st = self._st
         half = core.RNG_BLOCK // 2
-        for s in range(2):
+        for s in range(self._nsta):
             for buf, pos_i, gen, normal in ((st.ru, core.G_RU0 + s, self._gen_u[s], False),
                                             (st.rn, core.G_RN0 + s, self._gen_n[s], True)):
                 pos = int(st.gi[pos_i])
@@ -237,6 +361,7 @@ class DcfChannel:
                 k = core.RNG_BLOCK - keep
                 buf[s, keep:] = gen.standard_normal(k) if normal else gen.random(k)
                 st.gi[pos_i] = 0
+        st.gi[core.G_RNG_LOW] = 0
 
     def _push_inputs(self) -> None:
         st = self._st
@@ -355,6 +480,18 @@ class DcfChannel:
             log.record(ri[core.RO_STATION], ri[core.RO_SEQ], rf[core.RO_F2], OUTCOMES[ri[core.RO_OUTCOME]],
                        rf[core.RO_F0], rx, att, ack, rf[core.RO_F1])
             j += 1 + att
+
+
+def _hist_median(hist: np.ndarray) -> float:
+    """The median of the kernel's log-binned delay histogram (geometric within the bin)."""
+    n = int(hist.sum())
+    if not n:
+        return math.nan
+    c = np.cumsum(hist)
+    k = int(np.searchsorted(c, n / 2))
+    below = c[k] - hist[k]
+    fr = (n / 2 - below) / hist[k]
+    return core.HIST_T0 * core.HIST_R ** (k + fr)
 
 
 def make_dcf(cfg: ChannelConfig, rngs: dict[Direction, np.random.Generator], rate_hz: float) -> DcfChannel:

@@ -1,4 +1,5 @@
-"""The event loop of the ``dcf`` model: NS2 2.35's Mac802_11 for two stations, as one numba kernel.
+"""The event loop of the ``dcf`` model: NS2 2.35's Mac802_11 for the master, the slave and any
+background stations on one medium, as one numba kernel.
 
 Theory of operation
 -------------------
@@ -28,6 +29,19 @@ numbers:
 - the interface queue holds ``limit - 1`` frames (DropTail drops when ``len + 1 >= limit``) and
   hands the next one to the MAC synchronously inside ``tx_resume``;
 - link layer: + 25 us down (before the queue) and + 25 us up (after the MAC), propagation d / c.
+
+Stations 0 and 1 are the master and the slave (their frames come from the input list and go back
+to the caller as deliveries and fate rows); stations 2.. are background stations (``channel.stations``,
+netem/models/dcf.py), whose frames the kernel makes itself -- saturated (a new frame the moment the
+MAC finishes one), CBR or Poisson into their own interface queue (a Gen timer, drawn from their own
+uniform buffer) -- and counts in per-station counters and a delay histogram (`HIST_*`), never one
+row per frame. Every station hears every other (one collision domain, no hidden terminals); each
+frame reaches every other station after its pair's propagation delay with its pair's mean power
+(``mean[src, r]``) plus a shadowing draw, and a station not addressed by a frame sets its NAV to
+the frame's duration field and discards it (NS2 ``recv_timer`` address filtering). The link between
+the master and the slave may also carry a correlated shadowing and fading process
+(netem/fading.py): its samples on a time grid (``lk``, refilled by the caller through
+STATUS_RADIO) are interpolated at each frame's arrival and added to the power.
 
 Events are kept in fixed slots (12 timers, a small ring of frame arrivals and of link-layer
 deliveries per station, and the input list) and the next one is found by a linear scan; ties go
@@ -103,8 +117,17 @@ OC_RETRIES = 2
 OC_COLLISION = 3
 
 # --- timers -------------------------------------------------------------------------------------
-N_TIMERS = 6
-T_IF, T_NAV, T_RECV, T_SEND, T_DEFER, T_BACKOFF = range(N_TIMERS)
+N_TIMERS = 7
+T_IF, T_NAV, T_RECV, T_SEND, T_DEFER, T_BACKOFF, T_GEN = range(N_TIMERS)  # Gen: background traffic
+
+# stations: 0 master, 1 slave, then background ones; their kinds (si[s, S_KIND])
+MAX_STA = 64
+K_TELEOP, K_SATURATED, K_CBR, K_POISSON = range(4)
+# background delay histogram: bin k holds delays in [HIST_T0 * HIST_R^k, HIST_T0 * HIST_R^(k+1))
+N_HIST = 160
+HIST_T0 = 1e-4
+HIST_R = 1.1
+LK_N = 1024  # link-process samples per window (lk[k, LK_*])
 
 # MAC states (NS2 MacState subset)
 MAC_IDLE, MAC_RECV, MAC_COLL, MAC_SEND, MAC_ACK = range(5)
@@ -115,7 +138,7 @@ FR_DATA, FR_ACK = range(2)
 CA_OK, CA_BELOW_CS, CA_BELOW_RX, CA_COLLISION, CA_BUSY = range(5)
 
 FRAME_RING = 64
-ARRIVAL_RING = 8
+ARRIVAL_RING = 16
 LLUP_RING = 64
 DV_CAP = 1024  # deliveries per kernel call before it returns to have them drained
 OUT_CAP = 4096  # fate rows before the caller flushes them into the FateLog
@@ -136,7 +159,6 @@ S_CW = _si.field()
 S_SSRC = _si.field()
 S_SLRC = _si.field()
 S_STA_SEQNO = _si.field()
-S_CACHE_SEQ = _si.field()  # last sequence number received from the other station (NS2 cache_[src].seqno)
 S_TX_IDX = _si.field()  # input index of pktTx_, -1 none
 S_TX_SIZE = _si.field()  # its size at the MAC (bytes, header included)
 S_TX_SCTRL = _si.field()
@@ -155,6 +177,16 @@ S_LU_LEN = _si.field()
 S_Q_PEAK = _si.field()
 S_CTRL_IDX = _si.field()  # input index of the DATA frame the pending ACK acknowledges
 S_TX_SEQ = _si.field()  # Frame.seq of pktTx_
+S_KIND = _si.field()  # K_*
+S_DST = _si.field()  # background: the station its frames go to
+S_MAC_SIZE = _si.field()  # its DATA frames' size at the MAC (bytes, header included)
+S_CTRL_DST = _si.field()  # the station the pending ACK goes to
+S_SERIAL = _si.field()  # background: frames made so far (their input index)
+S_N_GEN = _si.field()  # background counters: frames made, passed up at the receiver,
+S_N_DELIV = _si.field()  # dropped at the queue, dropped at the retry limit, transmissions
+S_N_QDROP = _si.field()
+S_N_RDROP = _si.field()
+S_N_TX = _si.field()
 N_SI = _si.size
 
 # --- per-station float fields: sf[s, *] ---------------------------------------------------------
@@ -169,6 +201,8 @@ SF_TX_TXTIME = _sf.field()
 SF_TX_T_DELIVER = _sf.field()
 SF_TX_T_MAC = _sf.field()
 SF_TX_T_OFFER = _sf.field()
+SF_GEN_IVL = _sf.field()  # background: CBR interval or Poisson mean interval (s)
+SF_DELAY_SUM = _sf.field()  # background: sum of the delays of the frames passed up
 N_SF = _sf.size
 
 # --- frame table (ring): fr_i[k, *], fr_f[k, *] -------------------------------------------------
@@ -180,6 +214,8 @@ FI_SCTRL = _fi.field()
 FI_ERR = _fi.field()
 FI_CAUSE = _fi.field()
 FI_ATT = _fi.field()
+FI_DST = _fi.field()  # the station it is addressed to
+FI_DUR = _fi.field()  # its duration field (us): the NAV of stations it is not addressed to
 N_FI = _fi.size
 _ff = Layout()
 FF_TXTIME = _ff.field()
@@ -198,8 +234,9 @@ G_SEQ = _gi.field()  # scheduling counter (FIFO tie-break)
 G_FR_NEXT = _gi.field()
 G_IN_POS = _gi.field()  # next unconsumed input
 G_OUT_N = _gi.field()
-G_RN0 = _gi.field(2)  # normal buffer positions, G_RN0 + direction
-G_RU0 = _gi.field(2)  # uniform buffer positions, G_RU0 + station
+G_RN0 = _gi.field(MAX_STA)  # normal buffer positions, G_RN0 + station (its exchanges)
+G_RU0 = _gi.field(MAX_STA)  # uniform buffer positions, G_RU0 + station
+G_RNG_LOW = _gi.field()  # 1: some buffer has fewer than RNG_LOW draws left
 G_EVENTS = _gi.field()  # events processed (for the benchmark)
 G_DV_N = _gi.field()  # deliveries written
 N_GI = _gi.size
@@ -226,6 +263,9 @@ C_RX = _cf.field()
 C_CS = _cf.field()
 C_CP_DB = _cf.field()
 C_MAXPROP = _cf.field()
+C_SIGMA_TP = _cf.field()  # the iid shadowing sigma of the master-slave pair (0 under correlated shadowing)
+C_LK_T0 = _cf.field()  # the link process's window: first sample time, sample step
+C_LK_DT = _cf.field()
 N_CF = _cf.size
 _ci = Layout()
 CI_CW_MIN = _ci.field()
@@ -239,6 +279,8 @@ CI_PLCP_LEN = _ci.field()  # bytes, as NS2's PHY_MIB computes them
 CI_HDR_LEN = _ci.field()
 CI_ACK_LEN = _ci.field()
 CI_SIZE = _ci.field()  # IP packet size of every frame (NS2 'size'; airtime only)
+CI_NSTA = _ci.field()  # stations on the medium (2 + background)
+CI_LINK = _ci.field()  # 1: the master-slave link carries the correlated process (lk)
 N_CI = _ci.size
 
 # --- packed state: every array above is a view into one int64 and one float64 buffer, so a
@@ -247,12 +289,14 @@ N_CI = _ci.size
 # the configuration (queue_limit, retry limits): see `tail_layouts`.
 _ib = Layout()
 OI_CI = _ib.field(N_CI, view="ci")  # first, so the kernel writes I[CI_QLIM]
-OI_SI = _ib.field(2, N_SI, view="si")
+OI_SI = _ib.field(MAX_STA, N_SI, view="si")
 OI_GI = _ib.field(N_GI, view="gi")
-OI_TM_SEQ = _ib.field(2, N_TIMERS, view="tm_seq")
+OI_TM_SEQ = _ib.field(MAX_STA, N_TIMERS, view="tm_seq")
 OI_FR_I = _ib.field(FRAME_RING, N_FI, view="fr_i")
-OI_AR_SEQ = _ib.field(2, ARRIVAL_RING, view="ar_seq")
-OI_AR_FR = _ib.field(2, ARRIVAL_RING, view="ar_fr")
+OI_AR_SEQ = _ib.field(MAX_STA, ARRIVAL_RING, view="ar_seq")
+OI_AR_FR = _ib.field(MAX_STA, ARRIVAL_RING, view="ar_fr")
+OI_CACHE = _ib.field(MAX_STA, MAX_STA, view="cache")  # cache[r, src]: NS2 cache_[src].seqno at r
+OI_HIST = _ib.field(MAX_STA, N_HIST, view="hist")
 OI_LU_SEQ = _ib.field(2, LLUP_RING, view="lu_seq")
 OI_LU_IDX = _ib.field(2, LLUP_RING, view="lu_idx")
 OI_OUT_I = _ib.field(OUT_CAP, N_OI, view="out_i")
@@ -260,14 +304,22 @@ OI_DV_I = _ib.field(DV_CAP, view="dv_i")
 OI_Q = _ib.size  # then q_idx, q_seq
 _fb = Layout()
 OF_CF = _fb.field(N_CF, view="cf")  # first, so the kernel reads F[C_SLOT]
-OF_SF = _fb.field(2, N_SF, view="sf")
+OF_SF = _fb.field(MAX_STA, N_SF, view="sf")
 OF_GF = _fb.field(N_GF, view="gf")
-OF_TM_T = _fb.field(2, N_TIMERS, view="tm_t")
+OF_TM_T = _fb.field(MAX_STA, N_TIMERS, view="tm_t")
 OF_FR_F = _fb.field(FRAME_RING, N_FF, view="fr_f")
-OF_AR_T = _fb.field(2, ARRIVAL_RING, view="ar_t")
+OF_AR_T = _fb.field(MAX_STA, ARRIVAL_RING, view="ar_t")
 OF_LU_T = _fb.field(2, LLUP_RING, view="lu_t")
-OF_RN = _fb.field(2, RNG_BLOCK, view="rn")
-OF_RU = _fb.field(2, RNG_BLOCK, view="ru")
+OF_RN = _fb.field(MAX_STA, RNG_BLOCK, view="rn")
+OF_RU = _fb.field(MAX_STA, RNG_BLOCK, view="ru")
+OF_MEAN = _fb.field(MAX_STA, MAX_STA, view="mean")  # mean[src, r]: mean power at r of src's frames (dBm)
+OF_PROP = _fb.field(MAX_STA, MAX_STA, view="prop")  # propagation delay between two stations (s)
+_lk = Layout()
+LK_SH = _lk.field()  # correlated shadowing (dB)
+LK_I = _lk.field()  # small-scale fading gain, in phase and quadrature (E[I^2 + Q^2] = 1)
+LK_Q = _lk.field()
+N_LK = _lk.size
+OF_LK = _fb.field(LK_N, N_LK, view="lk")
 OF_OUT_F = _fb.field(OUT_CAP, N_OF, view="out_f")
 OF_DV_T = _fb.field(DV_CAP, view="dv_t")
 OF_Q = _fb.size  # then q_t, at_f
@@ -280,16 +332,17 @@ FRI, FRF = OI_FR_I, OF_FR_F
 ART, ARQ, ARF = OF_AR_T, OI_AR_SEQ, OI_AR_FR
 LUT, LUQ, LUI = OF_LU_T, OI_LU_SEQ, OI_LU_IDX
 RN, RU, OUTI, OUTF, DVI, DVT = OF_RN, OF_RU, OI_OUT_I, OF_OUT_F, OI_DV_I, OF_DV_T
+CACHE, HIST, MEAN, PROP, LK = OI_CACHE, OI_HIST, OF_MEAN, OF_PROP, OF_LK
 
 
 def tail_layouts(qcap: int, lim: int) -> tuple[Layout, Layout]:
     """The configuration-sized ends of the two buffers (the kernel's `_oq_seq`, `_oat` agree)."""
     ti = Layout(OI_Q)
-    ti.field(2, qcap, view="q_idx")
-    ti.field(2, qcap, view="q_seq")
+    ti.field(MAX_STA, qcap, view="q_idx")
+    ti.field(MAX_STA, qcap, view="q_seq")
     tf = Layout(OF_Q)
-    tf.field(2, qcap, view="q_t")
-    tf.field(2, lim, N_AT, view="at_f")
+    tf.field(MAX_STA, qcap, view="q_t")
+    tf.field(MAX_STA, lim, N_AT, view="at_f")
     return ti, tf
 
 
@@ -326,8 +379,16 @@ class DcfState:
     dv_t: np.ndarray
     q_t: np.ndarray
     at_f: np.ndarray
+    cache: np.ndarray
+    hist: np.ndarray
+    mean: np.ndarray
+    prop: np.ndarray
+    lk: np.ndarray
 
     def __init__(self, cf: np.ndarray, ci: np.ndarray, in_cap: int = 1024) -> None:
+        nsta = int(ci[CI_NSTA])
+        if not 2 <= nsta <= MAX_STA:
+            raise ValueError(f"dcf: {nsta} stations on the medium (at most {MAX_STA})")
         ti, tf = tail_layouts(int(ci[CI_QLIM]) + 1, max(int(ci[CI_SRL]), int(ci[CI_LRL])))
         self.ibuf = np.zeros(ti.size, dtype=np.int64)
         self.fbuf = np.zeros(tf.size, dtype=np.float64)
@@ -339,19 +400,36 @@ class DcfState:
         self.tm_seq[:] = -1
         self.in_t = np.zeros(in_cap, dtype=np.float64)
         self.in_i = np.zeros((in_cap, N_IN), dtype=np.int64)
-        for s in range(2):
+        for s in range(nsta):
             self.si[s, S_PKT_RX] = -1
             self.si[s, S_TX_IDX] = -1
             self.si[s, S_TX_LAST_FR] = -1
             self.si[s, S_CW] = ci[CI_CW_MIN]
             self.si[s, S_STA_SEQNO] = 1
-        self.gi[G_RN0:G_RN0 + 2] = RNG_BLOCK  # empty: the caller fills before the first run
-        self.gi[G_RU0:G_RU0 + 2] = RNG_BLOCK
+            self.si[s, S_MAC_SIZE] = ci[CI_SIZE] + ci[CI_HDR_LEN]
+        self.gi[G_RN0:G_RN0 + MAX_STA] = RNG_BLOCK  # empty: the caller fills before the first run
+        self.gi[G_RU0:G_RU0 + MAX_STA] = RNG_BLOCK
+        self.gi[G_RNG_LOW] = 1
         self.gf[GF_NEXT_T] = INF
         self.gf[GF_LB] = INF
 
     def run(self, t_end: float, t_radio: float, n_in: int) -> int:
         return run(t_end, t_radio, n_in, self.fbuf, self.ibuf, self.in_t, self.in_i)
+
+    def add_background(self, s: int, kind: int, dst: int, mac_size_B: int, interval_s: float,
+                       t_first_s: float) -> None:
+        """Make station ``s`` a background station; its Gen timer first fires at ``t_first_s`` (the
+        first frame's making + LL)
+        (call in station order before the first run: the timers' FIFO order is the call order)."""
+        si = self.si[s]
+        si[S_KIND] = kind
+        si[S_DST] = dst
+        si[S_MAC_SIZE] = mac_size_B
+        self.sf[s, SF_GEN_IVL] = interval_s
+        si[S_BUSY0 + T_GEN] = 1
+        self.tm_t[s, T_GEN] = t_first_s
+        self.tm_seq[s, T_GEN] = self.gi[G_SEQ]
+        self.gi[G_SEQ] += 1
 
 
 # --- small helpers (NS2 inline functions) -------------------------------------------------------
@@ -368,12 +446,12 @@ def _lim(I):
 
 @njit(cache=True, inline="always")
 def _oq_seq(I):
-    return OI_Q + 2 * _qcap(I)  # q_seq follows q_idx in I
+    return OI_Q + MAX_STA * _qcap(I)  # q_seq follows q_idx in I
 
 
 @njit(cache=True, inline="always")
 def _oat(I):
-    return OF_Q + 2 * _qcap(I)  # at_f follows q_t in F
+    return OF_Q + MAX_STA * _qcap(I)  # at_f follows q_t in F
 
 
 @njit(cache=True, inline="always")
@@ -393,6 +471,39 @@ def _txtime(size, rate, I, F):
 @njit(cache=True, inline="always")
 def _usec(t):
     return math.floor(t * 1e6 + 0.5)
+
+
+@njit(cache=True, inline="always")
+def _draw_u(s, I, F):
+    """Station s's next uniform; flags the buffers for a refill when it runs low."""
+    p = I[GI + G_RU0 + s]
+    I[GI + G_RU0 + s] = p + 1
+    I[GI + G_RNG_LOW] = max(I[GI + G_RNG_LOW], int(p + 1 + RNG_LOW > RNG_BLOCK))
+    return F[RU + s * RNG_BLOCK + p]
+
+
+@njit(cache=True, inline="always")
+def _draw_n(g, I, F):
+    """The next normal of station g's stream (its exchanges, and what it overhears)."""
+    p = I[GI + G_RN0 + g]
+    I[GI + G_RN0 + g] = p + 1
+    I[GI + G_RNG_LOW] = max(I[GI + G_RNG_LOW], int(p + 1 + RNG_LOW > RNG_BLOCK))
+    return F[RN + g * RNG_BLOCK + p]
+
+
+@njit(cache=True, inline="always")
+def _link_db(F):
+    """The master-slave link's correlated process at now: shadowing + 10 log10 |h|^2 (dB),
+    linearly interpolated between the caller's samples (in phase and quadrature, not in dB)."""
+    u = (F[GF + GF_NOW] - F[C_LK_T0]) / F[C_LK_DT]
+    k = min(max(int(u), 0), LK_N - 2)
+    fr = u - k
+    a = LK + k * N_LK
+    b = a + N_LK
+    sh = F[a + LK_SH] + fr * (F[b + LK_SH] - F[a + LK_SH])
+    gi = F[a + LK_I] + fr * (F[b + LK_I] - F[a + LK_I])
+    gq = F[a + LK_Q] + fr * (F[b + LK_Q] - F[a + LK_Q])
+    return sh + 10.0 * math.log10(gi * gi + gq * gq + 1e-30)
 
 
 @njit(cache=True, inline="always")
@@ -421,8 +532,7 @@ def _stop(s, k, I, F):
 def _backoff_start(s, difs, I, F):
     """BackoffTimer::start(cw_, is_idle(), difs): the slots are drawn now, idle or not."""
     cw = I[SI + s * N_SI + S_CW]
-    u = F[RU + s * RNG_BLOCK + I[GI + G_RU0 + s]]
-    I[GI + G_RU0 + s] += 1
+    u = _draw_u(s, I, F)
     slots = int(u * (cw + 1)) if I[CI_BACKOFF_STD] else int(u * cw)
     I[SI + s * N_SI + S_BUSY0 + T_BACKOFF] = 1
     I[SI + s * N_SI + S_BO_PAUSED] = 0
@@ -495,7 +605,7 @@ def _emit(kind, idx, outcome, attempts, station, seq, f0, f1, f2, I, F):
 
 
 @njit(cache=True, inline="always")
-def _new_frame(kind, src, idx, sctrl, txtime, I, F):
+def _new_frame(kind, src, dst, dur, idx, sctrl, txtime, I, F):
     f = I[GI + G_FR_NEXT]
     I[GI + G_FR_NEXT] = (f + 1) % FRAME_RING
     I[FRI + f * N_FI + FI_KIND] = kind
@@ -504,6 +614,8 @@ def _new_frame(kind, src, idx, sctrl, txtime, I, F):
     I[FRI + f * N_FI + FI_SCTRL] = sctrl
     I[FRI + f * N_FI + FI_ERR] = 0
     I[FRI + f * N_FI + FI_CAUSE] = CA_OK
+    I[FRI + f * N_FI + FI_DST] = dst
+    I[FRI + f * N_FI + FI_DUR] = dur
     F[FRF + f * N_FF + FF_TXTIME] = txtime
     F[FRF + f * N_FF + FF_PR] = math.nan
     return f
@@ -534,7 +646,7 @@ def run(t_end, t_radio, n_in, F, I, in_t, in_i):
         if pos < n_in:
             bt = in_t[pos] + F[C_LL]
             bkind = EV_INPUT
-        for s in range(2):
+        for s in range(I[CI_NSTA]):
             for k in range(N_TIMERS):
                 q = I[TQ + s * N_TIMERS + k]
                 if q >= 0:
@@ -546,6 +658,7 @@ def run(t_end, t_radio, n_in, F, I, in_t, in_i):
                 t = F[ART + s * ARRIVAL_RING + h]
                 if t < bt or (t == bt and bkind != EV_INPUT and I[ARQ + s * ARRIVAL_RING + h] < bseq):
                     bt, bseq, bkind, bs = t, I[ARQ + s * ARRIVAL_RING + h], EV_ARRIVAL, s
+        for s in range(2):  # only the master and the slave pass frames up to the caller
             if I[SI + s * N_SI + S_LU_LEN] > 0:
                 h = I[SI + s * N_SI + S_LU_HEAD]
                 t = F[LUT + s * LLUP_RING + h]
@@ -576,8 +689,10 @@ def run(t_end, t_radio, n_in, F, I, in_t, in_i):
                 _send_timer(bs, I, F)
             elif bk == T_DEFER:
                 _defer_handler(bs, I, F)
-            else:
+            elif bk == T_BACKOFF:
                 _backoff_handler(bs, I, F)
+            else:
+                _gen_handler(bs, I, F)
         elif bkind == EV_ARRIVAL:
             _phy_recv(bs, I, F)
         else:
@@ -595,9 +710,8 @@ def _out_full(I):
 
 @njit(cache=True, inline="always")
 def _rng_low(I):
-    """The next event might draw more random numbers than a buffer has left."""
-    used = max(I[GI + G_RN0], I[GI + G_RN0 + 1], I[GI + G_RU0], I[GI + G_RU0 + 1])
-    return used + RNG_LOW > RNG_BLOCK
+    """The next event might draw more random numbers than a buffer has left (`_draw_u`)."""
+    return I[GI + G_RNG_LOW] != 0
 
 
 @njit(cache=True, inline="always")
@@ -628,7 +742,7 @@ def _summarise(n_in, in_t, I, F):
     if pos < n_in:
         nxt = other = in_t[pos] + F[C_LL]
     lb = INF
-    for s in range(2):
+    for s in range(I[CI_NSTA]):
         for k in range(N_TIMERS):
             if I[TQ + s * N_TIMERS + k] >= 0:
                 t = F[TT + s * N_TIMERS + k]
@@ -647,7 +761,7 @@ def _summarise(n_in, in_t, I, F):
                 f = I[ARF + s * ARRIVAL_RING + hh]
                 if I[FRI + f * N_FI + FI_KIND] == FR_DATA:
                     lb = min(lb, F[ART + s * ARRIVAL_RING + hh] + F[FRF + f * N_FF + FF_TXTIME] + F[C_LL])
-        if I[SI + s * N_SI + S_LU_LEN] > 0:
+        if s < 2 and I[SI + s * N_SI + S_LU_LEN] > 0:
             t = F[LUT + s * LLUP_RING + I[SI + s * N_SI + S_LU_HEAD]]
             nxt = min(nxt, t)
             lb = min(lb, t)
@@ -668,7 +782,10 @@ def _ifq_recv(s, idx, seq, t_offer, I, F):
     """Queue::recv with DropTail::enque: enqueue (or tail-drop), then hand over if unblocked."""
     qcap = _qcap(I)
     if I[SI + s * N_SI + S_Q_LEN] + 1 >= I[CI_QLIM]:
-        _emit(OUT_DONE, idx, OC_QUEUE, 0, s, seq, math.nan, math.nan, t_offer, I, F)
+        if s >= 2:
+            I[SI + s * N_SI + S_N_QDROP] += 1
+        else:
+            _emit(OUT_DONE, idx, OC_QUEUE, 0, s, seq, math.nan, math.nan, t_offer, I, F)
         return
     tail = (I[SI + s * N_SI + S_Q_HEAD] + I[SI + s * N_SI + S_Q_LEN]) % qcap
     I[OI_Q + s * _qcap(I) + tail] = idx
@@ -687,7 +804,9 @@ def _ifq_recv(s, idx, seq, t_offer, I, F):
 
 @njit(cache=True)
 def _queue_resume(s, I, F):
-    if I[SI + s * N_SI + S_Q_LEN] > 0:
+    if I[SI + s * N_SI + S_KIND] == K_SATURATED:  # its queue is never empty: a new frame now
+        _mac_send(s, _bg_make(s, I), 0, F[GF + GF_NOW], I, F)
+    elif I[SI + s * N_SI + S_Q_LEN] > 0:
         qcap = _qcap(I)
         h = I[SI + s * N_SI + S_Q_HEAD]
         I[SI + s * N_SI + S_Q_HEAD] = (h + 1) % qcap
@@ -701,7 +820,7 @@ def _queue_resume(s, I, F):
 def _mac_send(s, idx, seq, t_offer, I, F):
     """Mac802_11::send + sendDATA: the frame becomes pktTx_; DIFS + backoff if the medium is idle."""
     I[SI + s * N_SI + S_CALLBACK] = 1
-    mac_size = I[CI_SIZE] + I[CI_HDR_LEN]
+    mac_size = I[SI + s * N_SI + S_MAC_SIZE]
     I[SI + s * N_SI + S_TX_IDX] = idx
     I[SI + s * N_SI + S_TX_SEQ] = seq
     F[SF + s * N_SF + SF_TX_T_OFFER] = t_offer
@@ -720,6 +839,44 @@ def _mac_send(s, idx, seq, t_offer, I, F):
                 _backoff_start(s, F[C_DIFS], I, F)
         else:
             _backoff_start(s, 0.0, I, F)
+
+
+@njit(cache=True, inline="always")
+def _bg_make(s, I):
+    """A new frame of background station s: its input index (a serial of its own)."""
+    n = I[SI + s * N_SI + S_SERIAL]
+    I[SI + s * N_SI + S_SERIAL] = n + 1
+    I[SI + s * N_SI + S_N_GEN] += 1
+    return n
+
+
+@njit(cache=True)
+def _gen_handler(s, I, F):
+    """Background station s's Gen timer, LL after the frame was made (its link layer's delay, as
+    for the teleoperation frames): saturated, its first frame goes to the MAC (the next ones come
+    in `_queue_resume`); CBR and Poisson, a frame enters its queue and the next is timed."""
+    kind = I[SI + s * N_SI + S_KIND]
+    t_made = F[GF + GF_NOW] - F[C_LL]
+    if kind == K_SATURATED:
+        I[SI + s * N_SI + S_Q_BLOCKED] = 1
+        _mac_send(s, _bg_make(s, I), 0, t_made, I, F)
+        return
+    _ifq_recv(s, _bg_make(s, I), 0, t_made, I, F)
+    ivl = F[SF + s * N_SF + SF_GEN_IVL]
+    if kind == K_POISSON:
+        ivl = -ivl * math.log(1.0 - _draw_u(s, I, F))
+    _sched(s, T_GEN, ivl, I, F)
+
+
+@njit(cache=True)
+def _bg_delivered(src, I, F):
+    """src's current frame was passed up at its receiver: count it and its delay (queue included)."""
+    I[SI + src * N_SI + S_TX_DELIVERED] = 1
+    I[SI + src * N_SI + S_N_DELIV] += 1
+    dly = F[GF + GF_NOW] + F[C_LL] - F[SF + src * N_SF + SF_TX_T_OFFER]
+    F[SF + src * N_SF + SF_DELAY_SUM] += dly
+    k = int(math.log(max(dly, HIST_T0) / HIST_T0) / math.log(HIST_R))
+    I[HIST + src * N_HIST + min(k, N_HIST - 1)] += 1
 
 
 # --- transmit side ------------------------------------------------------------------------------
@@ -744,16 +901,18 @@ def _transmit(s, f, timeout, I, F):
         r = I[SI + s * N_SI + S_PKT_RX]
         I[FRI + r * N_FI + FI_ERR] = 1
         I[FRI + r * N_FI + FI_CAUSE] = CA_COLLISION
-    o = 1 - s
-    n = I[SI + o * N_SI + S_AR_LEN]
-    if n >= ARRIVAL_RING:
-        raise RuntimeError("dcf: arrival ring overflow")
-    slot = (I[SI + o * N_SI + S_AR_HEAD] + n) % ARRIVAL_RING
-    F[ART + o * ARRIVAL_RING + slot] = F[GF + GF_NOW] + F[C_PROP]
-    I[ARQ + o * ARRIVAL_RING + slot] = I[GI + G_SEQ]
-    I[GI + G_SEQ] += 1
-    I[ARF + o * ARRIVAL_RING + slot] = f
-    I[SI + o * N_SI + S_AR_LEN] = n + 1
+    for o in range(I[CI_NSTA]):  # every other station hears it (one collision domain)
+        if o == s:
+            continue
+        n = I[SI + o * N_SI + S_AR_LEN]
+        if n >= ARRIVAL_RING:
+            raise RuntimeError("dcf: arrival ring overflow")
+        slot = (I[SI + o * N_SI + S_AR_HEAD] + n) % ARRIVAL_RING
+        F[ART + o * ARRIVAL_RING + slot] = F[GF + GF_NOW] + F[PROP + s * MAX_STA + o]
+        I[ARQ + o * ARRIVAL_RING + slot] = I[GI + G_SEQ]
+        I[GI + G_SEQ] += 1
+        I[ARF + o * ARRIVAL_RING + slot] = f
+        I[SI + o * N_SI + S_AR_LEN] = n + 1
     _sched(s, T_SEND, timeout, I, F)
     _sched(s, T_IF, F[FRF + f * N_FF + FF_TXTIME], I, F)
 
@@ -771,7 +930,10 @@ def _check_pktTx(s, I, F):
     t_ack = _txtime(I[CI_ACK_LEN], F[C_BASIC_RATE], I, F)
     timeout = txt + F[C_MAXPROP] + F[C_SIFS] + t_ack + F[C_MAXPROP]
     I[SI + s * N_SI + S_TX_ATT] += 1
-    f = _new_frame(FR_DATA, s, I[SI + s * N_SI + S_TX_IDX], I[SI + s * N_SI + S_TX_SCTRL], txt, I, F)
+    I[SI + s * N_SI + S_N_TX] += 1
+    dst = 1 - s if s < 2 else I[SI + s * N_SI + S_DST]
+    dur = _usec(t_ack + F[C_SIFS])  # NS2 sendDATA: dh_duration = usec(txtime(ACK) + SIFS)
+    f = _new_frame(FR_DATA, s, dst, dur, I[SI + s * N_SI + S_TX_IDX], I[SI + s * N_SI + S_TX_SCTRL], txt, I, F)
     I[FRI + f * N_FI + FI_ATT] = I[SI + s * N_SI + S_TX_ATT] - 1
     a = _at(s, I[SI + s * N_SI + S_TX_ATT] - 1, I)
     F[a + AT_RX] = math.nan
@@ -797,7 +959,7 @@ def _defer_handler(s, I, F):
     if I[SI + s * N_SI + S_PKT_CTRL] and I[SI + s * N_SI + S_TX_STATE] != MAC_ACK:
         _set_tx_state(s, MAC_ACK, I, F)
         t_ack = _txtime(I[CI_ACK_LEN], F[C_BASIC_RATE], I, F)
-        f = _new_frame(FR_ACK, s, I[SI + s * N_SI + S_CTRL_IDX], 0, t_ack, I, F)
+        f = _new_frame(FR_ACK, s, I[SI + s * N_SI + S_CTRL_DST], 0, I[SI + s * N_SI + S_CTRL_IDX], 0, t_ack, I, F)
         _transmit(s, f, t_ack, I, F)
         return
     _check_pktTx(s, I, F)
@@ -819,6 +981,11 @@ def _tx_resume(s, I, F):
 @njit(cache=True)
 def _frame_done(s, outcome, I, F):
     b, fb = SI + s * N_SI, SF + s * N_SF
+    if s >= 2:  # a background frame: counted, no fate rows (its delivery was counted at the receiver)
+        if not I[b + S_TX_DELIVERED]:
+            I[b + S_N_RDROP] += 1
+        I[b + S_TX_IDX] = -1
+        return
     att = I[b + S_TX_ATT]
     idx = I[b + S_TX_IDX]
     _emit(OUT_DONE, idx, outcome, att, s, I[b + S_TX_SEQ], F[fb + SF_TX_T_DELIVER], F[fb + SF_TX_T_MAC],
@@ -866,12 +1033,22 @@ def _phy_recv(r, I, F):
     I[SI + r * N_SI + S_AR_HEAD] = (h + 1) % ARRIVAL_RING
     I[SI + r * N_SI + S_AR_LEN] -= 1
     kind = I[FRI + f * N_FI + FI_KIND]
-    g = I[FRI + f * N_FI + FI_SRC] if kind == FR_DATA else r  # the direction whose exchange this frame is
-    z = F[RN + g * RNG_BLOCK + I[GI + G_RN0 + g]]
-    I[GI + G_RN0 + g] += 1
-    pr = F[C_MEAN] + F[C_SIGMA] * z
+    src = I[FRI + f * N_FI + FI_SRC]
+    mine = I[FRI + f * N_FI + FI_DST] == r
+    # the stream: the exchange's (DATA at its receiver, ACK back at the DATA's sender: the sender's
+    # station), or the overhearing receiver's own
+    g = src if kind == FR_DATA and mine else r
+    z = _draw_n(g, I, F)
+    if src < 2 and r < 2:  # the master-slave link
+        pr = F[MEAN + src * MAX_STA + r] + F[C_SIGMA_TP] * z
+        if I[CI_LINK]:
+            pr += _link_db(F)
+    else:
+        pr = F[MEAN + src * MAX_STA + r] + F[C_SIGMA] * z
     F[FRF + f * N_FF + FF_PR] = pr
-    if kind == FR_DATA:
+    if not mine:
+        pass
+    elif kind == FR_DATA:
         F[_at(g, I[FRI + f * N_FI + FI_ATT], I) + AT_RX] = pr
     elif I[SI + r * N_SI + S_TX_IDX] == I[FRI + f * N_FI + FI_IDX] and I[SI + r * N_SI + S_TX_ATT] > 0:
         F[_at(r, I[SI + r * N_SI + S_TX_ATT] - 1, I) + AT_ACK] = pr  # the ACK of our latest attempt
@@ -916,6 +1093,8 @@ def _recv_timer(r, I, F):
         I[FRI + f * N_FI + FI_CAUSE] = CA_COLLISION  # transmitting: silently lost, no EIFS
     elif I[SI + r * N_SI + S_RX_STATE] == MAC_COLL or I[FRI + f * N_FI + FI_ERR]:
         _set_nav(r, _usec(F[C_EIFS]), I, F)
+    elif I[FRI + f * N_FI + FI_DST] != r:  # not ours: NAV from its duration field, then discarded
+        _set_nav(r, I[FRI + f * N_FI + FI_DUR], I, F)
     elif I[FRI + f * N_FI + FI_KIND] == FR_ACK:
         _recv_ack(r, I, F)
     else:
@@ -929,14 +1108,21 @@ def _recv_data(r, f, I, F):
     if I[SI + r * N_SI + S_PKT_CTRL]:  # an ACK of ours is still pending: no room, the frame is dropped
         I[FRI + f * N_FI + FI_CAUSE] = CA_BUSY
         return
+    s = I[FRI + f * N_FI + FI_SRC]
     I[SI + r * N_SI + S_PKT_CTRL] = 1  # sendACK
     I[SI + r * N_SI + S_CTRL_IDX] = I[FRI + f * N_FI + FI_IDX]
+    I[SI + r * N_SI + S_CTRL_DST] = s
     if not I[SI + r * N_SI + S_BUSY0 + T_SEND]:
         _tx_resume(r, I, F)
     sc = I[FRI + f * N_FI + FI_SCTRL]
-    if I[SI + r * N_SI + S_CACHE_SEQ] != 0 and I[SI + r * N_SI + S_CACHE_SEQ] == sc:
+    c = CACHE + r * MAX_STA + s
+    if I[c] != 0 and I[c] == sc:
         return  # DUPLICATE: ACKed again, not passed up
-    I[SI + r * N_SI + S_CACHE_SEQ] = sc
+    I[c] = sc
+    if s >= 2:  # a background frame: counted here, never passed to the caller
+        if I[SI + s * N_SI + S_TX_IDX] == I[FRI + f * N_FI + FI_IDX]:
+            _bg_delivered(s, I, F)
+        return
     n = I[SI + r * N_SI + S_LU_LEN]
     if n >= LLUP_RING:
         raise RuntimeError("dcf: link-layer ring overflow")
@@ -947,7 +1133,6 @@ def _recv_data(r, f, I, F):
     I[GI + G_SEQ] += 1
     I[LUI + r * LLUP_RING + slot] = I[FRI + f * N_FI + FI_IDX]
     I[SI + r * N_SI + S_LU_LEN] = n + 1
-    s = I[FRI + f * N_FI + FI_SRC]
     if I[SI + s * N_SI + S_TX_IDX] == I[FRI + f * N_FI + FI_IDX]:
         I[SI + s * N_SI + S_TX_DELIVERED] = 1
         F[SF + s * N_SF + SF_TX_T_DELIVER] = t

@@ -10,11 +10,13 @@ scheduled.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 import numpy as np
 
 from netem.config import ChannelConfig, RadioParams
+from netem.fading import link_process
 from netem.link import Direction, Frame
 from netem.models.simple import PerPacketLossChannel
 from netem.propagation import drop_probability, mean_rx_dbm
@@ -42,6 +44,15 @@ class RadioTimeline:
 
     def at(self, t_s: float) -> RadioState:
         return self._const if self.static else self._eval(t_s)
+
+    def settings_at(self, t_s: float) -> RadioParams:
+        """Every radio setting at ``t_s`` (the scheduled ones at their value then)."""
+        if self.static:
+            return self.radio
+        vals = {k: ramp.at(t_s) for k, ramp in self._ramps.items() if k != "pt_dBm"}
+        if "pt_dBm" in self._ramps:
+            vals["pt_mW"] = 10.0 ** (self._ramps["pt_dBm"].at(t_s) / 10.0)
+        return dataclasses.replace(self.radio, pt_dBm=None, **vals)
 
     def _eval(self, t_s: float) -> RadioState:
         r, ramps = self.radio, self._ramps
@@ -74,12 +85,16 @@ class PhyChannel(PerPacketLossChannel):
     def __init__(self, cfg: ChannelConfig, rngs: dict[Direction, np.random.Generator]) -> None:
         super().__init__(cfg, rngs)
         self.radio = RadioTimeline(cfg.radio, cfg.schedule)
+        self.link = link_process(cfg.radio, cfg.fading, cfg.schedule, rngs[Direction.M2S])
 
     def offer(self, frame: Frame, now_s: float) -> None:
         d = frame.direction
         self.stats[d].offered += 1
         mean, sigma, rx, _cs, _dist = self.radio.at(now_s)
-        pr = mean + sigma * self._draws[d].normal()
+        if self.link is None:
+            pr = mean + sigma * self._draws[d].normal()
+        else:  # the iid draw stays drawn (sigma 0 under correlated shadowing): no stream shifts
+            pr = mean + self.link.iid_sigma(sigma) * self._draws[d].normal() + self.link.offset_db(now_s)
         # NS2 wireless-phy.cc: below RXThresh_ the frame is not received
         self._settle(frame, now_s, pr < rx, (pr,))
 
@@ -87,12 +102,18 @@ class PhyChannel(PerPacketLossChannel):
 
     def _plan_lost(self, d: Direction, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         z = self._draws[d].normals(len(t_s))
+        link = self.link
         if self.radio.static:
             mean, sigma, rx, _cs, _dist = self.radio.at(0.0)
-            pr = mean + sigma * z
+            pr = mean + sigma * z if link is None else mean + link.iid_sigma(sigma) * z + link.offsets_db(t_s)
             return pr < rx, pr
         states = [self.radio.at(t) for t in t_s.tolist()]  # the radio per frame, as `offer` reads it
-        pr = np.array([s.mean_dBm for s in states]) + np.array([s.sigma_dB for s in states]) * z
+        sig = np.array([s.sigma_dB for s in states])
+        if link is None:
+            pr = np.array([s.mean_dBm for s in states]) + sig * z
+        else:
+            pr = np.array([s.mean_dBm for s in states]) + np.array([link.iid_sigma(x) for x in sig]) * z
+            pr = pr + link.offsets_db(t_s)
         return pr < np.array([s.rx_dBm for s in states]), pr
 
 

@@ -42,6 +42,7 @@ from collections import deque
 import numpy as np
 
 from netem.config import ChannelConfig
+from netem.fading import link_process
 from netem.fates import DELIVERED, DROP_QUEUE, DROP_RETRIES, NAN, FateLog
 from netem.link import Delivery, Direction, DirectionStats, Frame
 from netem.mac_params import MacParams
@@ -65,6 +66,7 @@ class RetryChannel:
         mac = cfg.mac
         self.mac = mac
         self.radio = RadioTimeline(cfg.radio, cfg.schedule)
+        self.link = link_process(cfg.radio, cfg.fading, cfg.schedule, rngs[Direction.M2S])
         self._draws = {d: Draws(rngs[d]) for d in Direction}
         self._st = {d: _Station() for d in Direction}
         self.line = DelayLine(cfg, rngs)
@@ -117,8 +119,14 @@ class RetryChannel:
         cw = self.mac.cw_min
         for i in range(self._limit):
             mean, sigma, rx_th, cs_th, dist = self.radio.at(t_tx)
-            p_data = mean + sigma * draws.normal()
-            p_ack = mean + sigma * draws.normal()
+            if self.link is None:
+                p_data = mean + sigma * draws.normal()
+                p_ack = mean + sigma * draws.normal()
+            else:  # the link's process at the DATA's instant and at its ACK's (SIFS after its end)
+                sg = self.link.iid_sigma(sigma)
+                fd = self.link.offsets_db(np.array([t_tx, t_tx + self._t_data + self._sifs]))
+                p_data = mean + sg * draws.normal() + fd[0]
+                p_ack = mean + sg * draws.normal() + fd[1]
             data_ok = p_data >= rx_th
             rx.append(p_data)
             ack.append(p_ack if data_ok else NAN)
