@@ -63,6 +63,7 @@ bench: $(KERNEL)
 validate-ns2: $(KERNEL)
 	@command -v ns >/dev/null 2>&1 || (apt-get update && apt-get install -y ns2)
 	$(BIN)/teleop ns2 validate --doc docs/ns2-validation.md
+	$(BIN)/teleop ns2 validate --contention --doc docs/ns2-validation.md
 
 ## paper: the report that puts every number the paper quotes next to the tool's (docs/paper-report.md;
 ## --force: docs/ holds the rest of the documentation, and the report is meant to be replaced)

@@ -1,6 +1,8 @@
 """``teleop channel`` (model ``dcf``) against NS2 2.35 on the same configuration, in the same run.
 
-Each configuration is a netem.ns2 validation case (a list of ``teleop channel`` options; 10 s of
+Each configuration is a netem.ns2 validation case (or the contention benchmark case
+``bgsat10-ns2-2w-250-30m``: the two teleoperation flows at 250 Hz with ten saturated background
+stations, which must also run at least as fast as real time) (a list of ``teleop channel`` options; 10 s of
 traffic, seed 1). Three times per configuration, best of ``repeats``:
 
 - NS2: the ``ns`` process on the generated script, start-up included (trace parsing not counted);
@@ -22,8 +24,9 @@ import time
 from pathlib import Path
 
 from bench.report import Row
+from common.traffic import DRAIN_S
 
-CASES = ("paper-2w-1k-25m", "paper-2w-5k-30m", "paper-1w-1k-50m")
+CASES = ("paper-2w-1k-25m", "paper-2w-5k-30m", "paper-1w-1k-50m", "bgsat10-ns2-2w-250-30m")
 DURATION_S = 10.0
 
 
@@ -48,7 +51,7 @@ def measure(repeats: int = 3, duration_s: float = DURATION_S) -> list[dict]:
     cmd = ChannelCommand()
     compare.warm_up(cmd)
     have_ns = find_ns() is not None
-    by_name = {c.name: c for c in compare.CASES}
+    by_name = {c.name: c for c in (*compare.CASES, compare.BENCH_CONTENTION)}
     out = []
     for name in CASES:
         case = by_name[name]
@@ -83,6 +86,9 @@ def rows(repeats: int = 3) -> list[Row]:
                        r["command_s"], "s", bname, base, target=f"<= {2 * base:.3g}" if base else ""))
         out.append(Row(f"teleop channel {r['case']}, {DURATION_S:g} s: the model alone (run_s)", r["model_s"], "s",
                        bname, base, target=f"<= {base:.3g}" if base else ""))
+        if r["case"].startswith("bgsat10"):  # issue 30: ten saturated background stations in real time
+            out.append(Row(f"teleop channel {r['case']}: the model alone against real time", r["model_s"], "s",
+                           "the simulated span", DURATION_S + DRAIN_S, target=f"<= {DURATION_S + DRAIN_S:g}"))
     return out
 
 

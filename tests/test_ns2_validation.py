@@ -185,3 +185,44 @@ def test_a_case_near_saturation_runs_more_seeds_on_both_sides():
     # a queue that filled makes a case near saturation whatever the load estimate said
     full = compare.Side([{"m2s": compare.DirResult(100, 90, 4, 6, np.zeros(0))}])
     assert not compare.near_saturation(light, CMD, 0.2) and compare.near_saturation(light, CMD, 0.2, full)
+
+
+def test_background_stations_in_the_script_where_dcf_puts_them():
+    """One node per background station at dcf's position (netem.models.dcf.positions), a warm-up
+    flow, then its CBR flow to its destination with flow id 10 + station; a saturated one at twice
+    the rate its MAC can serve; a Poisson group is refused (no such source written)."""
+    from common.errors import ConfigError
+    from netem.config import StationGroup
+    from netem.ns2.script import BG_FID0, saturating_interval_s
+
+    groups = (StationGroup(count=2, traffic="cbr", rate_hz=25.0, packet_B=1000, offset_m=3.0),
+              StationGroup(count=1, traffic="saturated", to="slave", packet_B=500))
+    cfg = ChannelConfig(model="dcf", radio=RadioParams(d_m=40.0), stations=groups)
+    tcl = tcl_script(Ns2Setup(cfg), "x.tr")
+    assert "create-god 5" in tcl
+    assert "$n(2) set X_ 21.0; $n(2) set Y_ 4.0" in tcl and "$n(3) set Y_ 5.0" in tcl  # 1 m apart
+    assert f"set b2 [flow 2 0 {BG_FID0 + 2} 1000 0.04]" in tcl
+    assert '$ns at 1.02 "$b3 start"' in tcl  # staggered over one interval, as dcf staggers them
+    assert f"set b4 [flow 4 1 {BG_FID0 + 4} 500 {saturating_interval_s(cfg.mac, 500)!r}]" in tcl
+    poisson = ChannelConfig(model="dcf", stations=(StationGroup(traffic="poisson", rate_hz=5.0),))
+    with pytest.raises(ConfigError, match="Poisson"):
+        tcl_script(Ns2Setup(poisson), "x.tr")
+
+
+def test_contention_cases_are_the_issue_s_and_leave_the_table_alone():
+    names = [c.name for c in compare.CONTENTION_CASES]
+    for n in (1, 2, 5, 10):
+        assert f"bg{n}-ns2-1w-250-30m" in names and f"bg{n}-ns2-2w-250-30m" in names
+    assert len(compare.CASES) == 26 and not set(names) & {c.name for c in compare.CASES}
+    for c in compare.CONTENTION_CASES:
+        assert c.scenario(CMD, 1, 1.0).channel.stations  # every one a valid command with stations
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(find_ns() is None, reason="ns (NS2 2.35) not installed; `make validate-ns2` installs it")
+@pytest.mark.parametrize("name", ["bg5-ns2-2w-250-30m", "bg2-paper-2w-250-30m"])
+def test_live_ns2_with_contending_stations_agrees(name):
+    case = next(c for c in compare.CONTENTION_CASES if c.name == name)
+    for row in compare.run_case(case, CMD, [1, 2, 3], 5.0, compare.ns2_runner):
+        v = row.verdict()
+        assert v["loss_ok"] and v["delay_ok"], (row.direction, v)

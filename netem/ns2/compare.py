@@ -147,6 +147,28 @@ CASES: tuple[Case, ...] = (
     case("ns2-2w-250-50m-s6", _d(50), "channel.radio.sigma_dB=6", mac="ns2", rate=250),
     case("ns2-2w-5k-30m", _d(30), mac="ns2", rate=5000),
 )
+
+
+def stations_set(n: int, traffic: str = "cbr") -> str:
+    """n background stations at the midpoint sending 1000-byte frames to the master (25 Hz each)."""
+    rate = ", rate_hz: 25" if traffic == "cbr" else ""
+    return f"channel.stations=[{{count: {n}, traffic: {traffic}{rate}, packet_B: 1000}}]"
+
+
+# Contention (issue 30): the teleoperation flows with 1, 2, 5 and 10 background stations on the
+# medium, one way and two, judged by the same rule; a table of their own (the one above stays).
+CONTENTION_CASES: tuple[Case, ...] = (
+    *(case(f"bg{n}-ns2-1w-250-30m", _d(30), stations_set(n), mac="ns2", rate=250, ways="m2s") for n in (1, 2, 5, 10)),
+    *(case(f"bg{n}-ns2-2w-250-30m", _d(30), stations_set(n), mac="ns2", rate=250) for n in (1, 2, 5, 10)),
+    # a lossy link (40 m: NS2's 7 copies and 1023-slot windows fill the queue), with contention
+    case("bg2-ns2-1w-250-40m", _d(40), stations_set(2), mac="ns2", rate=250, ways="m2s"),
+    case("bg10-ns2-2w-250-40m", _d(40), stations_set(10), mac="ns2", rate=250),
+    case("bg2-paper-2w-250-30m", _d(30), stations_set(2), rate=250),
+    case("bgsat2-ns2-1w-100-30m", _d(30), stations_set(2, "saturated"), mac="ns2", rate=100, ways="m2s"),
+)
+# the speed benchmark's contention case (bench/bench_channel.py): ten saturated stations; not judged
+# (the teleoperation flows get a twelfth of the medium each: their delay is all queueing)
+BENCH_CONTENTION = case("bgsat10-ns2-2w-250-30m", _d(30), stations_set(10, "saturated"), mac="ns2", rate=250)
 QUICK = ("paper-1w-1k-50m", "paper-2w-1k-25m-ph0", "paper-1w-5k-25m", "ns2-2w-1k-45m")
 # the small stored NS2 result (tests/data/ns2/) that the tests compare against without `ns`
 STORED = ("paper-1w-1k-50m", "paper-2w-1k-25m-ph0", "paper-1w-5k-25m")

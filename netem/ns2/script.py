@@ -9,20 +9,36 @@ ARP: NS2 resolves addresses before the first packet, with broadcast requests tha
 retried by the MAC and can collide; `dcf` has no ARP. Each direction therefore sends a short
 warm-up flow (flow id 0) well before the measured flows (flow ids 1 = m2s, 2 = s2m) start at
 `T0_S`; only the measured flows are compared, and any ARP drop inside them is reported.
+
+Background stations (``channel.stations``): one node each, where `netem.models.dcf.positions` puts
+it, with its own warm-up flow and then its CBR flow (flow id `BG_FID0` + station) to its
+destination from `T0_S` + ``start_s`` (CBR staggered over one interval as dcf staggers it); a
+saturated station is a CBR source at twice the rate its MAC can serve (`saturating_interval_s`),
+so that its interface queue never empties. NS2 has no Poisson source this script writes: a group
+with ``traffic: poisson`` is refused.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from common.errors import ConfigError
 from common.traffic import DRAIN_S
 from netem.config import ChannelConfig
+from netem.mac_params import MacParams
 from netem.propagation import db_to_linear, dbm_to_w
 
 T0_S = 1.0  # measured traffic starts here (after the warm-up)
 WARMUP = (0.10, 0.02, 15)  # first packet (s), interval (s), packets -- per direction
 X0_M = 1.0  # node 0 position (x = y = X0_M); node 1 at x = X0_M + d
 FLOW_ID = {"m2s": 1, "s2m": 2}
+BG_FID0 = 10  # background station s sends with flow id BG_FID0 + s
+
+
+def saturating_interval_s(mac: MacParams, packet_B: int) -> float:
+    """Half the shortest time a frame of ``packet_B`` can hold the MAC: the queue only grows."""
+    t_data = 192e-6 + 8 * (packet_B + 34) / mac.data_rate_bps
+    return 0.5 * (mac.sifs_s + 2 * mac.slot_s + t_data + mac.sifs_s + mac.t_ack_s)
 
 
 @dataclass(frozen=True)
@@ -94,7 +110,7 @@ def tcl_script(setup: Ns2Setup, trace_path: str) -> str:
 
 def _simulator(setup: Ns2Setup, trace_path: str) -> list[str]:
     """Simulator, backoff RNG seed, trace file, a flat grid just larger than the two nodes."""
-    size = 2 * X0_M + setup.cfg.radio.d_m + 10.0
+    size = 2 * X0_M + max(setup.cfg.radio.d_m, float(_xy(setup).max())) + 10.0
     return [
         "set ns [new Simulator]",
         f"$defaultRNG seed {int(setup.seed)}",
@@ -103,7 +119,7 @@ def _simulator(setup: Ns2Setup, trace_path: str) -> list[str]:
         "$ns trace-all $tf",
         "set topo [new Topography]",
         f"$topo load_flatgrid {_num(size)} {_num(size)}",
-        "create-god 2",
+        f"create-god {len(_xy(setup))}",
     ]
 
 
@@ -147,19 +163,27 @@ def _mac(setup: Ns2Setup) -> list[str]:
 
 def _nodes(setup: Ns2Setup) -> list[str]:
     """The node stack (DropTail interface queue of ``mac.queue_limit``) and two static nodes d apart."""
-    d, qlen = setup.cfg.radio.d_m, int(setup.cfg.mac.queue_limit)
-    return [
+    qlen = int(setup.cfg.mac.queue_limit)
+    lines = [
         "$ns node-config -adhocRouting DumbAgent -llType LL -macType Mac/802_11 \\",
         f"    -ifqType Queue/DropTail/PriQueue -ifqLen {qlen} -antType Antenna/OmniAntenna \\",
         "    -propInstance $prop -phyType Phy/WirelessPhy -channel $chan -topoInstance $topo \\",
         "    -agentTrace ON -routerTrace OFF -macTrace OFF -movementTrace OFF",
-        "set n(0) [$ns node]",
-        "set n(1) [$ns node]",
-        f"$n(0) set X_ {_num(X0_M)}; $n(0) set Y_ {_num(X0_M)}; $n(0) set Z_ 0.0",
-        f"$n(1) set X_ {_num(X0_M + d)}; $n(1) set Y_ {_num(X0_M)}; $n(1) set Z_ 0.0",
-        "$n(0) random-motion 0",
-        "$n(1) random-motion 0",
     ]
+    for i, (x, y) in enumerate(_xy(setup)):
+        lines += [
+            f"set n({i}) [$ns node]",
+            f"$n({i}) set X_ {_num(X0_M + x)}; $n({i}) set Y_ {_num(X0_M + y)}; $n({i}) set Z_ 0.0",
+            f"$n({i}) random-motion 0",
+        ]
+    return lines
+
+
+def _xy(setup: Ns2Setup):
+    """Every node's position relative to the master (dcf's geometry: netem.models.dcf.positions)."""
+    from netem.models.dcf import positions  # the same module the dcf model lays its stations out with
+
+    return positions(setup.cfg.radio.d_m, setup.cfg.stations)
 
 
 # `flow src dst fid size interval`: a UDP agent with a CBR source from node src into a Null at dst
@@ -200,6 +224,34 @@ def _flows(setup: Ns2Setup) -> list[str]:
             f"$ns at {_num(setup.t_start_s(dname))} \"$c{i} start\"",
             f"$ns at {_num(setup.t_stop_s + setup.t_start_s(dname) - T0_S)} \"$c{i} stop\"",
         ]
+    return lines + _background_flows(setup)
+
+
+def _background_flows(setup: Ns2Setup) -> list[str]:
+    """Per background station a warm-up flow, then its measured-by-nobody CBR flow (see above)."""
+    from netem.models.dcf import destinations
+
+    cfg = setup.cfg
+    dsts = destinations(cfg.stations)
+    lines: list[str] = []
+    w0, wi, wn = WARMUP
+    s = 2
+    for gi, g in enumerate(cfg.stations):
+        if g.traffic == "poisson":
+            raise ConfigError(f"channel.stations[{gi}].traffic", g.traffic, "the NS2 script has no Poisson source")
+        ivl = saturating_interval_s(cfg.mac, g.packet_B) if g.traffic == "saturated" else 1.0 / g.rate_hz
+        for j in range(g.count):
+            dst = dsts[s - 2]
+            t0 = T0_S + g.start_s + (j / g.count / g.rate_hz if g.traffic == "cbr" else 0.0)
+            lines += [
+                f"set wb{s} [flow {s} {dst} 0 {g.packet_B} {_num(wi)}]",
+                f"$wb{s} set maxpkts_ {wn}",
+                f"$ns at {_num(w0 + 0.005 * s)} \"$wb{s} start\"",
+                f"set b{s} [flow {s} {dst} {BG_FID0 + s} {g.packet_B} {_num(ivl)}]",
+                f"$ns at {_num(t0)} \"$b{s} start\"",
+                f"$ns at {_num(setup.t_end_s)} \"$b{s} stop\"",
+            ]
+            s += 1
     return lines
 
 

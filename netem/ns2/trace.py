@@ -54,8 +54,8 @@ def parse_trace(path: str) -> dict[str, FlowTrace]:
         raise InputFileError(f"{path}: cannot read NS2 trace ({e.strerror})") from None
     with fh:
         for line in fh:
-            if "-It cbr" not in line:
-                continue
+            if "-It cbr" not in line or not ("-If 1 " in line or "-If 2 " in line):
+                continue  # (background stations' flows have ids 10 and up)
             tok = line.split()
             kv = dict(zip(tok[1::2], tok[2::2], strict=False))
             flow = FLOWS.get(kv.get("-If", ""))
