@@ -31,7 +31,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.signal import lfilter
 
 from netem.config import FadingParams, RadioParams
 from netem.propagation import C_M_PER_S
@@ -119,6 +118,8 @@ class LinkProcess:
         return self._grid[k] + fr * (self._grid[k + 1] - self._grid[k])
 
     def _extend(self) -> None:
+        from scipy.signal import lfilter  # here: importing SciPy costs ~0.4 s of every command's start-up
+
         z = self._gen_sh.standard_normal(_BLOCK)
         rho, c = self._rho, math.sqrt(1.0 - self._rho ** 2)
         if len(self._grid) == 0:

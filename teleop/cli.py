@@ -107,6 +107,16 @@ def positive_float(text: str) -> float:
     return x
 
 
+def positive_int(text: str) -> int:
+    try:
+        x = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if x <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be a positive whole number")
+    return x
+
+
 def scenario_from_args(args: argparse.Namespace):  # -> Scenario (import kept lazy: CLI start-up)
     from testbed.scenario import load_scenario
 

@@ -10,7 +10,7 @@ import argparse
 import math
 from pathlib import Path
 
-from teleop.cli import add_json_arg, add_out_dir, positive_float, print_json
+from teleop.cli import add_json_arg, add_out_dir, positive_float, positive_int, print_json
 
 
 def add_radio_args(p: argparse.ArgumentParser, default: str = "table-vi") -> None:
@@ -85,6 +85,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--loss-model", choices=("eq5", "retry", "both"), default="both",
                    help="eq5 (per frame, no retries), retry (p^R after 802.11 retries) or both (default)")
     p.add_argument("--fig2-n", type=positive_float, default=2.7, metavar="N", help="Fig. 2's path loss exponent (2.7)")
+    g = p.add_argument_group("the region at a site (closed-loop trials: minutes; analysis/site_charts.py)")
+    g.add_argument("--site", action="store_true",
+                   help="also site.png: the region against d and Pt with 0, 5, 10 background stations and "
+                        "a site moving at 1 m/s, beside the paper's chart")
+    g.add_argument("--site-trials", type=positive_int, default=3, metavar="N", help="trials per cell (3)")
+    g.add_argument("--site-trial-s", type=positive_float, default=10.0, metavar="S", help="trial length (10 s)")
+    g.add_argument("--jobs", type=positive_int, default=None, help="trial processes (default: one per core)")
     add_out_dir(p, "output directory, new or empty (./charts)", default=Path("charts"))
     add_json_arg(p)
     p.set_defaults(func=run)
@@ -99,6 +106,13 @@ def run(args: argparse.Namespace) -> int:
     rep = write_charts(scn, fm, fu, label, float_list(args.ns, "--n", hi=N_MAX),
                        float_list(args.pts, "--pt-mw", *PT_RANGE_MW),
                       args.loss_model, args.fig2_n, args.out)
+    if args.site:
+        from analysis.site_charts import write_site_charts
+
+        site = write_site_charts(args.scenario, scn, fm, fu, args.out, args.site_trial_s, trials=args.site_trials,
+                                 jobs=args.jobs, extra=tuple(args.overrides))
+        rep["site"] = site
+        rep["files"] += site["files"]
     if args.json:
         print_json(rep)
         return 0

@@ -474,21 +474,14 @@ def _usec(t):
 
 
 @njit(cache=True, inline="always")
-def _draw_u(s, I, F):
-    """Station s's next uniform; flags the buffers for a refill when it runs low."""
-    p = I[GI + G_RU0 + s]
-    I[GI + G_RU0 + s] = p + 1
+def _draw(pos0, buf, s, I, F):
+    """Station s's next number from buffer ``buf`` (RU: uniforms, for its backoffs and Poisson gaps;
+    RN: normals, for its exchanges and what it overhears), its position at ``pos0`` + s; flags the
+    buffers for a refill when it runs low."""
+    p = I[GI + pos0 + s]
+    I[GI + pos0 + s] = p + 1
     I[GI + G_RNG_LOW] = max(I[GI + G_RNG_LOW], int(p + 1 + RNG_LOW > RNG_BLOCK))
-    return F[RU + s * RNG_BLOCK + p]
-
-
-@njit(cache=True, inline="always")
-def _draw_n(g, I, F):
-    """The next normal of station g's stream (its exchanges, and what it overhears)."""
-    p = I[GI + G_RN0 + g]
-    I[GI + G_RN0 + g] = p + 1
-    I[GI + G_RNG_LOW] = max(I[GI + G_RNG_LOW], int(p + 1 + RNG_LOW > RNG_BLOCK))
-    return F[RN + g * RNG_BLOCK + p]
+    return F[buf + s * RNG_BLOCK + p]
 
 
 @njit(cache=True, inline="always")
@@ -532,7 +525,7 @@ def _stop(s, k, I, F):
 def _backoff_start(s, difs, I, F):
     """BackoffTimer::start(cw_, is_idle(), difs): the slots are drawn now, idle or not."""
     cw = I[SI + s * N_SI + S_CW]
-    u = _draw_u(s, I, F)
+    u = _draw(G_RU0, RU, s, I, F)
     slots = int(u * (cw + 1)) if I[CI_BACKOFF_STD] else int(u * cw)
     I[SI + s * N_SI + S_BUSY0 + T_BACKOFF] = 1
     I[SI + s * N_SI + S_BO_PAUSED] = 0
@@ -710,7 +703,7 @@ def _out_full(I):
 
 @njit(cache=True, inline="always")
 def _rng_low(I):
-    """The next event might draw more random numbers than a buffer has left (`_draw_u`)."""
+    """The next event might draw more random numbers than a buffer has left (`_draw`)."""
     return I[GI + G_RNG_LOW] != 0
 
 
@@ -864,7 +857,7 @@ def _gen_handler(s, I, F):
     _ifq_recv(s, _bg_make(s, I), 0, t_made, I, F)
     ivl = F[SF + s * N_SF + SF_GEN_IVL]
     if kind == K_POISSON:
-        ivl = -ivl * math.log(1.0 - _draw_u(s, I, F))
+        ivl = -ivl * math.log(1.0 - _draw(G_RU0, RU, s, I, F))
     _sched(s, T_GEN, ivl, I, F)
 
 
@@ -1038,7 +1031,7 @@ def _phy_recv(r, I, F):
     # the stream: the exchange's (DATA at its receiver, ACK back at the DATA's sender: the sender's
     # station), or the overhearing receiver's own
     g = src if kind == FR_DATA and mine else r
-    z = _draw_n(g, I, F)
+    z = _draw(G_RN0, RN, g, I, F)
     if src < 2 and r < 2:  # the master-slave link
         pr = F[MEAN + src * MAX_STA + r] + F[C_SIGMA_TP] * z
         if I[CI_LINK]:
