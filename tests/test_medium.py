@@ -205,3 +205,51 @@ def test_bianchi_saturation_throughput_grid(rate, n):
     span = 20000 * (192e-6 + 8 * 1534 / rate + 700e-6) / 1.0
     got, want = bianchi_point(rate, n, span, seeds=1)
     assert got == pytest.approx(want, rel=0.03)
+
+
+def test_kernel_with_stations_and_fading_matches_its_pure_python_self():
+    """The compiled kernel and the same code interpreted (NUMBA_DISABLE_JIT=1) give identical
+    teleoperation fates and background counts with background stations and a fading link."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import json, numpy as np\n"
+        "from tests.test_medium import contended\n"
+        "print(json.dumps(contended()))\n"
+    )
+    # TELEOP_KERNELS=jit: else the ahead-of-time build would run there too (common/aot.py)
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1", TELEOP_KERNELS="jit")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    res = subprocess.run([sys.executable, "-c", code], env=env, cwd=root, capture_output=True, text=True,
+                         check=True, timeout=300)
+    jit = json.loads(json.dumps(contended()))
+    assert len(jit["deliveries"]) > 100 and all(g["delivered"] > 10 for g in jit["background"])
+    assert json.loads(res.stdout) == jit
+
+
+def contended() -> dict:
+    """0.3 s of two-way 1 kHz traffic with three kinds of background station and a Rician link."""
+    from netem.config import FadingParams
+
+    groups = (StationGroup(count=2, traffic="saturated", to="peer", packet_B=400),
+              StationGroup(count=1, traffic="poisson", rate_hz=300.0, packet_B=200, to="master"),
+              StationGroup(count=1, traffic="cbr", rate_hz=200.0, packet_B=100, to="slave"))
+    # NS2's MAC: with Table IV's CW 1 two saturated stations would starve everyone else (each
+    # resumes after DIFS with no backoff slot, a station with slots left never reaches them)
+    cfg = ChannelConfig(model="dcf", radio=RadioParams(d_m=60.0, sigma_dB=3.0, pmin_dBm=-78, cs_dBm=-80), mac=NS2_MAC,
+                        fading=FadingParams(shadowing="gudmundson", decorrelation_m=2.0, small_scale="rician",
+                                            rician_K=2.0, speed_mps=5.0), stations=groups)
+    m = DcfChannel(cfg, {d: np.random.default_rng(7 + int(d)) for d in Direction})
+    got = []
+    for i in range(300):
+        t = i * 1e-3
+        m.offer(Frame(Direction.M2S, i, t, 50), t)
+        m.offer(Frame(Direction.S2M, i, t + 5e-4, 50), t + 5e-4)
+        got += [[int(dv.frame.direction), dv.frame.seq, dv.t_s] for dv in m.advance(t + 7e-4)]
+    got += [[int(dv.frame.direction), dv.frame.seq, dv.t_s] for dv in m.advance(0.6)]
+    f = m.fates.to_arrays()
+    return {"deliveries": got, "outcome": f["outcome"].tolist(), "attempts": f["attempts"].tolist(),
+            "background": m.background_stats(0.6)}

@@ -137,8 +137,8 @@ FR_DATA, FR_ACK = range(2)
 # frame fates at their receiver (fr_i[:, FI_CAUSE])
 CA_OK, CA_BELOW_CS, CA_BELOW_RX, CA_COLLISION, CA_BUSY = range(5)
 
-FRAME_RING = 64
-ARRIVAL_RING = 16
+FRAME_RING = 256  # frame ids are reused after this many frames (> what one reception can overlap)
+ARRIVAL_RING = MAX_STA  # a receiver has at most one frame per other station still propagating
 LLUP_RING = 64
 DV_CAP = 1024  # deliveries per kernel call before it returns to have them drained
 OUT_CAP = 4096  # fate rows before the caller flushes them into the FateLog
@@ -900,8 +900,22 @@ def _transmit(s, f, timeout, I, F):
         n = I[SI + o * N_SI + S_AR_LEN]
         if n >= ARRIVAL_RING:
             raise RuntimeError("dcf: arrival ring overflow")
-        slot = (I[SI + o * N_SI + S_AR_HEAD] + n) % ARRIVAL_RING
-        F[ART + o * ARRIVAL_RING + slot] = F[GF + GF_NOW] + F[PROP + s * MAX_STA + o]
+        t = F[GF + GF_NOW] + F[PROP + s * MAX_STA + o]
+        # kept in time order: a frame sent later from nearer can arrive first (with two stations,
+        # or equal distances, every new arrival goes at the tail); equal times stay FIFO
+        h = I[SI + o * N_SI + S_AR_HEAD]
+        j = n
+        while j > 0:
+            prev = (h + j - 1) % ARRIVAL_RING
+            if not F[ART + o * ARRIVAL_RING + prev] > t:
+                break
+            cur = (h + j) % ARRIVAL_RING
+            F[ART + o * ARRIVAL_RING + cur] = F[ART + o * ARRIVAL_RING + prev]
+            I[ARQ + o * ARRIVAL_RING + cur] = I[ARQ + o * ARRIVAL_RING + prev]
+            I[ARF + o * ARRIVAL_RING + cur] = I[ARF + o * ARRIVAL_RING + prev]
+            j -= 1
+        slot = (h + j) % ARRIVAL_RING
+        F[ART + o * ARRIVAL_RING + slot] = t
         I[ARQ + o * ARRIVAL_RING + slot] = I[GI + G_SEQ]
         I[GI + G_SEQ] += 1
         I[ARF + o * ARRIVAL_RING + slot] = f
