@@ -197,6 +197,9 @@ def medium_load(cfg: ChannelConfig, rate_hz: float, directions: int = 2) -> dict
     p = float(radio.frame_loss(0.0))
     d_m = radio.at(0.0).d_m
     service = mean_service_s(mac, d_m, p)
+    # dcf's background stations: their first-attempt exchanges (a saturated one takes all it gets)
+    background = sum(g.count * g.rate_hz * exchange_s(replace(mac, packet_B=g.packet_B), d_m / 2)
+                     for g in cfg.stations if g.traffic != "saturated")
     return {
         "exchange_us": exchange_s(mac, d_m) * 1e6,
         "service_us": service * 1e6,
@@ -204,6 +207,8 @@ def medium_load(cfg: ChannelConfig, rate_hz: float, directions: int = 2) -> dict
         "offered_pps_per_direction": rate_hz,
         "per_station": rate_hz * service,
         "shared": directions * rate_hz * service,
+        "background": background,
+        "background_saturated": sum(g.count for g in cfg.stations if g.traffic == "saturated"),
     }
 
 
@@ -232,6 +237,10 @@ def saturation_warning(cfg: ChannelConfig, rate_hz: float, directions: int = 2) 
         )
     if model in MAC_MODELS and load["shared"] >= 1:
         return f"{head}: saturated -- expect queue drops and growing delay"
+    bg, n_sat = load["background"], load["background_saturated"]
+    if model == "dcf" and (n_sat or load["shared"] + bg >= 1):
+        share = f"{n_sat} saturated stations" if n_sat else f"stations that need {bg * 100:.0f} % of it"
+        return f"{head}, beside background {share}: saturated -- expect queue drops and growing delay"
     if model in RADIO_MODELS and load["shared"] >= 1:  # phy: the paper's radio, without its MAC
         return f"{head}: a real 802.11 link would saturate; model `{model}` spends no airtime and will not show it"
     return None

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from common.errors import ConfigError
-from common.schema import spec
+from common.schema import spec, to_plain
 from netem.mac_params import MacParams
 from netem.schedule import MODEL_SETTINGS, Schedule, check_model_settings, model_reads, reads_list
 
@@ -241,5 +241,5 @@ def check_reads(cfg: ChannelConfig, path: str, radio: bool = False) -> None:
         if (name.startswith("radio.") and not radio) or value == default[name] or model_reads(cfg.model, name):
             continue
         key = f"{path}.{name}" if path else name
-        raise ConfigError(key, value, f"model {cfg.model} does not read this setting (it reads: "
+        raise ConfigError(key, to_plain(value), f"model {cfg.model} does not read this setting (it reads: "
                           f"{reads_list(cfg.model)}); leave it at {default[name]!r} or pick a model that reads it")
