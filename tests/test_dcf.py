@@ -423,7 +423,7 @@ def test_kernel_matches_its_pure_python_self():
         "f = m.fates.to_arrays()\n"
         "print(json.dumps({k: np.nan_to_num(v.astype(float), nan=-1.0).tolist() for k, v in f.items()}))\n"
     )
-    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1", TELEOP_KERNELS="jit")  # else the AOT build runs there too
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     res = subprocess.run([sys.executable, "-c", code], env=env, cwd=root, capture_output=True, text=True,
                          check=True, timeout=300)
