@@ -165,6 +165,14 @@ def run_channel(
                       delivered)
 
 
+def _background(model: Any, elapsed_s: float) -> dict[str, Any]:
+    """``dcf``'s background station groups, when the channel has any (per group, counted in the kernel)."""
+    bg = getattr(model, "background_stats", None)
+    if not callable(bg) or not model.cfg.stations:
+        return {}
+    return {"background": bg(elapsed_s)}
+
+
 def _dcf_kernel_kind() -> str:
     """"aot" or "jit": which build of the dcf kernel ran (common/aot.py)."""
     from netem.models.dcf_core import KERNELS
@@ -189,6 +197,9 @@ def medium_load(cfg: ChannelConfig, rate_hz: float, directions: int = 2) -> dict
     p = float(radio.frame_loss(0.0))
     d_m = radio.at(0.0).d_m
     service = mean_service_s(mac, d_m, p)
+    # dcf's background stations: their first-attempt exchanges (a saturated one takes all it gets)
+    background = sum(g.count * g.rate_hz * exchange_s(replace(mac, packet_B=g.packet_B), d_m / 2)
+                     for g in cfg.stations if g.traffic != "saturated")
     return {
         "exchange_us": exchange_s(mac, d_m) * 1e6,
         "service_us": service * 1e6,
@@ -196,6 +207,8 @@ def medium_load(cfg: ChannelConfig, rate_hz: float, directions: int = 2) -> dict
         "offered_pps_per_direction": rate_hz,
         "per_station": rate_hz * service,
         "shared": directions * rate_hz * service,
+        "background": background,
+        "background_saturated": sum(g.count for g in cfg.stations if g.traffic == "saturated"),
     }
 
 
@@ -224,6 +237,10 @@ def saturation_warning(cfg: ChannelConfig, rate_hz: float, directions: int = 2) 
         )
     if model in MAC_MODELS and load["shared"] >= 1:
         return f"{head}: saturated -- expect queue drops and growing delay"
+    bg, n_sat = load["background"], load["background_saturated"]
+    if model == "dcf" and (n_sat or load["shared"] + bg >= 1):
+        share = f"{n_sat} saturated stations" if n_sat else f"stations that need {bg * 100:.0f} % of it"
+        return f"{head}, beside background {share}: saturated -- expect queue drops and growing delay"
     if model in RADIO_MODELS and load["shared"] >= 1:  # phy: the paper's radio, without its MAC
         return f"{head}: a real 802.11 link would saturate; model `{model}` spends no airtime and will not show it"
     return None
@@ -314,6 +331,7 @@ def summarise(run: ChannelRun, warning: str | None = None) -> dict[str, Any]:
         "warning": warning,
         "load": load,
         "directions": dirs,
+        **_background(model, run.duration_s + run.drain_s),
         "load_s": run.load_s,
         "run_s": run.run_s,
         **({"kernel": _dcf_kernel_kind()} if cfg.model == "dcf" else {}),
