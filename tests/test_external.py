@@ -181,7 +181,7 @@ def test_an_external_master_cannot_take_the_device(capsys):
     assert "realtime.external" in err and len(err.strip().splitlines()) == 1
 
 
-@pytest.mark.parametrize("payload_B", [50, 200])
+@pytest.mark.parametrize("payload_B", [50, pytest.param(200, marks=pytest.mark.slow)])
 def test_an_outside_master_gets_the_twins_fates_and_a_complete_summary(tmp_path, port_overrides, payload_B):
     """`--external master` with the stdlib master in tools/: the netem decides fates by seq and
     intended tick, so they are the twin's; the testbed renders the master's force (Eq. 16). At a
@@ -241,7 +241,7 @@ def test_a_client_that_says_nothing_is_told_why_it_is_dropped(monkeypatch):
     assert right[-1] == "START 1"
 
 
-@pytest.mark.parametrize("role", ["slave", "master"])
+@pytest.mark.parametrize("role", ["slave", pytest.param("master", marks=pytest.mark.slow)])
 def test_an_outside_role_that_goes_silent_is_said_so_and_not_judged_as_host_limited(tmp_path, port_overrides, role):
     """It stops sending at 1.5 s of 3 s, socket open, process alive (issue 27): the run said "fell
     behind the clock (ran 3.00 s)", a testbed role "descheduled for 100 ms" (its wait for the
@@ -300,7 +300,7 @@ def test_an_outside_slaves_skipped_repeated_and_corrupt_datagrams_are_its_faults
     np.testing.assert_array_equal(sl["t_s"], timing["intended_s"])
 
 
-@pytest.mark.parametrize("role", ["slave", "master"])
+@pytest.mark.parametrize("role", ["slave", pytest.param("master", marks=pytest.mark.slow)])
 def test_an_outside_wave_role_from_the_docs_runs_and_its_reference_agrees(tmp_path, port_overrides, role):
     """The stdlib tools speak `wave` from docs/schemes.md and RUN's params alone, and write their
     report field (a slave's F_s, a master's F_m): the run completes with the twin's fates, the

@@ -139,8 +139,8 @@ def test_phy_rayleigh_loss_is_the_exponential_law():
     """sigma 0: a frame is lost when |h|^2 < 10^(-margin/10), P = 1 - exp(-10^(-margin/10))."""
     margin = 3.0
     cfg = ChannelConfig(model="phy", radio=radio_at(margin), fading=FadingParams(small_scale="rayleigh",
-                                                                                   speed_mps=10.0))
-    got, _m = run_model("phy", cfg, 200_000, 1e-3)  # 200 s at 1 kHz: 16 000 Doppler cycles
+                                                                                   speed_mps=25.0))
+    got, _m = run_model("phy", cfg, 80_000, 1e-3)  # 80 s at 1 kHz, 2 km travelled: 16 000 Doppler cycles
     assert 1 - got.mean() == pytest.approx(1 - math.exp(-10 ** (-margin / 10)), abs=0.01)
 
 

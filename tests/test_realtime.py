@@ -100,7 +100,8 @@ def test_every_scheme_gets_the_twins_verdict_on_the_testbed(tmp_path, port_overr
 
 
 @pytest.mark.parametrize("channel", [["channel.model=bernoulli", "channel.loss=0.2"],
-                                     ["channel.model=delay", "channel.delay_s=0.02"]], ids=["loss", "delay"])
+                                     pytest.param(["channel.model=delay", "channel.delay_s=0.02"],
+                                                  marks=pytest.mark.slow)], ids=["loss", "delay"])
 def test_the_deadband_on_the_testbed_sends_what_the_twin_sends_and_gets_its_verdict(tmp_path, port_overrides,
                                                                                      channel):
     """A tick the codec keeps home is a silent tick to the netem (common/wire.py SILENT_TICK): the
