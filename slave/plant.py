@@ -106,6 +106,12 @@ def _orifice(dp, p_cr):
     return dp / math.sqrt(math.sqrt(dp * dp + p_cr * p_cr))
 
 
+@njit(cache=True, inline="always")
+def _kq0(p):
+    """Eqs. 6-7's orifice constant cd / sqrt(rho) (the paper's, no factor 2)."""
+    return p[P_CD] / math.sqrt(p[P_RHO])
+
+
 @njit(cache=True)
 def _band(v, p):
     """Which branch of Eq. 13 the velocity is on: -1, 0 (stick band) or +1."""
@@ -141,8 +147,9 @@ def _friction_N(v, f_u, band, p):
 
 
 @njit(cache=True)
-def _rhs(x, v, p1, p2, xv, vv, u, band, p):
-    """Time derivatives of the six states on friction branch ``band``, with the constraints."""
+def _rhs(x, v, p1, p2, xv, vv, u, band, p, kq0):
+    """Time derivatives of the six states on friction branch ``band``, with the constraints;
+    ``kq0`` = cd / sqrt(rho) (`_kq0`), computed once per step by the caller."""
     ps = p[P_PS]
     pr = p[P_PR]
     area = p[P_A]
@@ -158,7 +165,7 @@ def _rhs(x, v, p1, p2, xv, vv, u, band, p):
     dvv = wv * wv * (p[P_KV] * u - xv) - 2.0 * p[P_ZV] * wv * vv
 
     # Orifices, Eqs. 6-7 (paper's constant cd/sqrt(rho), no factor 2), regularised.
-    kq = p[P_CD] / math.sqrt(p[P_RHO]) * p[P_W] * xv
+    kq = kq0 * p[P_W] * xv
     p_cr = p[P_PCR]
     if xv >= 0.0:  # 1 <- supply, 2 -> tank
         q1 = kq * _orifice(ps - p1, p_cr)
@@ -191,26 +198,26 @@ def _rhs(x, v, p1, p2, xv, vv, u, band, p):
 def derivatives(state, u_V, p, out):
     """Write d(state)/dt into ``out``: the right-hand side ``step`` integrates."""
     v = state[S_V]
-    d = _rhs(state[S_X], v, state[S_P1], state[S_P2], state[S_XV], state[S_VV], u_V, _band(v, p), p)
+    d = _rhs(state[S_X], v, state[S_P1], state[S_P2], state[S_XV], state[S_VV], u_V, _band(v, p), p, _kq0(p))
     for i in range(N_STATE):
         out[i] = d[i]
 
 
 @njit(cache=True)
-def _rk4(x, v, p1, p2, xv, vv, u, band, h, p):
+def _rk4(x, v, p1, p2, xv, vv, u, band, h, p, kq0):
     """One classical RK4 step of ``_rhs`` on friction branch ``band``, without projection."""
     h2 = 0.5 * h
-    a0, a1, a2, a3, a4, a5 = _rhs(x, v, p1, p2, xv, vv, u, band, p)
+    a0, a1, a2, a3, a4, a5 = _rhs(x, v, p1, p2, xv, vv, u, band, p, kq0)
     b0, b1, b2, b3, b4, b5 = _rhs(
         x + h2 * a0, v + h2 * a1, p1 + h2 * a2, p2 + h2 * a3, xv + h2 * a4, vv + h2 * a5, u,
-        band, p,
+        band, p, kq0,
     )
     c0, c1, c2, c3, c4, c5 = _rhs(
         x + h2 * b0, v + h2 * b1, p1 + h2 * b2, p2 + h2 * b3, xv + h2 * b4, vv + h2 * b5, u,
-        band, p,
+        band, p, kq0,
     )
     d0, d1, d2, d3, d4, d5 = _rhs(
-        x + h * c0, v + h * c1, p1 + h * c2, p2 + h * c3, xv + h * c4, vv + h * c5, u, band, p
+        x + h * c0, v + h * c1, p1 + h * c2, p2 + h * c3, xv + h * c4, vv + h * c5, u, band, p, kq0
     )
     h6 = h / 6.0
     return (
@@ -284,12 +291,13 @@ def step(state, u_V, n_sub, h_s, p):
     xv = state[S_XV]
     vv = state[S_VV]
     karnopp = p[P_KARNOPP] != 0.0
+    kq0 = _kq0(p)  # the orifices' constant: once per step, not in each of the 4+ right-hand sides
     v_th = p[P_VTH]
     for _ in range(n_sub):
         h = h_s
         for n_events in range(MAX_EVENTS + 1):
             band = _band(v, p)
-            nx, nv, np1, np2, nxv, nvv = _rk4(x, v, p1, p2, xv, vv, u_V, band, h, p)
+            nx, nv, np1, np2, nxv, nvv = _rk4(x, v, p1, p2, xv, vv, u_V, band, h, p, kq0)
             new_band = _band(nv, p)
             if not karnopp or new_band == band or n_events == MAX_EVENTS:
                 break
@@ -297,10 +305,10 @@ def step(state, u_V, n_sub, h_s, p):
             # beyond). Both accelerations on the old branch, so the cubic follows the smooth
             # trajectory that the RK4 step integrated.
             edge = float(band if band != 0 else new_band) * v_th
-            a0 = _rhs(x, v, p1, p2, xv, vv, u_V, band, p)[1]
-            a1 = _rhs(nx, nv, np1, np2, nxv, nvv, u_V, band, p)[1]
+            a0 = _rhs(x, v, p1, p2, xv, vv, u_V, band, p, kq0)[1]
+            a1 = _rhs(nx, nv, np1, np2, nxv, nvv, u_V, band, p, kq0)[1]
             tau = h * _crossing(v, h * a0, nv, h * a1, edge)
-            x, v, p1, p2, xv, vv = _rk4(x, v, p1, p2, xv, vv, u_V, band, tau, p)
+            x, v, p1, p2, xv, vv = _rk4(x, v, p1, p2, xv, vv, u_V, band, tau, p, kq0)
             # Onto the edge, just inside the branch beyond it, so that the next pass reads the
             # new branch from v: a change of the cubic's error (see docs/plant.md).
             v = edge * (1.0 - _INSIDE if band != 0 else 1.0 + _INSIDE)

@@ -363,7 +363,7 @@ def test_substep_convergence(u_of: Callable[[float], float], x0: float) -> None:
     assert coarse[:, pl.S_X].max() > DEFAULT.contact_m + 0.02  # it did push the spring
 
 
-JITTED = ["_orifice", "_friction_N", "_rhs", "_rk4", "_project", "_band", "_crossing",
+JITTED = ["_orifice", "_kq0", "_friction_N", "_rhs", "_rk4", "_project", "_band", "_crossing",
           "derivatives"]
 
 
