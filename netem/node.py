@@ -232,6 +232,26 @@ class NetemNode(Node):
                 self.count(f"send_errors_{label}")
             counters[k_notice] = counters.get(k_notice, 0) + 1
 
+        def admit(seq: int, t_tick: float, now: float, taken: str) -> bool:
+            """A sender's tick (a state, or a silent tick) taken into its direction, counted as
+            ``taken``; False (counted as why) for a tick from the future, a seq out of the window, or
+            one seen already. Senders behind the clock keep the netem relaying."""
+            if t_tick > now + FUTURE_TICK_S:  # would hold the direction's FIFO back for ever
+                counters[k_future] = counters.get(k_future, 0) + 1
+                return False
+            verdict = window.check(seq, now)
+            if verdict == SEQ_JUMP:
+                counters[k_seq] = counters.get(k_seq, 0) + 1
+                return False
+            if verdict == SEQ_STALE:  # a sender never repeats a seq: a replay or a duplicate
+                counters[k_replay] = counters.get(k_replay, 0) + 1
+                return False
+            counters[taken] = counters.get(taken, 0) + 1
+            hot = self.hot
+            if hot is not None and hot.end_s - now < DRAIN_S:
+                hot.end_s = min(now + DRAIN_S, end_cap)
+            return True
+
         silent_ticks = self.run_spec.silent_ticks
         k_silent = f"silent_{label}"
 
@@ -239,19 +259,7 @@ class NetemNode(Node):
             """A tick the sender's deadband kept home (common/wire.py SILENT_TICK): nothing is offered
             to the channel, as in the twin, and the receiver is told that nothing of it is coming,
             after whatever is due (the notices' order is the releases')."""
-            if t_tick > now + FUTURE_TICK_S:
-                counters[k_future] = counters.get(k_future, 0) + 1
-                return
-            verdict = window.check(seq, now)
-            if verdict in (SEQ_JUMP, SEQ_STALE):  # as a state's (read, below)
-                k = k_seq if verdict == SEQ_JUMP else k_replay
-                counters[k] = counters.get(k, 0) + 1
-                return
-            counters[k_silent] = counters.get(k_silent, 0) + 1
-            hot = self.hot
-            if hot is not None and hot.end_s - now < DRAIN_S:
-                hot.end_s = min(now + DRAIN_S, end_cap)
-            if self.notify:
+            if admit(seq, t_tick, now, k_silent) and self.notify:
                 self.pump(now)
                 notice(seq, t_tick, t_tick, True)
 
@@ -278,22 +286,10 @@ class NetemNode(Node):
                 self.count(f"bad_{e.kind}_{label}")
                 return
             seq, t_tick = msg.seq, msg.t_s
-            if t_tick > now + FUTURE_TICK_S:  # would hold the direction's FIFO back for ever
-                counters[k_future] = counters.get(k_future, 0) + 1
+            if not admit(seq, t_tick, now, k_received):
                 return
-            verdict = window.check(seq, now)
-            if verdict == SEQ_JUMP:
-                counters[k_seq] = counters.get(k_seq, 0) + 1
-                return
-            if verdict == SEQ_STALE:  # a sender never repeats a seq: a replay or a duplicate
-                counters[k_replay] = counters.get(k_replay, 0) + 1
-                return
-            counters[k_received] = counters.get(k_received, 0) + 1
             if record_in is not None:  # an external sender: its payload is its only trace
                 record_in((seq, t_tick, of_ns(t_sent_ns), of_ns(t_ns), *msg.pay))  # type: ignore[union-attr]
-            hot = self.hot
-            if hot is not None and hot.end_s - now < DRAIN_S:  # senders behind the clock: keep relaying
-                hot.end_s = min(now + DRAIN_S, end_cap)
             unreleased((seq, of_ns(t_ns), now))
             t_off = t_tick if causal else now
             model.offer(Frame(direction, seq, t_off, payload_B, data), t_off)
