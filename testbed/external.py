@@ -38,7 +38,7 @@ from common.peer import PeerState
 from common.records import CsvRecorder, read_columns_csv
 from common.rt.periodic import RX_COLUMNS, TIMING_COLUMNS
 from common.schemes import pf
-from common.schemes.setup import fields, report
+from common.schemes.setup import field_names, report
 from common.traffic import tick_times
 from common.wire import SEQ_NEW
 from master.core import eq16_force_N
@@ -46,12 +46,12 @@ from testbed.scenario import Scenario
 
 SENDS = {"master": "m2s", "slave": "s2m"}  # the direction an external role sends in
 _NAN = float("nan")
-PF_S2M = tuple(n for n, _k in pf.S2M)
+PF_S2M = tuple(n for n, _k in pf.S2M)  # what the testbed's own pf slave sends (its records' replay)
 
 
 def sent_values(control: ControlParams, role: str) -> tuple[str, ...]:
     """What an external ``role`` puts in its datagrams, by name: its scheme's fields, then its report."""
-    return tuple(n for n, _k in fields(control, SENDS[role]) + report(control, role))  # type: ignore[arg-type]
+    return field_names(control, SENDS[role]) + tuple(n for n, _k in report(control, role))  # type: ignore[arg-type]
 
 
 def external_role(scn: Scenario) -> str | None:
@@ -127,8 +127,9 @@ class ReplaySlave:
 
 
 def _by_seq(rec: dict[str, np.ndarray], names: tuple[str, ...]) -> dict[int, tuple[float, ...]]:
-    """seq -> the values of ``names`` in that datagram."""
-    return dict(zip(rec["seq"].astype(int).tolist(), zip(*(rec[n].tolist() for n in names), strict=True),
+    """seq -> the values of ``names`` in that datagram (NaN for one its role does not send)."""
+    cols = [rec[n] if n in rec else np.full(len(rec["seq"]), _NAN) for n in names]
+    return dict(zip(rec["seq"].astype(int).tolist(), zip(*(c.tolist() for c in cols), strict=True),
                     strict=True)) if len(rec["seq"]) else {}
 
 
@@ -142,17 +143,15 @@ class ReplayMaster:
     def __init__(self, rec: dict[str, np.ndarray], control: ControlParams, period_s: float,
                  record: bool = True) -> None:
         self.c, self.period_s, self.t0_s = control, period_s, 0.0
-        names = tuple(n for n, _k in fields(control, "m2s"))
+        names = field_names(control, "m2s")
         self._vals = _by_seq(rec, names)
-        vm = "vm_m_per_s" if "vm_m_per_s" in names else "xm_m"  # a scheme without v_m: NaN below
-        self._judged = _by_seq(rec, ("xm_m", vm) + (("fm_N",) if "fm_N" in rec else ()))
-        self._has_vm = vm == "vm_m_per_s"
-        rx = tuple(n for n, _k in fields(control, "s2m"))
+        self._judged = _by_seq(rec, ("xm_m", "vm_m_per_s", "fm_N"))  # NaN: not sent (v_m under wave; pf's F_m)
+        rx = field_names(control, "s2m")
         self._rx_x, self._rx_f = rx.index("xs_m"), rx.index("fs_N") if "fs_N" in rx else None
         self._k = 0
         self._next_s = 0.0
         self._last = next(iter(self._vals.values()), (0.0,) * len(names))
-        self._last_judged = next(iter(self._judged.values()), (0.0, 0.0, 0.0))
+        self._last_judged = next(iter(self._judged.values()), (0.0, _NAN, 0.0))
         self.peer = PeerState(period_s, 0.0, control.master_watchdog_s)
         self.xs_rx_m: float | None = None
         self.fs_rx_N = 0.0 if self._rx_f is not None else _NAN
@@ -182,7 +181,7 @@ class ReplayMaster:
         got = self._vals.get(k)
         if got is not None:
             self._last, self._last_judged = got, self._judged[k]
-        xm, vm = self._last_judged[0], self._last_judged[1] if self._has_vm else _NAN
+        xm, vm, f_reported = self._last_judged
         c = self.c
         starved, new = self.peer.at_tick(now_s)
         xs = self.xs_rx_m
@@ -190,7 +189,7 @@ class ReplayMaster:
             f = 0.0 if xs is None or starved else eq16_force_N(c, self.fs_rx_N, xm, xs)
             port = (f / c.H, vm)  # pf's master port (the audit)
         else:
-            f, port = self._last_judged[2], (_NAN, _NAN)  # its own law's port is known only to it
+            f, port = f_reported, (_NAN, _NAN)  # its own law's port is known only to it
         self.fm_N = f
         if got is not None and self.trace is not None:
             self.trace.append((now_s, xm, vm, f, _NAN if xs is None else xs, self.fs_rx_N, new,
@@ -208,13 +207,9 @@ def replay_external(cores: Any, scn: Scenario, run_dir: Path) -> None:
     rec = read_inputs(run_dir, SENDS[role], sent_values(scn.control, role))
     tr = scn.traffic
     if role == "slave":
-        cores.slave = ReplaySlave(rec, tr.period_s, tr.slave_t0_s, fields=_names(scn.control, "s2m"))
+        cores.slave = ReplaySlave(rec, tr.period_s, tr.slave_t0_s, fields=field_names(scn.control, "s2m"))
     else:
         cores.master = ReplayMaster(rec, scn.control, tr.period_s)
-
-
-def _names(control: ControlParams, direction: str) -> tuple[str, ...]:
-    return tuple(n for n, _k in fields(control, direction))  # type: ignore[arg-type]
 
 
 def _netem_delivered(run_dir: Path, label: str) -> int:

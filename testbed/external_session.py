@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 from common.errors import TeleopError
 from common.roles import START_ORDER
-from common.schemes.setup import fields, report, run_params
+from common.schemes.setup import field_names, report, run_params
 from common.traffic import DRAIN_S
 from common.wire import WIRE_VERSION
 from testbed.external import external_role
@@ -53,8 +53,8 @@ def external_run_line(scn: Scenario, role: str) -> str:
              "payload_B": tr.payload_B,  # the length of every state datagram, both ways (docs/wire.md)
              # the control scheme and the payload fields each way, in order (docs/wire.md section 3)
              "scheme": scn.control.scheme, "loss_handling": scn.control.loss_handling,
-             "fields_m2s": ",".join(n for n, _k in fields(scn.control, "m2s")),
-             "fields_s2m": ",".join(n for n, _k in fields(scn.control, "s2m")),
+             "fields_m2s": ",".join(field_names(scn.control, "m2s")),
+             "fields_s2m": ",".join(field_names(scn.control, "s2m")),
              # the run's own value limits, per payload field (both directions: what you send is
              # checked against them at the netem, what you get was): one JSON word, no spaces
              "limits": json.dumps(wire_limits(scn).fields(), separators=(",", ":")),

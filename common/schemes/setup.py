@@ -19,6 +19,11 @@ def fields(control: Any, direction: Literal["m2s", "s2m"]) -> tuple[tuple[str, s
     return s.m2s(control) if direction == "m2s" else s.s2m(control)
 
 
+def field_names(control: Any, direction: Literal["m2s", "s2m"]) -> tuple[str, ...]:
+    """The names of ``direction``'s fields under ``control``'s scheme, in their order on the wire."""
+    return tuple(n for n, _k in fields(control, direction))
+
+
 def configure(ci: np.ndarray, cf: np.ndarray, control: Any, role: Role, period_s: float,
               x0_m: float = 0.0) -> None:
     """The scheme's blocks of a new core: which scheme and loss handling, how many fields each way
@@ -70,7 +75,7 @@ def report(control: Any, role: Role) -> tuple[tuple[str, str], ...]:
     delivered to it, which the testbed renders itself (testbed/external.py)."""
     if role == "master" and control.scheme == "pf":
         return ()
-    sent = {n for n, _k in fields(control, "m2s" if role == "master" else "s2m")}
+    sent = set(field_names(control, "m2s" if role == "master" else "s2m"))
     return tuple(f for f in _JUDGED[role] if f[0] not in sent)
 
 
