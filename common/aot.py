@@ -85,13 +85,30 @@ class Kernels:
             return None
         return mod if getattr(mod, DIGEST_EXPORT)() == self.digest() else None
 
-    def njit(self) -> Callable[..., Any]:
-        """numba's ``njit`` when the JIT runs; when the build runs, numba is never imported."""
+    def njit(self, refcounts: bool = True) -> Callable[..., Any]:
+        """numba's ``njit`` when the JIT runs; when the build runs, numba is never imported.
+
+        ``refcounts=False``: the module's kernels are compiled without numba's reference counting
+        (its ``_nrt`` option). numba increments and decrements, atomically, the count of every array
+        argument at the entry and exit of every compiled call, and of every inlined one: a third of a
+        twin trial went to ``NRT_incref``/``NRT_decref``, for contexts that live as long as the run.
+        A module may opt out when its kernels allocate no array and return none (they read and write
+        the caller's arrays in place): numba refuses to compile an allocation without the runtime.
+        The exported entry points of a build keep the runtime (numba.pycc compiles them with it);
+        the saving is in the calls between kernels, where the time goes."""
         if self.module is not None:
             return _as_written
         from numba import njit
 
-        return njit
+        if refcounts:
+            return njit
+
+        def njit_borrowing(*args: Any, **options: Any) -> Any:
+            if len(args) == 1 and callable(args[0]) and not options:
+                return njit(_nrt=False)(args[0])
+            return njit(*args, _nrt=False, **options)
+
+        return njit_borrowing
 
     def dependency(self, name: str) -> ModuleType:
         """The kernel module ``name`` (one of ``depends``) as this module's kernels call it: itself,

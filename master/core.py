@@ -44,7 +44,7 @@ KERNELS = Kernels(__file__, "master._core_aot", {
     "hand_step": "UniTuple(f8, 2)(f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8)",
 }, depends=("common.rt.kernels", "common.schemes.fill", "common.schemes.laws",
             "common.schemes.codec"))
-njit = KERNELS.njit()
+njit = KERNELS.njit(refcounts=False)  # in-place kernels (common/aot.py)
 rk = KERNELS.dependency("common.rt.kernels")
 fill = KERNELS.dependency("common.schemes.fill")
 laws = KERNELS.dependency("common.schemes.laws")

@@ -39,7 +39,7 @@ KERNELS = Kernels(__file__, "slave._core_aot", {
     "step": f"i8({_CI}, {_CF}, f8[::1], f8[::1], {_ROWS}, f8)",
 }, depends=("slave.plant", "common.rt.kernels", "common.schemes.fill", "common.schemes.laws",
             "common.schemes.codec"))
-njit = KERNELS.njit()
+njit = KERNELS.njit(refcounts=False)  # in-place kernels (common/aot.py)
 plant_k = KERNELS.dependency("slave.plant")
 rk = KERNELS.dependency("common.rt.kernels")
 fill = KERNELS.dependency("common.schemes.fill")

@@ -43,7 +43,7 @@ KERNELS = Kernels(__file__, "slave._plant_aot", {
     "sensor_force_N": "f8(f8[::1], f8[::1])",
     "derivatives": "void(f8[::1], f8, f8[::1], f8[::1])",
 })
-njit = KERNELS.njit()  # numba's, or as written when the build runs
+njit = KERNELS.njit(refcounts=False)  # numba's (no refcounts: in-place kernels), or as written when the build runs
 
 # State indices.
 S_X = 0  # piston position from the cap end, m (0..L)
@@ -100,7 +100,7 @@ MAX_EVENTS = 4
 _INSIDE = 1e-12
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _orifice(dp, p_cr):
     """sqrt(|dp|)*sign(dp), regularised to a straight line for |dp| << p_cr (finite slope)."""
     return dp / math.sqrt(math.sqrt(dp * dp + p_cr * p_cr))
@@ -112,7 +112,7 @@ def _kq0(p):
     return p[P_CD] / math.sqrt(p[P_RHO])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _band(v, p):
     """Which branch of Eq. 13 the velocity is on: -1, 0 (stick band) or +1."""
     if v >= p[P_VTH]:
@@ -122,7 +122,7 @@ def _band(v, p):
     return 0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _friction_N(v, f_u, band, p):
     """Eq. 13 as Karnopp on branch ``band`` (see `_band`): the walls' force, positive against +x.
 
@@ -146,7 +146,7 @@ def _friction_N(v, f_u, band, p):
     return min(max(f_hold, -p[P_FS_NEG]), p[P_FS_POS])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _rhs(x, v, p1, p2, xv, vv, u, band, p, kq0):
     """Time derivatives of the six states on friction branch ``band``, with the constraints;
     ``kq0`` = cd / sqrt(rho) (`_kq0`), computed once per step by the caller."""
@@ -203,7 +203,7 @@ def derivatives(state, u_V, p, out):
         out[i] = d[i]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _rk4(x, v, p1, p2, xv, vv, u, band, h, p, kq0):
     """One classical RK4 step of ``_rhs`` on friction branch ``band``, without projection."""
     h2 = 0.5 * h
@@ -230,7 +230,7 @@ def _rk4(x, v, p1, p2, xv, vv, u, band, h, p, kq0):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _project(x, v, p1, p2, p):
     """Back onto the admissible set: x in [0, L] (no velocity into a stop), P in [Pr, Ps]."""
     if x <= 0.0:

@@ -37,7 +37,7 @@ from common.schemes.context import (
 )
 
 KERNELS = Kernels(__file__, "common.schemes._codec_aot", {"deadband": "b1(i8[::1], f8[::1])"})
-njit = KERNELS.njit()
+njit = KERNELS.njit(refcounts=False)  # in-place kernels (common/aot.py)
 
 
 @njit(cache=True)

@@ -49,7 +49,7 @@ KERNELS = Kernels(__file__, "common.schemes._fill_aot", {
     "take": f"void({_CI}, {_CF}, i8, f8[::1])",
     "fill": f"void({_CI}, {_CF}, i8)",
 })
-njit = KERNELS.njit()
+njit = KERNELS.njit(refcounts=False)  # in-place kernels (common/aot.py)
 
 
 @njit(cache=True)

@@ -38,7 +38,7 @@ KERNELS = Kernels(__file__, "common.schemes._fourch_aot", {
     "master_law": f"f8({_CI}, {_CF}, b1, f8, f8, f8)",
     "slave_law": f"f8({_CI}, {_CF}, b1, f8, f8, f8)",
 })
-njit = KERNELS.njit()
+njit = KERNELS.njit(refcounts=False)  # in-place kernels (common/aot.py)
 
 
 @dataclass(frozen=True)

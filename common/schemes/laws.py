@@ -17,7 +17,7 @@ KERNELS = Kernels(__file__, "common.schemes._laws_aot", {
     "slave": _LAW,
 }, depends=("common.rt.kernels", "common.schemes.fill", "common.schemes.pf", "common.schemes.pp",
             "common.schemes.wave", "common.schemes.tdpa", "common.schemes.fourch"))
-njit = KERNELS.njit()
+njit = KERNELS.njit(refcounts=False)  # in-place kernels (common/aot.py)
 rk = KERNELS.dependency("common.rt.kernels")
 fill = KERNELS.dependency("common.schemes.fill")
 pf = KERNELS.dependency("common.schemes.pf")

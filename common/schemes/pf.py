@@ -23,7 +23,7 @@ KERNELS = Kernels(__file__, "common.schemes._pf_aot", {
     "master_law": f"f8({_CI}, {_CF}, b1, f8, f8, f8)",
     "slave_law": f"f8({_CI}, {_CF}, b1, f8, f8, f8)",
 })
-njit = KERNELS.njit()
+njit = KERNELS.njit(refcounts=False)  # in-place kernels (common/aot.py)
 
 M2S = (("xm_m", "position"), ("vm_m_per_s", "velocity"))
 S2M = (("xs_m", "position"), ("fs_N", "force"))

@@ -41,7 +41,7 @@ KERNELS = Kernels(__file__, "common.schemes._tdpa_aot", {
     "master_law": f"f8({_CI}, {_CF}, b1, f8, f8, f8)",
     "slave_law": f"f8({_CI}, {_CF}, b1, f8, f8, f8)",
 }, depends=("common.schemes.pf", "common.schemes.pp"))
-njit = KERNELS.njit()
+njit = KERNELS.njit(refcounts=False)  # in-place kernels (common/aot.py)
 pf = KERNELS.dependency("common.schemes.pf")
 pp = KERNELS.dependency("common.schemes.pp")
 
