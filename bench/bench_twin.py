@@ -7,6 +7,10 @@ conversion (``np.asarray`` on the rows), on the same cores and the same scenario
 what the new stepping buys (planned fates, no per-packet channel calls, ``fromiter``); what the
 cores themselves gained since is in both. The two are timed alternately (best of ``repeats``
 each), so a busy neighbour slows both alike; both give the same indices (checked here).
+
+The rows per scheme (issue 26: >= 500x for every scheme) time the twin's trial against the loop
+it had when that issue was filed, the cores ticked one by one from Python (``COMPILED_LOOP``
+False), in the same run; what the cores gained since is again in both.
 """
 
 from __future__ import annotations
@@ -131,29 +135,38 @@ SCHEMES = {"pf": (), "pp": ("control.scheme=pp",),
            "4ch": ("control.scheme=4ch", "traffic.payload_B=56")}
 
 
-def measure_schemes(repeats: int = 5) -> dict[str, list[float]]:
-    """A 10 s trial of S3 per scheme, no traces kept (a study's trial), the schemes alternated so
-    that a busy neighbour slows all alike: the wall times of each."""
+def measure_schemes(repeats: int = 5) -> dict[str, dict[str, list[float]]]:
+    """A 10 s trial of S3 per scheme, no traces kept (a study's trial), each timed with the twin's
+    loop and with the loop the twin had when issue 26 was filed (`testbed.twin.COMPILED_LOOP`
+    False: the cores' compiled ticks called one by one from Python, the operator asked at each
+    tick; bit for bit the same trial, tests/test_twin_speed.py), the schemes and the two loops
+    alternated so that a busy neighbour slows all alike: the wall times of each."""
+    from testbed import twin
     from testbed.scenario import load_scenario
-    from testbed.twin import run_trial
 
     scns = {k: load_scenario("S3", [*v, "duration_s=10"]) for k, v in SCHEMES.items()}
     for scn in scns.values():
-        run_trial(scn, duration_s=0.2, keep_traces=False)  # compiled / loaded outside the timing
-    times: dict[str, list[float]] = {k: [] for k in scns}
-    for _ in range(repeats):
-        for k, scn in scns.items():
-            times[k].append(run_trial(scn, keep_traces=False).wall_s)
+        twin.run_trial(scn, duration_s=0.2, keep_traces=False)  # compiled / loaded outside the timing
+    times: dict[str, dict[str, list[float]]] = {k: {"new": [], "old": []} for k in scns}
+    try:
+        for _ in range(repeats):
+            for k, scn in scns.items():
+                for loop, compiled in (("new", True), ("old", False)):
+                    twin.COMPILED_LOOP = compiled
+                    times[k][loop].append(twin.run_trial(scn, keep_traces=False).wall_s)
+    finally:
+        twin.COMPILED_LOOP = True
     return times
 
 
 def _rows(repeats: int) -> list[Row]:
     out = []
-    times = measure_schemes(repeats)
-    pf = 10.0 / min(times["pf"])
-    for k, ts in times.items():
-        out.append(Row(f"twin 10 s trial of S3, scheme {k}: x real time (best of {repeats})", 10.0 / min(ts), "x",
-                       "scheme pf, same run", pf, target=">= 500"))
+    for k, ts in measure_schemes(repeats).items():
+        new, old = ts["new"], ts["old"]
+        spread = f"{10.0 / max(new):.0f}-{10.0 / min(new):.0f}x over {repeats}"
+        out.append(Row(f"twin 10 s trial of S3, scheme {k}: x real time (best of {repeats}; {spread})",
+                       10.0 / min(new), "x", "the loop at issue 26 (Python ticks), same run", 10.0 / min(old),
+                       target=">= 500"))
     for r in measure(repeats):
         x_new, x_old = 10.0 / r["new_s"], 10.0 / r["old_s"]
         out.append(Row(f"twin 10 s trial, 1 kHz, {r['scenario']}: x real time (best of {repeats})", x_new, "x",

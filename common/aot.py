@@ -103,10 +103,12 @@ class Kernels:
         if refcounts:
             return njit
 
+        jit: Any = njit  # ``_nrt`` is a numba option its type stubs do not list
+
         def njit_borrowing(*args: Any, **options: Any) -> Any:
             if len(args) == 1 and callable(args[0]) and not options:
-                return njit(_nrt=False)(args[0])
-            return njit(*args, _nrt=False, **options)
+                return jit(_nrt=False)(args[0])
+            return jit(*args, _nrt=False, **options)
 
         return njit_borrowing
 
