@@ -16,6 +16,7 @@ give out, after its controller); the audit keeps each side's minimum.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,9 +58,61 @@ def stored_energy(tm: np.ndarray, pm: np.ndarray, ts: np.ndarray, ps: np.ndarray
     return t, e_in - e_out
 
 
+def stored_energy_min(tm: np.ndarray, pm: np.ndarray, ts: np.ndarray, ps: np.ndarray, period_s: float,
+                      ) -> float | None:
+    """The minimum of `stored_energy` (None: no tick at all), without merging the two ports' ticks
+    into one sorted array: at each master tick its own running sum less the slave's up to it, at
+    each slave tick the other way round -- the same floats as `stored_energy`'s, so the same
+    minimum to the bit. Each port's ticks must be in time order (a core's ticks are); where one
+    port has two ticks at one instant the merged definition is computed instead (its value there
+    counts both)."""
+    if not len(tm) and not len(ts):
+        return None
+    if not ((tm[1:] > tm[:-1]).all() and (ts[1:] > ts[:-1]).all()):
+        return float(stored_energy(tm, pm, ts, ps, period_s)[1].min())
+    em, es = _running_J(pm, period_s), _running_J(ps, period_s)  # em[k]: the first k ticks' energy
+    e_out, e_in = _sums_up_to(tm, ts, em, es)
+    lo = math.inf
+    if len(tm):
+        lo = float((em[1:] - e_out).min())
+    if len(ts):
+        lo = min(lo, float((e_in - es[1:]).min()))
+    return lo
+
+
+def _sums_up_to(tm: np.ndarray, ts: np.ndarray, em: np.ndarray, es: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The slave's running sum at each master tick (over its ticks at or before it) and the
+    master's at each slave tick. Interleaved ticks (each slave tick at or after its master tick and
+    before the next: the twin's) have known counts -- i or i + 1 slave ticks by master tick i, j + 1
+    master ticks by slave tick j -- and any others are counted by a binary search."""
+    n_m, n_s = len(tm), len(ts)
+    if n_m and n_s and n_s <= n_m <= n_s + 1 and (ts >= tm[:n_s]).all() and (ts[:n_m - 1] < tm[1:]).all():
+        e_out = es[:n_m]  # slave ticks 0 .. i-1 by master tick i; slave tick i too when at its instant
+        same = ts == tm[:n_s]
+        if same.any():
+            e_out = e_out.copy()
+            e_out[:n_s] = np.where(same, es[1:], e_out[:n_s])
+        return e_out, em[1:n_s + 1]
+    return es[np.searchsorted(ts, tm, "right")], em[np.searchsorted(tm, ts, "right")]
+
+
+def _running_J(p: np.ndarray, period_s: float) -> np.ndarray:
+    """0, then `stored_energy`'s running sum (np.cumsum(p) * period_s, the same floats)."""
+    out = np.empty(len(p) + 1)
+    out[0] = 0.0
+    np.cumsum(p, out=out[1:])
+    out[1:] *= period_s
+    return out
+
+
 def _observer_min(cols: dict[str, np.ndarray]) -> float | None:
     obs = cols.get("obs_J")
-    if obs is None or not len(obs) or np.isnan(obs).all():
+    if obs is None or not len(obs):
+        return None
+    lo = obs.min()
+    if lo == lo:  # no NaN: nanmin's value, in one pass
+        return float(lo)
+    if np.isnan(obs).all():
         return None
     return float(np.nanmin(obs))
 
@@ -68,9 +121,9 @@ def audit(master: dict[str, np.ndarray], slave: dict[str, np.ndarray], period_s:
     """The audit of one trial from the two cores' trace columns."""
     pm = master["fport_N"] * master["vport_m_per_s"]
     ps = slave["fport_N"] * slave["vport_m_per_s"]
-    _t, e = stored_energy(master["t_s"], pm, slave["t_s"], ps, period_s)
+    e_min = stored_energy_min(master["t_s"], pm, slave["t_s"], ps, period_s)
     e_in, e_out = float(pm.sum() * period_s), float(ps.sum() * period_s)
-    lo = float(e.min()) if len(e) else 0.0
+    lo = 0.0 if e_min is None else e_min
     obs = {k: v for k, v in (("master", _observer_min(master)), ("slave", _observer_min(slave))) if v is not None}
     return EnergyAudit(e_in, e_out, e_in - e_out, lo, max(0.0, -lo), obs or None)
 
@@ -105,9 +158,9 @@ class EnergyAccumulator:
     def add(self, master: dict[str, np.ndarray], slave: dict[str, np.ndarray]) -> None:
         pm = master["fport_N"] * master["vport_m_per_s"]
         ps = slave["fport_N"] * slave["vport_m_per_s"]
-        _t, e = stored_energy(master["t_s"], pm, slave["t_s"], ps, self.period_s)
-        if len(e):
-            self.lo = min(self.lo, float(e.min()) + self.e_in - self.e_out)
+        e_min = stored_energy_min(master["t_s"], pm, slave["t_s"], ps, self.period_s)
+        if e_min is not None:
+            self.lo = min(self.lo, e_min + self.e_in - self.e_out)
         self.e_in += float(pm.sum() * self.period_s)
         self.e_out += float(ps.sum() * self.period_s)
         for side, cols in (("master", master), ("slave", slave)):
