@@ -193,17 +193,22 @@ def overshoot(t_s: ArrayLike, ref: ArrayLike, act: ArrayLike, deadband_per_s: fl
 def travel_direction(t_s: Array, ref: Array, deadband_per_s: float,
                      before: tuple[float, float, float] | None = None) -> Array:
     """dir_i of `overshoot`. ``before``: the (t, ref, direction) of the sample just before this
-    record, when it continues one (`IndexAccumulator`): its first rate and held direction."""
+    record, when it continues one (as `IndexAccumulator`'s pieces do): its first rate and held
+    direction."""
     if before is None:
         rate = np.zeros_like(ref)
         rate[1:] = np.diff(ref) / np.diff(t_s)
-        seed = 0.0  # index 0 never moves (rate 0): samples before the first move get sign 0
-    else:
-        rate = np.diff(np.concatenate(([before[1]], ref))) / np.diff(np.concatenate(([before[0]], t_s)))
-        seed = before[2]
+        return _held_direction(rate, deadband_per_s, 0.0)  # index 0 never moves: 0 until the first move
+    rate = np.diff(np.concatenate(([before[1]], ref))) / np.diff(np.concatenate(([before[0]], t_s)))
+    return _held_direction(rate, deadband_per_s, before[2])
+
+
+def _held_direction(rate: Array, deadband_per_s: float, seed: float) -> Array:
+    """The sign of each rate where it passes the deadband, else the last such sign (``seed``
+    before the first)."""
     moving = np.abs(rate) > deadband_per_s
     # Forward-fill the sign from the last moving sample (position 0 of the padded array: the seed).
-    last = np.maximum.accumulate(np.where(moving, np.arange(1, ref.size + 1), 0))
+    last = np.maximum.accumulate(np.where(moving, np.arange(1, rate.size + 1), 0))
     return np.concatenate(([seed], np.where(moving, np.sign(rate), 0.0)))[last]
 
 
@@ -250,49 +255,67 @@ class IndexAccumulator:
         self.H = H
         self.params = params
         self._t0: float | None = None
-        self._last: tuple[Array, dict[str, float]] | None = None  # last sample: (t, x_m, x_s, f_m, f_s), its MMOs
-        self._mmo_state: dict[str, tuple[float, float, float]] = {}  # name -> (t, ref, held direction)
+        # the last sample, (t, x_m, x_s, f_m, f_s), and its MMOs
+        self._last: tuple[tuple[float, ...], dict[str, float]] | None = None
+        self._held: dict[str, float] = {}  # name -> the MMO's direction of travel at the last sample
         self._raw = dict.fromkeys(INDEX_NAMES, 0.0)
         self._t_end = -np.inf
 
     def add(self, t_s: ArrayLike, xm_m: ArrayLike, xs_m: ArrayLike, fm_N: ArrayLike, fs_N: ArrayLike) -> None:
-        seg = np.vstack([np.asarray(a, dtype=np.float64) for a in (t_s, xm_m, xs_m, fm_N, fs_N)])
-        if seg.shape[1] == 0:
+        seg = [np.asarray(a, dtype=np.float64) for a in (t_s, xm_m, xs_m, fm_N, fs_N)]
+        if all(a.ndim == 1 and a.size == 0 for a in seg):
             return
         # The previous segment's last sample closes the trapezoid across the boundary (and lets
-        # _prepare check that time still increases).
-        rec = seg if self._last is None else np.hstack((self._last[0][:, None], seg))
-        tt, g = _prepare(rec[0], rec[1], rec[2], rec[3], rec[4], self.H, self.params)
-        t, ref_x, act_x, ref_f, act_f = seg[0], seg[1], seg[2], seg[4], seg[3] / self.H
-        for name, ref, act, band in (("mmo_x", ref_x, act_x, self.params.mmo_deadband_x_m_per_s),
+        # _validated check that time still increases).
+        rec = seg if self._last is None else [np.concatenate(([b], a)) for b, a in zip(self._last[0], seg, strict=True)]
+        tt, xm, xs, fm, fs = _validated(*rec)
+        g = _integrands(xm, xs, fm, fs, self.H)
+        dt = np.diff(tt)  # shared by the rates of the MMO directions and every trapezoid
+        ref_f, act_f = fs, fm / self.H
+        for name, ref, act, band in (("mmo_x", xm, xs, self.params.mmo_deadband_x_m_per_s),
                                      ("mmo_F", ref_f, act_f, self.params.mmo_deadband_F_N_per_s)):
-            ov = self._overshoot(name, t, ref, act, band)
-            g[name] = ov if self._last is None else np.concatenate(([self._last[1][name]], ov))
+            g[name] = self._overshoot(name, dt, ref, act, band)
+        t = seg[0]
         if self._t0 is None:
             self._t0 = float(t[0])
-        self._last = (seg[:, -1].copy(), {n: float(g[n][-1]) for n in ("mmo_x", "mmo_F")})
+        self._last = (tuple(float(a[-1]) for a in rec), {n: float(g[n][-1]) for n in ("mmo_x", "mmo_F")})
         self._t_end = float(t[-1])
         a = self._t0 + self.params.start_s
         if tt[-1] <= a:
             return
         lo = max(int(np.searchsorted(tt, a, side="right")) - 1, 0)
         cut = tt[lo] < a  # the window starts inside this piece: cut the interpolant at a
-        t_win = tt[lo:].copy()
         if cut:
+            t_win = tt[lo:].copy()
             t_win[0] = a
+            d_win = np.diff(t_win)
+        else:
+            d_win = dt[lo:]
         for name, v in g.items():
-            v_win = v[lo:].copy()
+            v_win = v[lo:]
             if cut:
+                v_win = v_win.copy()
                 v_win[0] = np.interp(a, tt, v)
             if name.startswith("mmo"):
                 self._raw[name] = max(self._raw[name], float(np.max(v_win)))
-            else:
-                self._raw[name] += float(np.trapezoid(v_win, t_win))
+            else:  # np.trapezoid(v_win, t_win), its own expression, with the differences made once
+                self._raw[name] += float((d_win * (v_win[1:] + v_win[:-1]) / 2.0).sum())
 
-    def _overshoot(self, name: str, t: Array, ref: Array, act: Array, band: float) -> Array:
-        direction = travel_direction(t, ref, band, self._mmo_state.get(name))
-        self._mmo_state[name] = (float(t[-1]), float(ref[-1]), float(direction[-1]))
-        return np.maximum(0.0, -direction * (ref - act)) + 0.0
+    def _overshoot(self, name: str, dt: Array, ref: Array, act: Array, band: float) -> Array:
+        """`overshoot` over the record (the previous segment's last sample first, once there is
+        one), the direction of travel carried over; ``dt``: the record's time steps."""
+        if self._last is None:  # travel_direction's first record
+            rate = np.zeros_like(ref)
+            rate[1:] = np.diff(ref) / dt
+            direction = _held_direction(rate, band, 0.0)
+        else:  # the boundary sample's direction is held over; its MMO is the previous segment's
+            held = self._held[name]
+            direction = np.concatenate(([held], _held_direction(np.diff(ref) / dt, band, held)))
+        self._held[name] = float(direction[-1])
+        ov = np.maximum(0.0, -direction * (ref - act)) + 0.0
+        if self._last is not None:
+            ov[0] = self._last[1][name]
+        return ov
 
     def result(self) -> Indices:
         if self._t0 is None or self._t_end <= self._t0 + self.params.start_s:
@@ -433,14 +456,32 @@ def _prepare(
     params: IndexParams,
 ) -> tuple[Array, dict[str, Array]]:
     """Validate the record and return (t, name -> per-sample integrand or overshoot, SI)."""
+    t, x_m, x_s, f_m, f_s = _validated(t_s, xm_m, xs_m, fm_N, fs_N)
+    g = _integrands(x_m, x_s, f_m, f_s, H)
+    f_act = f_m / float(H)
+    signals = {
+        "ise_x": g["ise_x"],
+        "iae_x": g["iae_x"],
+        "mmo_x": overshoot(t, x_m, x_s, params.mmo_deadband_x_m_per_s),
+        "ise_F": g["ise_F"],
+        "iae_F": g["iae_F"],
+        "mmo_F": overshoot(t, f_s, f_act, params.mmo_deadband_F_N_per_s),
+    }
+    return t, signals
+
+
+def _validated(t_s: ArrayLike, xm_m: ArrayLike, xs_m: ArrayLike, fm_N: ArrayLike, fs_N: ArrayLike,
+               ) -> tuple[Array, Array, Array, Array, Array]:
+    """The record as float arrays, once checked: 1-D, finite, of one length (at least 2), and
+    strictly increasing in time."""
     arrays = {"t_s": t_s, "x_m": xm_m, "x_s": xs_m, "f_m": fm_N, "f_s": fs_N}
     arr = {}
     for name, value in arrays.items():
         a = np.asarray(value, dtype=np.float64)
         if a.ndim != 1:
             raise InputFileError(f"indices: {name} must be 1-D, got shape {a.shape}")
-        bad = np.flatnonzero(~np.isfinite(a))
-        if bad.size:
+        if not np.isfinite(a).all():  # the one pass a good record pays; the search only for the message
+            bad = np.flatnonzero(~np.isfinite(a))
             raise InputFileError(
                 f"indices: {name} has a non-finite value ({a[bad[0]]}) at sample {bad[0]}"
             )
@@ -452,30 +493,25 @@ def _prepare(
     if n < 2:
         raise InputFileError(f"indices: need at least 2 samples, got {n}")
     t = arr["t_s"]
-    back = np.flatnonzero(np.diff(t) <= 0)
-    if back.size:
-        i = back[0] + 1
+    if not (t[1:] > t[:-1]).all():
+        i = np.flatnonzero(np.diff(t) <= 0)[0] + 1
         raise InputFileError(
             f"indices: t_s is not strictly increasing at sample {i} ({t[i]!r} after {t[i - 1]!r})"
         )
+    return t, arr["x_m"], arr["x_s"], arr["f_m"], arr["f_s"]
+
+
+def _integrands(x_m: Array, x_s: Array, f_m: Array, f_s: Array, H: float) -> dict[str, Array]:
+    """The integrals' per-sample integrands (SI): e_x^2, |e_x|, e_F^2, |e_F|."""
     try:
         H = float(H)
     except (TypeError, ValueError):
         raise InputFileError(f"indices: H must be a positive finite scale, got {H!r}") from None
     if not (np.isfinite(H) and H > 0):
         raise InputFileError(f"indices: H must be a positive finite scale, got {H!r}")
-    f_act = arr["f_m"] / H
-    e_x = arr["x_m"] - arr["x_s"]
-    e_F = f_act - arr["f_s"]
-    signals = {
-        "ise_x": e_x * e_x,
-        "iae_x": np.abs(e_x),
-        "mmo_x": overshoot(t, arr["x_m"], arr["x_s"], params.mmo_deadband_x_m_per_s),
-        "ise_F": e_F * e_F,
-        "iae_F": np.abs(e_F),
-        "mmo_F": overshoot(t, arr["f_s"], f_act, params.mmo_deadband_F_N_per_s),
-    }
-    return t, signals
+    e_x = x_m - x_s
+    e_F = f_m / H - f_s
+    return {"ise_x": e_x * e_x, "iae_x": np.abs(e_x), "ise_F": e_F * e_F, "iae_F": np.abs(e_F)}
 
 
 __all__ = [
