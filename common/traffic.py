@@ -51,7 +51,7 @@ def tick_times(t0_s: float, period_s: float, t_end_s: float, k0: int = 0, n_max:
     if n_max is not None:
         n = min(n, n_max)
     t = t0_s + np.arange(k0, k0 + n) * period_s
-    return t[t < t_end_s - SIMULTANEOUS_S]
+    return t[:int(np.searchsorted(t, t_end_s - SIMULTANEOUS_S, "left"))]  # ascending: those before it
 
 
 @dataclass(frozen=True)
