@@ -91,16 +91,19 @@ class PeriodicCore(PeerSlots):
 
     def reserve(self, n: int) -> None:
         """Room for ``n`` more trace rows at once (a compiled loop of many ticks: testbed/twin_loop.py)."""
-        need = int(self.ci[self.ROWS_SLOT]) + n
-        if self.ci[self.RECORD_SLOT] and need > len(self.rows):
-            grown = np.zeros((max(need, 2 * len(self.rows)), self.rows.shape[1]))
-            grown[:len(self.rows)] = self.rows
+        have = int(self.ci[self.ROWS_SLOT])
+        if self.ci[self.RECORD_SLOT] and have + n > len(self.rows):
+            grown = np.zeros((max(have + n, 2 * len(self.rows)), self.rows.shape[1]))
+            grown[:have] = self.rows[:have]  # the rows written; past them nothing is read
             self.rows = grown
 
-    def take_rows(self) -> np.ndarray:
-        """The rows since the last call (the real-time shells write them out as they go)."""
+    def take_rows(self, copy: bool = True) -> np.ndarray:
+        """The rows since the last call (the real-time shells write them out as they go).
+        ``copy=False``: a view of the core's own rows, which its next tick writes over -- for a
+        caller that is done with them before (the twin's segments: a fresh copy of a segment's
+        ~1 MB costs more in page faults than everything it computes from it)."""
         n = int(self.ci[self.ROWS_SLOT])
-        out = self.rows[:n].copy()
+        out = self.rows[:n].copy() if copy else self.rows[:n]
         self.ci[self.ROWS_SLOT] = 0
         return out
 
