@@ -18,6 +18,7 @@ in tests/test_twin_speed.py).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -79,6 +80,12 @@ def _take(buf: list[float], i: int, n: int, fetch) -> tuple[np.ndarray, list[flo
     return (np.concatenate((head, fetch(n - have))) if have else fetch(n)), [], 0
 
 
+def _frames_of(d: Direction, direction: np.ndarray, at: Mapping[Direction, slice | np.ndarray] | None,
+               ) -> slice | np.ndarray:
+    """Where direction ``d``'s frames are among a plan's (``at``'s, when the caller said)."""
+    return np.flatnonzero(direction == int(d)) if at is None else at[d]
+
+
 class DelayLine(DeliveryQueues):
     """Per-direction FIFO: deliver at ``t_ready + delay_s(t) + jitter``, in order, never reordered.
 
@@ -137,8 +144,8 @@ class DelayLine(DeliveryQueues):
                 t = t + np.array([-a * math.log1p(-b) for a, b in zip(j.tolist(), u.tolist(), strict=True)])
             else:
                 t = t + j * u
-        if n:
-            t = np.maximum.accumulate(np.concatenate(([self._last[d]], t)))[1:]  # FIFO: never ahead
+        if n:  # FIFO: never ahead of the frame before, nor of the last one planned (t is ours: in place)
+            np.maximum(np.maximum.accumulate(t, out=t), self._last[d], out=t)
             self._last[d] = float(t[-1])
         return t
 
@@ -179,32 +186,40 @@ class PerPacketLossChannel:
     def advance(self, now_s: float) -> list[Delivery]:
         return self.line.pop_due(now_s, self.stats)
 
-    def plan(self, direction: np.ndarray, seq: np.ndarray, t_offer_s: np.ndarray) -> np.ndarray:
+    def plan(self, direction: np.ndarray, seq: np.ndarray, t_offer_s: np.ndarray,
+             at: Mapping[Direction, slice | np.ndarray] | None = None) -> np.ndarray:
         """`offer` for many frames at once, in the given (time) order: each frame's delivery time,
         NaN when lost. Counts them offered and lost and records their fates exactly as one
         `offer` per frame would; the caller delivers the others itself (and counts them delivered)
-        or hands them back to ``line.requeue``."""
+        or hands them back to ``line.requeue``. ``at``: where each direction's frames are in the
+        arrays, when the caller knows (the twin, which interleaved them, as slices); else they are
+        found from ``direction``."""
         n = len(seq)
         t_deliver = np.full(n, math.nan)
-        lost_all = np.zeros(n, dtype=bool)
-        rx_all = np.zeros(n) if self._has_power else None
+        record = not isinstance(self.fates, NullFateLog)  # else no fate needs the losses and powers kept
+        lost_all = np.zeros(n, dtype=bool) if record else None
+        rx_all = np.zeros(n) if self._has_power and record else None
         for d in _DIRECTIONS:
-            mine = np.flatnonzero(direction == int(d))
-            if not len(mine):
+            mine = _frames_of(d, direction, at)
+            t = np.ascontiguousarray(t_offer_s[mine])
+            if not len(t):
                 continue
-            t = t_offer_s[mine]
             lost, rx = self._plan_lost(d, t)
-            lost_all[mine] = lost
+            if lost_all is not None:
+                lost_all[mine] = lost
             if rx_all is not None:
                 rx_all[mine] = rx
-            ok = mine[~lost]
-            t_deliver[ok] = self.line.plan(d, t[~lost])
+            kept = ~lost
+            td = np.full(len(t), math.nan)
+            td[kept] = self.line.plan(d, t[kept])
+            t_deliver[mine] = td
             st = self.stats[d]
-            st.offered += len(mine)
+            st.offered += len(t)
             k = int(lost.sum())
             if k:
                 st.lost[DROP_PHY] = st.lost.get(DROP_PHY, 0) + k
-        self._record_plan(direction, seq, t_offer_s, lost_all, t_deliver, rx_all)
+        if lost_all is not None:
+            self._record_plan(direction, seq, t_offer_s, lost_all, t_deliver, rx_all)
         return t_deliver
 
     _has_power = False  # whether fates carry a received power per frame (phy)

@@ -31,6 +31,7 @@ say which).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from functools import lru_cache
 
 import numpy as np
@@ -39,7 +40,7 @@ from netem.config import ChannelConfig, TraceParams
 from netem.fates import DELIVERED, DROP_PHY, OUTCOMES, NullFateLog
 from netem.link import Direction, Frame
 from netem.link_trace import MISSING, DirectionTrace, LinkTrace, load_link_trace
-from netem.models.simple import BernoulliDelayChannel, DelayLine, PerPacketLossChannel, _loss_per_direction
+from netem.models.simple import BernoulliDelayChannel, DelayLine, PerPacketLossChannel, _frames_of, _loss_per_direction
 
 NOT_OFFERED = "not_offered"  # the file holds no fate for this packet
 TRACE_END = "trace_end"  # past the end of the trace, with end: stop
@@ -186,19 +187,24 @@ class TraceChannel(PerPacketLossChannel):
         t = self.line.push(frame, float(t_ready[0]))
         self.fates.record(d, frame.seq, now_s, DELIVERED, t, attempts=1)
 
-    def plan(self, direction: np.ndarray, seq: np.ndarray, t_offer_s: np.ndarray) -> np.ndarray:
-        """`offer` for many frames at once (time order): each one's delivery time, NaN when lost."""
+    def plan(self, direction: np.ndarray, seq: np.ndarray, t_offer_s: np.ndarray,
+             at: Mapping[Direction, slice | np.ndarray] | None = None) -> np.ndarray:
+        """`offer` for many frames at once (time order): each one's delivery time, NaN when lost.
+        ``at``: as `PerPacketLossChannel.plan`'s."""
         n = len(seq)
         t_deliver = np.full(n, math.nan)
         outcome = np.zeros(n, np.uint8)
         for d in Direction:
-            mine = np.flatnonzero(direction == int(d))
-            if not len(mine):
+            mine = _frames_of(d, direction, at)
+            t_offer = np.ascontiguousarray(t_offer_s[mine])
+            if not len(t_offer):
                 continue
-            t_ready, oc = self._decide(d, seq[mine], t_offer_s[mine])
+            t_ready, oc = self._decide(d, np.ascontiguousarray(seq[mine]), t_offer)
             self._count(d, oc)
             ok = oc == _DELIVERED
-            t_deliver[mine[ok]] = self.line.plan(d, t_ready[ok])
+            td = np.full(len(t_offer), math.nan)
+            td[ok] = self.line.plan(d, t_ready[ok])
+            t_deliver[mine] = td
             outcome[mine] = np.where(oc < len(OUTCOMES), oc, _PHY)
         if not isinstance(self.fates, NullFateLog):
             self.fates.extend({
