@@ -66,17 +66,43 @@ def stored_energy_min(tm: np.ndarray, pm: np.ndarray, ts: np.ndarray, ps: np.nda
     minimum to the bit. Each port's ticks must be in time order (a core's ticks are); where one
     port has two ticks at one instant the merged definition is computed instead (its value there
     counts both)."""
+    return _stored_min(tm, _running_J(pm, period_s), ts, _running_J(ps, period_s))
+
+
+def _running_J(p: np.ndarray, period_s: float) -> np.ndarray:
+    """0, then `stored_energy`'s running sum (np.cumsum(p) * period_s, the same floats)."""
+    out = np.empty(len(p) + 1)
+    out[0] = 0.0
+    np.cumsum(p, out=out[1:])
+    out[1:] *= period_s
+    return out
+
+
+def _port_J(cols: dict[str, np.ndarray], period_s: float) -> tuple[np.ndarray, float]:
+    """A port's `_running_J` and its total (sum(F v) * period_s), in one array of its own: F v is
+    made in it, summed, then summed up in place (the same floats as `_running_J` of F v)."""
+    out = np.empty(len(cols["t_s"]) + 1)
+    out[0] = 0.0
+    p = np.multiply(cols["fport_N"], cols["vport_m_per_s"], out=out[1:])
+    total = float(p.sum() * period_s)
+    np.cumsum(p, out=p)
+    p *= period_s
+    return out, total
+
+
+def _stored_min(tm: np.ndarray, em: np.ndarray, ts: np.ndarray, es: np.ndarray) -> float | None:
+    """`stored_energy_min` from the two ports' `_running_J` (em[k]: the first k master ticks')."""
     if not len(tm) and not len(ts):
         return None
-    if not ((tm[1:] > tm[:-1]).all() and (ts[1:] > ts[:-1]).all()):
-        return float(stored_energy(tm, pm, ts, ps, period_s)[1].min())
-    em, es = _running_J(pm, period_s), _running_J(ps, period_s)  # em[k]: the first k ticks' energy
+    if not ((tm[1:] > tm[:-1]).all() and (ts[1:] > ts[:-1]).all()):  # `stored_energy`'s own steps
+        t = np.sort(np.concatenate((tm, ts)), kind="stable")
+        return float((em[np.searchsorted(tm, t, "right")] - es[np.searchsorted(ts, t, "right")]).min())
     e_out, e_in = _sums_up_to(tm, ts, em, es)
     lo = math.inf
     if len(tm):
-        lo = float((em[1:] - e_out).min())
+        lo = float(np.subtract(em[1:], e_out).min())
     if len(ts):
-        lo = min(lo, float((e_in - es[1:]).min()))
+        lo = min(lo, float(np.subtract(e_in, es[1:]).min()))
     return lo
 
 
@@ -96,15 +122,6 @@ def _sums_up_to(tm: np.ndarray, ts: np.ndarray, em: np.ndarray, es: np.ndarray) 
     return es[np.searchsorted(ts, tm, "right")], em[np.searchsorted(tm, ts, "right")]
 
 
-def _running_J(p: np.ndarray, period_s: float) -> np.ndarray:
-    """0, then `stored_energy`'s running sum (np.cumsum(p) * period_s, the same floats)."""
-    out = np.empty(len(p) + 1)
-    out[0] = 0.0
-    np.cumsum(p, out=out[1:])
-    out[1:] *= period_s
-    return out
-
-
 def _observer_min(cols: dict[str, np.ndarray]) -> float | None:
     obs = cols.get("obs_J")
     if obs is None or not len(obs):
@@ -119,10 +136,9 @@ def _observer_min(cols: dict[str, np.ndarray]) -> float | None:
 
 def audit(master: dict[str, np.ndarray], slave: dict[str, np.ndarray], period_s: float) -> EnergyAudit:
     """The audit of one trial from the two cores' trace columns."""
-    pm = master["fport_N"] * master["vport_m_per_s"]
-    ps = slave["fport_N"] * slave["vport_m_per_s"]
-    e_min = stored_energy_min(master["t_s"], pm, slave["t_s"], ps, period_s)
-    e_in, e_out = float(pm.sum() * period_s), float(ps.sum() * period_s)
+    em, e_in = _port_J(master, period_s)
+    es, e_out = _port_J(slave, period_s)
+    e_min = _stored_min(master["t_s"], em, slave["t_s"], es)
     lo = 0.0 if e_min is None else e_min
     obs = {k: v for k, v in (("master", _observer_min(master)), ("slave", _observer_min(slave))) if v is not None}
     return EnergyAudit(e_in, e_out, e_in - e_out, lo, max(0.0, -lo), obs or None)
@@ -156,13 +172,13 @@ class EnergyAccumulator:
         self.obs: dict[str, float] = {}
 
     def add(self, master: dict[str, np.ndarray], slave: dict[str, np.ndarray]) -> None:
-        pm = master["fport_N"] * master["vport_m_per_s"]
-        ps = slave["fport_N"] * slave["vport_m_per_s"]
-        e_min = stored_energy_min(master["t_s"], pm, slave["t_s"], ps, self.period_s)
+        em, e_in = _port_J(master, self.period_s)
+        es, e_out = _port_J(slave, self.period_s)
+        e_min = _stored_min(master["t_s"], em, slave["t_s"], es)
         if e_min is not None:
             self.lo = min(self.lo, e_min + self.e_in - self.e_out)
-        self.e_in += float(pm.sum() * self.period_s)
-        self.e_out += float(ps.sum() * self.period_s)
+        self.e_in += e_in
+        self.e_out += e_out
         for side, cols in (("master", master), ("slave", slave)):
             m = _observer_min(cols)
             if m is not None:
