@@ -207,9 +207,15 @@ def _held_direction(rate: Array, deadband_per_s: float, seed: float) -> Array:
     """The sign of each rate where it passes the deadband, else the last such sign (``seed``
     before the first)."""
     moving = np.abs(rate) > deadband_per_s
-    # Forward-fill the sign from the last moving sample (position 0 of the padded array: the seed).
-    last = np.maximum.accumulate(np.where(moving, np.arange(1, rate.size + 1), 0))
-    return np.concatenate(([seed], np.where(moving, np.sign(rate), 0.0)))[last]
+    # Forward-fill the sign from the last moving sample (position 0 of the padded array: the seed);
+    # only a moving sample's sign is ever picked, so the others' need no masking.
+    last = np.arange(1, rate.size + 1)
+    np.multiply(last, moving, out=last)
+    np.maximum.accumulate(last, out=last)
+    signs = np.empty(rate.size + 1)
+    signs[0] = seed
+    np.sign(rate, out=signs[1:])
+    return signs[last]
 
 
 def compute_indices(
@@ -269,16 +275,14 @@ class IndexAccumulator:
         # _validated check that time still increases).
         rec = seg if self._last is None else [np.concatenate(([b], a)) for b, a in zip(self._last[0], seg, strict=True)]
         tt, xm, xs, fm, fs = _validated(*rec)
-        g = _integrands(xm, xs, fm, fs, self.H)
+        act_f = fm / _scale(self.H)
         dt = np.diff(tt)  # shared by the rates of the MMO directions and every trapezoid
-        ref_f, act_f = fs, fm / self.H
-        for name, ref, act, band in (("mmo_x", xm, xs, self.params.mmo_deadband_x_m_per_s),
-                                     ("mmo_F", ref_f, act_f, self.params.mmo_deadband_F_N_per_s)):
-            g[name] = self._overshoot(name, dt, ref, act, band)
+        mmo = {"mmo_x": self._overshoot("mmo_x", dt, xm, xs, self.params.mmo_deadband_x_m_per_s),
+               "mmo_F": self._overshoot("mmo_F", dt, fs, act_f, self.params.mmo_deadband_F_N_per_s)}
         t = seg[0]
         if self._t0 is None:
             self._t0 = float(t[0])
-        self._last = (tuple(float(a[-1]) for a in rec), {n: float(g[n][-1]) for n in ("mmo_x", "mmo_F")})
+        self._last = (tuple(float(a[-1]) for a in rec), {n: float(v[-1]) for n, v in mmo.items()})
         self._t_end = float(t[-1])
         a = self._t0 + self.params.start_s
         if tt[-1] <= a:
@@ -291,28 +295,48 @@ class IndexAccumulator:
             d_win = np.diff(t_win)
         else:
             d_win = dt[lo:]
-        for name, v in g.items():
+
+        def fold(name: str, v: Array) -> None:  # each integrand folded as soon as it is made: few live at once
             v_win = v[lo:]
             if cut:
                 v_win = v_win.copy()
                 v_win[0] = np.interp(a, tt, v)
             if name.startswith("mmo"):
                 self._raw[name] = max(self._raw[name], float(np.max(v_win)))
-            else:  # np.trapezoid(v_win, t_win), its own expression, with the differences made once
-                self._raw[name] += float((d_win * (v_win[1:] + v_win[:-1]) / 2.0).sum())
+                return
+            # np.trapezoid(v_win, t_win), its own expression, in one scratch array
+            s = np.add(v_win[1:], v_win[:-1])
+            np.multiply(d_win, s, out=s)
+            np.divide(s, 2.0, out=s)
+            self._raw[name] += float(s.sum())
+
+        e = xm - xs
+        fold("ise_x", e * e)
+        fold("iae_x", np.abs(e))
+        e = act_f - fs
+        fold("ise_F", e * e)
+        fold("iae_F", np.abs(e))
+        for name, v in mmo.items():
+            fold(name, v)
 
     def _overshoot(self, name: str, dt: Array, ref: Array, act: Array, band: float) -> Array:
         """`overshoot` over the record (the previous segment's last sample first, once there is
         one), the direction of travel carried over; ``dt``: the record's time steps."""
         if self._last is None:  # travel_direction's first record
             rate = np.zeros_like(ref)
-            rate[1:] = np.diff(ref) / dt
+            np.divide(np.diff(ref), dt, out=rate[1:])
             direction = _held_direction(rate, band, 0.0)
         else:  # the boundary sample's direction is held over; its MMO is the previous segment's
             held = self._held[name]
-            direction = np.concatenate(([held], _held_direction(np.diff(ref) / dt, band, held)))
+            direction = np.empty(len(ref))
+            direction[0] = held
+            direction[1:] = _held_direction(np.divide(np.diff(ref), dt), band, held)
         self._held[name] = float(direction[-1])
-        ov = np.maximum(0.0, -direction * (ref - act)) + 0.0
+        # np.maximum(0.0, -direction * (ref - act)) + 0.0, in place
+        ov = np.subtract(ref, act)
+        np.multiply(np.negative(direction, out=direction), ov, out=ov)
+        np.maximum(0.0, ov, out=ov)
+        np.add(ov, 0.0, out=ov)
         if self._last is not None:
             ov[0] = self._last[1][name]
         return ov
@@ -503,15 +527,21 @@ def _validated(t_s: ArrayLike, xm_m: ArrayLike, xs_m: ArrayLike, fm_N: ArrayLike
 
 def _integrands(x_m: Array, x_s: Array, f_m: Array, f_s: Array, H: float) -> dict[str, Array]:
     """The integrals' per-sample integrands (SI): e_x^2, |e_x|, e_F^2, |e_F|."""
+    H = _scale(H)
+    e_x = x_m - x_s
+    e_F = f_m / H - f_s
+    return {"ise_x": e_x * e_x, "iae_x": np.abs(e_x), "ise_F": e_F * e_F, "iae_F": np.abs(e_F)}
+
+
+def _scale(H: float) -> float:
+    """H as a float, once checked positive and finite."""
     try:
         H = float(H)
     except (TypeError, ValueError):
         raise InputFileError(f"indices: H must be a positive finite scale, got {H!r}") from None
     if not (np.isfinite(H) and H > 0):
         raise InputFileError(f"indices: H must be a positive finite scale, got {H!r}")
-    e_x = x_m - x_s
-    e_F = f_m / H - f_s
-    return {"ise_x": e_x * e_x, "iae_x": np.abs(e_x), "ise_F": e_F * e_F, "iae_F": np.abs(e_F)}
+    return H
 
 
 __all__ = [
