@@ -105,7 +105,10 @@ class PhyChannel(PerPacketLossChannel):
         link = self.link
         if self.radio.static:
             mean, sigma, rx, _cs, _dist = self.radio.at(0.0)
-            pr = mean + sigma * z if link is None else mean + link.iid_sigma(sigma) * z + link.offsets_db(t_s)
+            if link is None:  # mean + sigma * z, in the draws' own array
+                pr = np.add(mean, np.multiply(sigma, z, out=z), out=z)
+            else:
+                pr = mean + link.iid_sigma(sigma) * z + link.offsets_db(t_s)
             return pr < rx, pr
         states = [self.radio.at(t) for t in t_s.tolist()]  # the radio per frame, as `offer` reads it
         sig = np.array([s.sigma_dB for s in states])

@@ -210,9 +210,12 @@ class PerPacketLossChannel:
             if rx_all is not None:
                 rx_all[mine] = rx
             kept = ~lost
-            td = np.full(len(t), math.nan)
-            td[kept] = self.line.plan(d, t[kept])
-            t_deliver[mine] = td
+            if kept.all():  # nothing lost: the line's times are the delivery times
+                t_deliver[mine] = self.line.plan(d, t)
+            else:
+                td = np.full(len(t), math.nan)
+                td[kept] = self.line.plan(d, t[kept])
+                t_deliver[mine] = td
             st = self.stats[d]
             st.offered += len(t)
             k = int(lost.sum())
