@@ -97,7 +97,8 @@ def run_reference(scn: Scenario, run_dir: Path, duration_s: float | None = None)
     en = audit(m, s, ref.traffic.period_s) if "fport_N" in m else None
     region, binding = judged(idx.region(th), idx.binding(th), en, th, ref.indices, T)
     return {"available": True, "indices": idx.as_dict(), "region": region, "binding": binding,
-            "indices_aligned": {**aligned_indices(ref, m, s, shift["m2s"], shift["s2m"]).as_dict(), "shift_s": shift},
+            "indices_aligned": {**aligned_indices(ref, m, s, shift["m2s"], shift["s2m"], paper=idx).as_dict(),
+                                "shift_s": shift},
             "energy": en.as_dict() if en is not None else None,
             "duration_s": T, "stimulus": "operator.csv" if ref is not scn else ref.operator.source,
             "loss": {d.label: st.loss_ratio for d, st in channel.stats.items()},

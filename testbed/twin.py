@@ -167,26 +167,68 @@ def _run_offered(cores: Cores, t_end_s: float) -> None:
             # a zero-delay reply is delivered at the top of the next pass, still at instant t
 
 
-def _plan_ticks(cores: Cores, t_end_s: float, plan) -> tuple[list[float], list[float]]:
+Upcoming = tuple[np.ndarray, int]  # a core's `upcoming_ticks`: the instants, the first one's seq
+
+
+def _plan_ticks(cores: Cores, t_end_s: float, plan, ticks: tuple[Upcoming, Upcoming] | None = None,
+                alternating: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Every fate of the ticks before ``t_end_s``, decided now in the order the loop would offer
     them (time order, the master's first at equal instants): per core, each tick's delivery time
-    (NaN: lost or not sent)."""
+    (NaN: lost or not sent). ``ticks``: the two cores' `upcoming_ticks`, when the caller has them;
+    ``alternating``: they alternate master, slave, master, ... (`_alternate`). Where no fate is
+    recorded, a direction at a time (`_plan_each`)."""
     tr = cores.traffic
-    (tm, km), (ts, ks) = cores.master.upcoming_ticks(t_end_s), cores.slave.upcoming_ticks(t_end_s)
-    parts = [(Direction.M2S, tm, km)] if tr.sends("m2s") else []
-    parts += [(Direction.S2M, ts, ks)] if tr.sends("s2m") else []
-    out = {Direction.M2S: np.full(len(tm), np.nan), Direction.S2M: np.full(len(ts), np.nan)}
-    if parts:
-        t = np.concatenate([p[1] for p in parts])
-        d = np.concatenate([np.full(len(p[1]), int(p[0])) for p in parts])
-        seq = np.concatenate([p[2] + np.arange(len(p[1])) for p in parts])
-        order = np.lexsort((d, t))
-        td = np.empty(len(t))
-        td[order] = plan(d[order], seq[order], t[order])
-        for p in parts:
-            mine = d == int(p[0])
-            out[p[0]] = td[mine]
-    return out[Direction.M2S].tolist(), out[Direction.S2M].tolist()
+    (tm, km), (ts, ks) = ticks or (cores.master.upcoming_ticks(t_end_s), cores.slave.upcoming_ticks(t_end_s))
+    send_m, send_s = tr.sends("m2s"), tr.sends("s2m")
+    if isinstance(getattr(cores.channel, "fates", None), NullFateLog):
+        return _plan_each(plan, ((tm, km) if send_m else None, (ts, ks) if send_s else None), (len(tm), len(ts)))
+    tm_tx, ts_tx = tm if send_m else tm[:0], ts if send_s else ts[:0]
+    n_m, n_s = len(tm_tx), len(ts_tx)
+    pos_m, pos_s = _offer_positions(tm_tx, ts_tx, alternating)
+    t, d, seq = np.empty(n_m + n_s), np.empty(n_m + n_s, dtype=np.int64), np.empty(n_m + n_s, dtype=np.int64)
+    for pos, tk, direction, k0 in ((pos_m, tm_tx, Direction.M2S, km), (pos_s, ts_tx, Direction.S2M, ks)):
+        t[pos] = tk
+        d[pos] = int(direction)
+        seq[pos] = k0 + np.arange(len(tk))
+    td = plan(d, seq, t, at={Direction.M2S: pos_m, Direction.S2M: pos_s}) if send_m or send_s else t
+    # a silent core's ticks are all NaN: nothing sent
+    return (np.ascontiguousarray(td[pos_m]) if send_m else np.full(len(tm), np.nan),
+            np.ascontiguousarray(td[pos_s]) if send_s else np.full(len(ts), np.nan))
+
+
+def _plan_each(plan, ticks: tuple[Upcoming | None, Upcoming | None], n: tuple[int, int],
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """`_plan_ticks` where no fate is recorded, a direction at a time (None: it does not send):
+    the same fates, because a model's plan goes through its frames a direction at a time anyway
+    (M2S first: netem/models/simple.py) and its draws, delay line and schedules are per direction
+    (netem/fate_table.py plans so too). Only the fate records' order needs the two interleaved,
+    and the merged arrays (three of both cores' ticks: fresh memory, faulted in page by page) cost
+    ~0.2 ms of a 10 s trial."""
+    out = []
+    for d, tk, n_d in zip((Direction.M2S, Direction.S2M), ticks, n, strict=True):
+        if tk is None:
+            out.append(np.full(n_d, np.nan))  # a silent core's ticks: nothing sent
+            continue
+        t, k0 = tk
+        other = Direction.S2M if d is Direction.M2S else Direction.M2S
+        out.append(plan(np.broadcast_to(np.int64(d), len(t)), k0 + np.arange(len(t)), t,
+                        at={d: slice(0, len(t)), other: slice(0, 0)}))
+    return out[0], out[1]
+
+
+def _offer_positions(tm: np.ndarray, ts: np.ndarray, alternating: bool,
+                     ) -> tuple[slice | np.ndarray, slice | np.ndarray]:
+    """Where each master and each slave tick falls in the offer order (time order, the master's
+    first at equal instants) of the two ascending tick arrays: a merge, not a sort. Before master
+    tick i come its i predecessors and the slave's ticks strictly earlier; before slave tick j its
+    j predecessors and the master's ticks at or before it. Alternating ticks (and one core's
+    alone) are in a known order: the positions are slices."""
+    if not len(ts) or not len(tm):
+        return slice(0, len(tm)), slice(len(tm), len(tm) + len(ts))
+    if alternating:
+        return slice(0, None, 2), slice(1, None, 2)
+    return (np.arange(len(tm)) + np.searchsorted(ts, tm, "left"),
+            np.arange(len(ts)) + np.searchsorted(tm, ts, "right"))
 
 
 def _run_planned(cores: Cores, t_end_s: float, plan) -> None:
@@ -196,13 +238,11 @@ def _run_planned(cores: Cores, t_end_s: float, plan) -> None:
     counts what was delivered and queues back what is still in flight."""
     master, slave, channel = cores.master, cores.slave, cores.channel
     line = channel.line  # type: ignore[attr-defined]
-    if line.immediate:
-        tm_all, _ = master.upcoming_ticks(t_end_s)
-        ts_all, _ = slave.upcoming_ticks(t_end_s)
-        if _alternate(tm_all, ts_all):
-            _run_alternating(cores, t_end_s, plan, tm_all, ts_all)
-            return
-    td_m, td_s = _plan_ticks(cores, t_end_s, plan)
+    ticks = master.upcoming_ticks(t_end_s), slave.upcoming_ticks(t_end_s)
+    if line.immediate and _alternate(ticks[0][0], ticks[1][0]):
+        _run_alternating(cores, t_end_s, plan, ticks)
+        return
+    td_m, td_s = (a.tolist() for a in _plan_ticks(cores, t_end_s, plan, ticks))
     qm: deque[tuple[float, float, object]] = deque()
     qs: deque[tuple[float, float, object]] = deque()
     for q, held in zip((qm, qs), line.take_pending(), strict=True):  # in flight from the last call
@@ -268,17 +308,19 @@ def _run_planned(cores: Cores, t_end_s: float, plan) -> None:
 COMPILED_LOOP = True
 
 
-def _run_alternating(cores: Cores, t_end_s: float, plan, tm: np.ndarray, ts: np.ndarray) -> None:
+def _run_alternating(cores: Cores, t_end_s: float, plan, ticks: tuple[Upcoming, Upcoming]) -> None:
     """`_run_planned` when the channel adds no delay (phy, bernoulli, ideal without delay_s or
     jitter: S1-S8) and the ticks alternate master, slave, master, ... (`_alternate`; any phase in
     [0, 1)): a delivered datagram reaches the far core at its own tick instant, before anything
     later happens, so there is nothing to queue and no instant to compare -- the loop is the two
     cores' ticks, each at its own instant (both at the same one when the phase is 0)."""
     master, slave = cores.master, cores.slave
-    td_m, td_s = _plan_ticks(cores, t_end_s, plan)
+    (tm, _), (ts, _) = ticks
+    td_arr_m, td_arr_s = _plan_ticks(cores, t_end_s, plan, ticks, alternating=True)
     if COMPILED_LOOP and isinstance(master, MasterCore) and isinstance(slave, SlaveCore):  # not a stand-in
-        _run_alternating_compiled(cores, tm, ts, td_m, td_s)
+        _run_alternating_compiled(cores, tm, ts, td_arr_m, td_arr_s)
         return
+    td_m, td_s = td_arr_m.tolist(), td_arr_s.tolist()
     on_m, on_s = slave.on_master_state, master.on_slave_state
     master_tick, slave_tick = master.tick, slave.tick
     n_m = n_s = 0
@@ -299,8 +341,8 @@ def _run_alternating(cores: Cores, t_end_s: float, plan, tm: np.ndarray, ts: np.
     _settle_planned(cores, deque(), deque(), [0.0] * n_m, [0.0] * n_s)
 
 
-def _run_alternating_compiled(cores: Cores, tm: np.ndarray, ts: np.ndarray, td_m: list[float],
-                              td_s: list[float]) -> None:
+def _run_alternating_compiled(cores: Cores, tm: np.ndarray, ts: np.ndarray, td_m: np.ndarray,
+                              td_s: np.ndarray) -> None:
     """`_run_alternating`'s loop in one compiled call (testbed/twin_loop.py): the same steps and
     takes in the same order, the operator's intentions asked first, at the same instants in the
     same order as the loop would ask them."""
@@ -326,8 +368,10 @@ def _alternate(tm: np.ndarray, ts: np.ndarray) -> bool:
         return False
     gap = ts - tm[:n]
     after = ((gap == 0) | (gap > SIMULTANEOUS_S)).all()
-    before = (tm[1:n + 1] - ts[:len(tm) - 1] > SIMULTANEOUS_S).all() if len(tm) > 1 else True
-    return bool(after and before)
+    if not after or len(tm) == 1:
+        return bool(after)
+    ahead = np.subtract(tm[1:n + 1], ts[:len(tm) - 1], out=gap[:min(n, len(tm) - 1)])  # gap's memory again
+    return bool((ahead > SIMULTANEOUS_S).all())
 
 
 def _settle_planned(cores: Cores, qm: deque, qs: deque, delays_m: list[float], delays_s: list[float]) -> None:
@@ -357,12 +401,16 @@ def indices_from_traces(scn: Scenario, master: dict[str, np.ndarray], slave: dic
 
 
 def aligned_indices(scn: Scenario, master: dict[str, np.ndarray], slave: dict[str, np.ndarray],
-                    shift_m2s_s: float, shift_s2m_s: float) -> Indices:
+                    shift_m2s_s: float, shift_s2m_s: float, paper: Indices | None = None) -> Indices:
     """The six indices with pure transport lag taken out, beside the paper's (docs/indices.md,
     "Indices under delay"): the slave's position against the master's one m2s delay earlier,
     x_m(t - d_m2s) - x_s(t), and the felt force against the slave's one s2m delay earlier,
     F_m(t) / H - F_s(t - d_s2m), on the master's ticks from the larger shift on. With no delay
-    they are the paper's indices exactly."""
+    they are the paper's indices exactly (`indices_from_traces`: the same samples at the same
+    instants), so ``paper``, those of these traces when the caller has them, is then returned as
+    it is."""
+    if paper is not None and shift_m2s_s == 0.0 and shift_s2m_s == 0.0:
+        return paper
     tm, ts = master["t_s"], slave["t_s"]
     t = tm[tm >= tm[0] + max(shift_m2s_s, shift_s2m_s)]
     return compute_indices(t, *_aligned(t, tm, master["xm_m"], master["fm_N"], ts, slave["xs_m"], slave["fs_N"],
@@ -379,7 +427,14 @@ def _aligned(t, tm, xm, fm, ts, xs, fs, shift_m2s_s: float, shift_s2m_s: float,
 
 def one_way_delays_s(stats: dict[Direction, DirectionStats]) -> dict[str, float]:
     """The median one-way delay of the packets delivered each way (0: none delivered)."""
-    return {d.label: float(np.median(s.delay_s)) if s.delay_s else 0.0 for d, s in stats.items()}
+    return {d.label: _median_delay_s(s.delay_s) for d, s in stats.items()}
+
+
+def _median_delay_s(delays: list[float]) -> float:
+    # A channel without delay delivers every packet at its offer instant: when every delay is 0
+    # (what any() says in one pass over the floats) the median is 0 without the list's
+    # conversion to an array, ~10x the time.
+    return float(np.median(delays)) if any(delays) else 0.0
 
 
 def send_summary(scn: Scenario, cores: Cores) -> dict[str, Any]:
@@ -416,7 +471,7 @@ def run_trial(scn: Scenario, seed: int | None = None, duration_s: float | None =
         idx = indices_from_traces(scn, m, s)
         energy = audit(m, s, scn.traffic.period_s)
         d = one_way_delays_s(cores.channel.stats)
-        al = {**aligned_indices(scn, m, s, d["m2s"], d["s2m"]).as_dict(), "shift_s": d}
+        al = {**aligned_indices(scn, m, s, d["m2s"], d["s2m"], paper=idx).as_dict(), "shift_s": d}
     else:
         m, s = {}, {}
         idx, energy, al = _run_segmented(scn, cores, T)
@@ -433,37 +488,41 @@ class _AlignedAccumulator:
     """`aligned_indices` folded segment by segment, with the shifts measured over the first
     segment (the median one-way delays of its packets; over the whole trial when the traces are
     kept: the same for a trial of one segment, and for any constant delay). The previous segment's
-    rows are kept for the shifted look-ups, so a shift up to SEGMENT_S is exact."""
+    samples are kept for the shifted look-ups, so a shift up to SEGMENT_S is exact."""
 
-    def __init__(self, scn: Scenario) -> None:
+    def __init__(self, scn: Scenario, shift: dict[str, float]) -> None:
         self.scn = scn
         self.acc = IndexAccumulator(scn.control.H, scn.indices)
-        self.shift: dict[str, float] | None = None
-        self.hm = np.zeros((0, 3))  # t, x_m, F_m
-        self.hs = np.zeros((0, 3))  # t, x_s, F_s
+        self.shift = shift
+        self.hm: tuple[np.ndarray, ...] = (np.zeros(0),) * 3  # t, x_m, F_m
+        self.hs: tuple[np.ndarray, ...] = (np.zeros(0),) * 3  # t, x_s, F_s
         self.done_s = -math.inf
 
     def add(self, m: dict[str, np.ndarray], s: dict[str, np.ndarray], last: bool) -> None:
-        assert self.shift is not None
-        self.hm = np.vstack((self.hm, np.column_stack((m["t_s"], m["xm_m"], m["fm_N"]))))
-        self.hs = np.vstack((self.hs, np.column_stack((s["t_s"], s["xs_m"], s["fs_N"]))))
-        if not len(self.hm) or not len(self.hs):
+        self.hm = tuple(np.concatenate((h, m[k])) for h, k in zip(self.hm, ("t_s", "xm_m", "fm_N"), strict=True))
+        self.hs = tuple(np.concatenate((h, s[k])) for h, k in zip(self.hs, ("t_s", "xs_m", "fs_N"), strict=True))
+        (t, xm, fm), (ts, xs, fs) = self.hm, self.hs
+        if not len(t) or not len(ts):
             return
         dm, ds = self.shift["m2s"], self.shift["s2m"]
-        t = self.hm[:, 0]
-        start = self.hm[0, 0] if self.done_s == -math.inf else -math.inf
-        lim = math.inf if last else self.hs[-1, 0]
+        start = t[0] if self.done_s == -math.inf else -math.inf
+        lim = math.inf if last else ts[-1]
         sel = (t > self.done_s) & (t <= lim) & (t >= start + max(dm, ds))
         if sel.any():
             tk = t[sel]
-            hm, hs = self.hm, self.hs
-            self.acc.add(tk, *_aligned(tk, t, hm[:, 1], hm[:, 2], hs[:, 0], hs[:, 1], hs[:, 2], dm, ds))
+            self.acc.add(tk, *_aligned(tk, t, xm, fm, ts, xs, fs, dm, ds))
             self.done_s = float(tk[-1])
-        keep_from = self.hm[-1, 0] - SEGMENT_S  # enough history for any shift up to a segment
-        self.hm, self.hs = self.hm[self.hm[:, 0] >= keep_from], self.hs[self.hs[:, 0] >= keep_from]
+        keep_from = t[-1] - SEGMENT_S  # enough history for any shift up to a segment
+        self.hm, self.hs = tuple(a[t >= keep_from] for a in self.hm), tuple(a[ts >= keep_from] for a in self.hs)
 
     def result(self) -> dict[str, Any]:
         return {**self.acc.result().as_dict(), "shift_s": self.shift}
+
+
+#: with both measured shifts 0 the delay-aligned indices are the paper's (`aligned_indices`), and
+#: the segmented trial reports those instead of folding them again; False: folded, which a test
+#: holds the shortcut to
+ALIGNED_SHORTCUT = True
 
 
 def _run_segmented(scn: Scenario, cores: Cores, T: float) -> tuple[Indices, EnergyAudit, dict[str, Any]]:
@@ -471,41 +530,58 @@ def _run_segmented(scn: Scenario, cores: Cores, T: float) -> tuple[Indices, Ener
     pieces are the one run -- folding each piece's traces into an IndexAccumulator. A master
     sample is folded once the slave has a sample at or after it (the interpolation needs both
     neighbours); the last ones at the end, where np.interp holds the slave's last value. The
-    energy audit and the delay-aligned indices are folded alongside."""
+    energy audit and the delay-aligned indices are folded alongside. A piece's rows are read in
+    place (`take_rows` without a copy) and done with before the next piece overwrites them."""
     acc = IndexAccumulator(scn.control.H, scn.indices)
     energy = EnergyAccumulator(scn.traffic.period_s)
-    aligned = _AlignedAccumulator(scn)
+    aligned: _AlignedAccumulator | None = None
+    shift: dict[str, float] | None = None
     assert cores.master.trace is not None and cores.slave.trace is not None
-    pending = np.zeros((0, len(MASTER_TRACE_COLUMNS)))
-    prev_slave = np.zeros((0, len(SLAVE_TRACE_COLUMNS)))
-    im = {n: i for i, n in enumerate(MASTER_TRACE_COLUMNS)}
-    i_s = {n: i for i, n in enumerate(SLAVE_TRACE_COLUMNS)}
+    empty = np.zeros(0)
+    pending = (empty, empty, empty)  # the master's t, x_m, F_m not folded yet
+    prev_slave = (empty, empty, empty)  # the slave's last t, x_s, F_s: the interpolation's left neighbour
     k = 1
     while True:
         t_end = min(k * SEGMENT_S, T)
         run_cores(cores, t_end)
-        m_new = cores.master.take_rows()[:, :pending.shape[1]]  # the intention left out
-        s_new = cores.slave.take_rows()
-        mc, sc_ = columns(m_new, MASTER_TRACE_COLUMNS), columns(s_new, SLAVE_TRACE_COLUMNS)
+        mc = _folded_columns(cores.master.take_rows(copy=False), MASTER_TRACE_COLUMNS, ("xm_m", "fm_N"))
+        sc_ = _folded_columns(cores.slave.take_rows(copy=False), SLAVE_TRACE_COLUMNS, ("xs_m", "fs_N"))
         energy.add(mc, sc_)
-        m = np.vstack((pending, m_new))
-        sl = np.vstack((prev_slave, s_new))
-        if aligned.shift is None:
-            aligned.shift = one_way_delays_s(cores.channel.stats)
+        if shift is None:
+            shift = one_way_delays_s(cores.channel.stats)
+            if not (ALIGNED_SHORTCUT and shift["m2s"] == 0.0 and shift["s2m"] == 0.0):
+                aligned = _AlignedAccumulator(scn, shift)
         for stats in cores.channel.stats.values():
             stats.delay_s.clear()  # the summary needs no per-packet delays
         last = t_end >= T
-        aligned.add(mc, sc_, last)
-        n = len(m) if last or not len(sl) else int(np.searchsorted(m[:, im["t_s"]], sl[-1, i_s["t_s"]], "right"))
+        if aligned is not None:
+            aligned.add(mc, sc_, last)
+        tm, xm, fm = (_joined(p, mc[c]) for p, c in zip(pending, ("t_s", "xm_m", "fm_N"), strict=True))
+        ts, xs, fs = (_joined(p, sc_[c]) for p, c in zip(prev_slave, ("t_s", "xs_m", "fs_N"), strict=True))
+        n = len(tm) if last or not len(ts) else int(np.searchsorted(tm, ts[-1], "right"))
         if n:
-            t = m[:n, im["t_s"]]
-            xs = np.interp(t, sl[:, i_s["t_s"]], sl[:, i_s["xs_m"]])
-            fs = np.interp(t, sl[:, i_s["t_s"]], sl[:, i_s["fs_N"]])
-            acc.add(t, m[:n, im["xm_m"]], xs, m[:n, im["fm_N"]], fs)
+            t = tm[:n]
+            acc.add(t, xm[:n], np.interp(t, ts, xs), fm[:n], np.interp(t, ts, fs))
         if last:
-            return acc.result(), energy.result(), aligned.result()
-        pending, prev_slave = m[n:], sl[-1:]
+            idx = acc.result()
+            al = aligned.result() if aligned is not None else {**idx.as_dict(), "shift_s": shift}
+            return idx, energy.result(), al
+        pending, prev_slave = (tm[n:], xm[n:], fm[n:]), (ts[-1:], xs[-1:], fs[-1:])
         k += 1
+
+
+def _folded_columns(rows: np.ndarray, names: tuple[str, ...], signals: tuple[str, str]) -> dict[str, np.ndarray]:
+    """The columns of a piece's rows that the indices and the energy audit read: t and the two
+    ``signals`` copied out (each is read several times, a column read in place strides over every
+    row, and what is kept for the next piece must not be the rows that piece overwrites), the
+    port's force and velocity and the observer in place (the audit reads each once, at once)."""
+    out = {n: rows[:, names.index(n)].copy() for n in ("t_s", *signals)}
+    out.update({n: rows[:, names.index(n)] for n in ("fport_N", "vport_m_per_s", "obs_J") if n in names})
+    return out
+
+
+def _joined(head: np.ndarray, tail: np.ndarray) -> np.ndarray:
+    return np.concatenate((head, tail)) if len(head) else tail
 
 
 def operator_columns(res: TrialResult) -> dict[str, Any]:

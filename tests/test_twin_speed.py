@@ -36,8 +36,8 @@ SCENARIOS = [
 ]
 
 
-def _run(scn, planned: bool):
-    cores = build_cores(scn, 7, record=True, record_fates=True)
+def _run(scn, planned: bool, record_fates: bool = True):
+    cores = build_cores(scn, 7, record=True, record_fates=record_fates)
     # segments, as a long trial runs: frames in flight cross them, and a cut between a master tick
     # and its slave tick (0.3702 s) makes the next segment start with the slave's (the queued loop)
     for t_end in (0.37, 0.3702, 1.0, 2.0):
@@ -60,6 +60,21 @@ def test_planned_fates_equal_offered_fates(name, over):
     for k in fa:
         np.testing.assert_array_equal(fa[k], fb[k], err_msg=k)
     assert len(fa["seq"]) > 0
+
+
+@pytest.mark.parametrize("name, over", SCENARIOS, ids=[f"{n}-{'-'.join(o)}" for n, o in SCENARIOS])
+def test_planning_a_direction_at_a_time_decides_the_same_fates(name, over):
+    # without a fate log (a study's trials) the twin plans each direction on its own, not the two
+    # interleaved: every trace value and statistic is the interleaved plan's
+    scn = load_scenario(name, over)
+    each, merged = _run(scn, True, record_fates=False), _run(scn, True)
+    np.testing.assert_array_equal(each.master.trace, merged.master.trace)
+    np.testing.assert_array_equal(each.slave.trace, merged.slave.trace)
+    for d in Direction:
+        a, b = each.channel.stats[d], merged.channel.stats[d]
+        assert (a.offered, a.delivered, a.lost, a.delay_s) == (b.offered, b.delivered, b.lost, b.delay_s), d
+        assert each.channel.line.in_flight(d) == merged.channel.line.in_flight(d)  # type: ignore[attr-defined]
+    assert sum(s.offered for s in each.channel.stats.values()) > 0
 
 
 def test_a_trace_with_nan_compares_equal_only_nan_for_nan():
