@@ -50,7 +50,9 @@ def tick_times(t0_s: float, period_s: float, t_end_s: float, k0: int = 0, n_max:
     n = max(0, math.ceil((t_end_s - t0_s) / period_s) - k0 + 1)
     if n_max is not None:
         n = min(n, n_max)
-    t = t0_s + np.arange(k0, k0 + n) * period_s
+    # t0 + k * period in one array (k exact as a float up to 2**53: the same floats as int k's)
+    t = np.arange(k0, k0 + n, dtype=np.float64)
+    np.add(t0_s, np.multiply(t, period_s, out=t), out=t)
     return t[:int(np.searchsorted(t, t_end_s - SIMULTANEOUS_S, "left"))]  # ascending: those before it
 
 
