@@ -32,6 +32,7 @@ from netem.link import ChannelModel, Delivery, Direction, DirectionStats, Frame
 from slave.core import SLAVE_TRACE_COLUMNS, SlaveCore
 from slave.plant import Plant, warm_up
 from testbed.energy import EnergyAccumulator, EnergyAudit, audit, judged
+from testbed.heap import keep_freed_memory
 from testbed.indices import IndexAccumulator, Indices, check_trial_length, compute_indices, short_trial_warning
 from testbed.scenario import Scenario
 
@@ -462,6 +463,7 @@ def run_trial(scn: Scenario, seed: int | None = None, duration_s: float | None =
     check_trial_length(scn.traffic, T)
     cores = build_cores(scn, seed)
     warm_up()  # numba's cache load is start-up, not the trial: wall_s (and "x real time") is the run
+    keep_freed_memory()  # the next trial reuses this one's pages instead of faulting in fresh ones
     w0 = time.perf_counter()
     if keep_traces:
         run_cores(cores, T)

@@ -19,7 +19,7 @@ _I, _F, _R = "i8[::1]", "f8[::1]", "f8[:, ::1]"
 KERNELS = Kernels(__file__, "testbed._twin_loop_aot", {
     "alternating": f"i8({_I}, {_F}, {_R}, {_F}, {_F}, {_I}, {_F}, {_F}, {_F}, {_R}, {_F}, {_F}, {_F}, {_F})",
 }, depends=("master.core", "slave.core"))
-njit = KERNELS.njit()
+njit = KERNELS.njit(refcounts=False)  # in-place kernels (common/aot.py)
 mcore = KERNELS.dependency("master.core")
 score = KERNELS.dependency("slave.core")
 
@@ -30,6 +30,13 @@ def alternating(mci, mcf, mrows, x_int, v_int, sci, scf, state, p, srows, tm, td
     the slave's step at ``ts[i]``, its state to the master at ``td_s[i]``; then the master's last
     tick when it has one more. The deliveries each way, packed as m2s * 2^32 + s2m. The rows must
     have room for every tick (``PeriodicCore.reserve``)."""
+    # The loop is a kernel of its own: a build compiles an exported entry with numba's reference
+    # counts, and each of the loop's payload slices would be counted up and down (common/aot.py).
+    return _ticks_in_turn(mci, mcf, mrows, x_int, v_int, sci, scf, state, p, srows, tm, td_m, ts, td_s)
+
+
+@njit(cache=True)
+def _ticks_in_turn(mci, mcf, mrows, x_int, v_int, sci, scf, state, p, srows, tm, td_m, ts, td_s):
     n_m = n_s = 0
     for i in range(ts.shape[0]):
         seq = mcore.step(mci, mcf, mrows, tm[i], x_int[i], v_int[i])
