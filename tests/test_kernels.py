@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -112,3 +114,23 @@ def test_aot_and_jit_give_the_same_results(argv):
     for k in TIMING:
         built.pop(k, None), jit.pop(k, None)
     assert built == jit
+
+
+def test_make_builds_every_kernel_module_the_builder_lists():
+    """The builder runs its modules side by side (testbed/build_kernels.py): none may be dropped,
+    and its list is every module with KERNELS (a module it forgets would run the JIT for good)."""
+    from testbed import build_kernels
+
+    assert os.environ.get(aot.FORCE_JIT_ENV) != "jit"  # importing the builder leaves the env alone
+    assert set(build_kernels.LONGEST_FIRST) <= set(build_kernels.KERNEL_MODULES)
+    root = Path(aot.__file__).resolve().parent.parent
+    listed = {".".join(f.relative_to(root).with_suffix("").parts)
+              for pkg in ("common", "master", "slave", "netem", "testbed") for f in (root / pkg).rglob("*.py")
+              if re.search(r"^KERNELS = Kernels\(", f.read_text(), re.MULTILINE)}
+    assert listed == set(build_kernels.KERNEL_MODULES)
+    if len(BUILT) < len(ALL):
+        pytest.skip("no ahead-of-time build here (make builds it)")
+    import importlib
+
+    stale = [m for m in build_kernels.KERNEL_MODULES if importlib.import_module(m).KERNELS.module is None]
+    assert not stale, f"built by make but not current: {stale}"
