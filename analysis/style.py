@@ -257,17 +257,20 @@ def texts(fig: Any) -> list[Any]:
     return out
 
 
-def small_texts(fig: Any, min_pt: float = MIN_FONT_PT) -> list[Any]:
-    return [t for t in texts(fig) if t.get_fontsize() < min_pt - 1e-9]
+# The checks below take ``among``: the figure's `texts`, gathered once for several checks (each
+# gathering draws the whole figure, the slow part: ~0.7 s for a page of panels); default, now.
+
+def small_texts(fig: Any, min_pt: float = MIN_FONT_PT, among: list[Any] | None = None) -> list[Any]:
+    return [t for t in (texts(fig) if among is None else among) if t.get_fontsize() < min_pt - 1e-9]
 
 
-def overlapping_texts(fig: Any, pad_px: float = 0.0) -> list[tuple[str, str]]:
+def overlapping_texts(fig: Any, pad_px: float = 0.0, among: list[Any] | None = None) -> list[tuple[str, str]]:
     """Pairs of visible texts whose boxes overlap (tick labels of one axis with each other excluded:
     matplotlib spaces those itself)."""
-    fig.canvas.draw()
-    r = fig.canvas.get_renderer()
+    among = texts(fig) if among is None else among
+    r = fig.canvas.get_renderer()  # the one the figure was last drawn with (by `texts`)
     items = []
-    for t in texts(fig):
+    for t in among:
         bb = t.get_window_extent(renderer=r)
         if bb.width <= 0 or bb.height <= 0:
             continue
@@ -279,13 +282,13 @@ def overlapping_texts(fig: Any, pad_px: float = 0.0) -> list[tuple[str, str]]:
     return bad
 
 
-def outside_figure(fig: Any) -> list[str]:
+def outside_figure(fig: Any, among: list[Any] | None = None) -> list[str]:
     """Texts that stick out of the figure canvas (cut off in the file)."""
-    fig.canvas.draw()
+    among = texts(fig) if among is None else among
     r = fig.canvas.get_renderer()
     W, H = fig.canvas.get_width_height()
     out = []
-    for t in texts(fig):
+    for t in among:
         bb = t.get_window_extent(renderer=r)
         if bb.x0 < -1 or bb.y0 < -1 or bb.x1 > W + 1 or bb.y1 > H + 1:
             out.append(t.get_text())

@@ -145,9 +145,11 @@ def assert_print_ready(fig, width: str) -> None:
 
     w, _ = fig.get_size_inches()
     assert w == pytest.approx(style.width_in(width))
-    assert not style.small_texts(fig), [t.get_text() for t in style.small_texts(fig)]
-    assert not style.overlapping_texts(fig)
-    assert not style.outside_figure(fig)
+    drawn = style.texts(fig)  # the figure drawn once for the three checks of its texts
+    small = style.small_texts(fig, among=drawn)
+    assert not small, [t.get_text() for t in small]
+    assert not style.overlapping_texts(fig, among=drawn)
+    assert not style.outside_figure(fig, among=drawn)
     assert not style.unlabelled_artists(fig), [a.get_label() for a in style.unlabelled_artists(fig)]
 
 
