@@ -52,7 +52,7 @@ import numpy as np
 from common.traffic import SIMULTANEOUS_S
 from netem.config import ChannelConfig, StationGroup
 from netem.fading import derived_seed, link_process
-from netem.fates import OUTCOMES, FateLog
+from netem.fates import OUTCOMES, FateLog, NullFateLog
 from netem.link import Delivery, Direction, DirectionStats, Frame
 from netem.mac_params import ACK_BITS, MAC_HDR_B
 from netem.models import dcf_core as core
@@ -439,8 +439,8 @@ class DcfChannel:
         d_i = oi[dm]
         if type(log) is FateLog:
             self._extend(log, oi, of, dm, d_i, of[dm], d_i[:, core.RO_ATTEMPTS])
-        else:  # a subclass (the twin's NullFateLog...) gets its own record() per fate
-            self._record_each(log, oi, of)
+        elif not isinstance(log, NullFateLog):  # whose record() does nothing: the twin's, ~10 % of a trial
+            self._record_each(log, oi, of)  # another subclass gets its own record() per fate
         lost = d_i[:, core.RO_OUTCOME] != core.OC_DELIVERED
         if lost.any():
             frames = self._frames
