@@ -3,6 +3,7 @@ from the current source, and gives what the JIT gives."""
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import re
@@ -119,9 +120,10 @@ def test_aot_and_jit_give_the_same_results(argv):
 def test_make_builds_every_kernel_module_the_builder_lists():
     """The builder runs its modules side by side (testbed/build_kernels.py): none may be dropped,
     and its list is every module with KERNELS (a module it forgets would run the JIT for good)."""
+    before = os.environ.get(aot.FORCE_JIT_ENV)
     from testbed import build_kernels
 
-    assert os.environ.get(aot.FORCE_JIT_ENV) != "jit"  # importing the builder leaves the env alone
+    assert os.environ.get(aot.FORCE_JIT_ENV) == before  # importing the builder leaves the env alone
     assert set(build_kernels.LONGEST_FIRST) <= set(build_kernels.KERNEL_MODULES)
     root = Path(aot.__file__).resolve().parent.parent
     listed = {".".join(f.relative_to(root).with_suffix("").parts)
@@ -130,7 +132,5 @@ def test_make_builds_every_kernel_module_the_builder_lists():
     assert listed == set(build_kernels.KERNEL_MODULES)
     if len(BUILT) < len(ALL):
         pytest.skip("no ahead-of-time build here (make builds it)")
-    import importlib
-
     stale = [m for m in build_kernels.KERNEL_MODULES if importlib.import_module(m).KERNELS.module is None]
     assert not stale, f"built by make but not current: {stale}"

@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import assert_print_ready
 from scipy.stats import t as student_t
 
 from analysis import style
@@ -79,9 +80,7 @@ def test_sweep_plot_labels_everything_at_both_widths(grid, capsys):
     th = {n: (1.0, 2.0) for n in ("ise_x", "iae_x", "mmo_x", "ise_F", "iae_F", "mmo_F")}
     for width in ("column", "page"):
         fig = plot_sweep(rep["rows"], ["channel.loss", "channel.delay_s"], th, "a sweep", width=width)
-        drawn = style.texts(fig)
-        assert not style.unlabelled_artists(fig) and not style.small_texts(fig, among=drawn)
-        assert not style.overlapping_texts(fig, among=drawn) and not style.outside_figure(fig, among=drawn)
+        assert_print_ready(fig, width)
         labels = style.legend_labels(fig)
         assert {"channel.delay_s = 0", "channel.delay_s = 0.01", "lower threshold (Table III)",
                 "upper threshold (Table III)"} <= labels
